@@ -1,0 +1,239 @@
+"""IK sets of a base pose: every analytic UR5e branch to every grasp, filtered by joint limits and
+Drake SceneGraph collisions, with the reason each rejected branch was rejected.
+
+Two paths compute the same set:
+
+* :class:`IkSetSolver` (fast): analytic branches (:func:`drake_mm.ur_kinematics.analytic_ik`),
+  wrapped to (-pi, pi], joint limits, then ``HasCollisions`` on the station's SceneGraph.
+* :func:`drake_program_ik_set` (reference): one Drake ``InverseKinematics`` program per grasp
+  and analytic seed, with position, orientation and minimum-distance constraints, solved by
+  SNOPT; successful, distinct solutions form the set.
+"""
+
+import dataclasses as dc
+
+import numpy as np
+from pydrake.math import RigidTransform
+from pydrake.multibody.inverse_kinematics import InverseKinematics
+from pydrake.solvers import Solve
+
+from drake_mm.collision import CollisionChecker
+from drake_mm.se2 import planar_to_matrix
+from drake_mm.station import Station
+from drake_mm.ur_kinematics import analytic_ik, wrap_to_pi
+
+
+@dc.dataclass
+class Rejected:
+    """An IK branch that is not in the set, and why ("joint limits", "collision: ...")."""
+
+    q: np.ndarray
+    reason: str
+
+
+@dc.dataclass
+class GraspIk:
+    """IK result for one grasp.
+
+    Attributes:
+        name: Grasp name.
+        X_WF: Flange pose (4x4, in W) that realises the grasp.
+        solutions: Accepted joint configurations, shape (K, 6), rad, wrapped to (-pi, pi].
+        rejected: Branches that exist kinematically but were rejected.
+    """
+
+    name: str
+    X_WF: np.ndarray
+    solutions: np.ndarray
+    rejected: list[Rejected]
+
+
+@dc.dataclass
+class IkSet:
+    """The IK set of one base pose (all grasps)."""
+
+    base_pose: np.ndarray
+    object_pose: np.ndarray
+    X_WA: np.ndarray
+    grasps: list[GraspIk]
+
+    @property
+    def count(self) -> int:
+        """|IK|: the number of accepted configurations over all grasps."""
+        return int(sum(len(g.solutions) for g in self.grasps))
+
+    def all_solutions(self) -> np.ndarray:
+        """All accepted configurations stacked, shape (|IK|, 6)."""
+        sols = [g.solutions for g in self.grasps if len(g.solutions)]
+        return np.concatenate(sols) if sols else np.zeros((0, 6))
+
+    def to_json(self) -> dict:
+        """The JSON object printed by ``drake-mm ik --json``."""
+        return {
+            "base_pose": [float(x) for x in self.base_pose],
+            "object_pose": [float(x) for x in self.object_pose],
+            "X_WA": self.X_WA.tolist(),
+            "grasps": [{
+                "name": g.name,
+                "X_WF": g.X_WF.tolist(),
+                "solutions": g.solutions.tolist(),
+                "rejected": [{"q": r.q.tolist(), "reason": r.reason} for r in g.rejected],
+            } for g in self.grasps],
+            "ik_count": self.count,
+        }
+
+
+def _dedupe(q: np.ndarray, tol: float) -> np.ndarray:
+    """Drops configurations equal (mod 2 pi, within tol) to an earlier one; q (K, 6)."""
+    q = np.asarray(q, dtype=float).reshape(-1, 6)
+    if len(q) < 2:
+        return q
+    diff = np.abs(np.mod(q[:, None] - q[None] + np.pi, 2 * np.pi) - np.pi).max(axis=-1)
+    duplicate = np.tril(diff <= tol, -1).any(axis=1)
+    return q[~duplicate]
+
+
+class IkSetSolver:
+    """Computes IK sets for a station (fast analytic + SceneGraph path).
+
+    Args:
+        station: The station; its grasps, TCP offset and collision filters are used.
+    """
+
+    def __init__(self, station: Station):
+        self.station = station
+        self.checker = CollisionChecker(station)
+        X_GF = station.X_FT.inverse()
+        # Flange pose in O for each grasp, shape (G, 4, 4).
+        self._X_OF = np.stack([(X_OG @ X_GF).GetAsMatrix4() for X_OG in station.X_OG])
+        self._X_BA = station.X_BA.GetAsMatrix4()
+        self._X_WTop = station.X_WTop.GetAsMatrix4()
+        self._base_instance = station.plant.GetModelInstanceByName("mobile_base")
+        self._object_instance = station.plant.GetModelInstanceByName("object")
+
+    def X_WA(self, base_pose: np.ndarray) -> np.ndarray:
+        """Pose (4x4) in W of the arm DH base frame for a base pose (x, y, theta)."""
+        return planar_to_matrix(base_pose) @ self._X_BA
+
+    def X_WO(self, object_pose: np.ndarray) -> np.ndarray:
+        """Pose (4x4) in W of the object frame for its (x, y, yaw) on the table top."""
+        return self._X_WTop @ planar_to_matrix(object_pose)
+
+    def flange_targets(self, base_pose, object_pose=(0.0, 0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
+        """Flange targets of every grasp: (X_AF, X_WF), each of shape (G, 4, 4)."""
+        X_WF = self.X_WO(object_pose) @ self._X_OF
+        X_AW = np.linalg.inv(self.X_WA(base_pose))
+        return X_AW @ X_WF, X_WF
+
+    def branches(self, base_pose, object_pose=(0.0, 0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
+        """Analytic branches to every grasp: q (G, 8, 6) and valid (G, 8)."""
+        X_AF, _ = self.flange_targets(base_pose, object_pose)
+        return analytic_ik(X_AF)
+
+    def _set_scene(self, base_pose, object_pose) -> None:
+        plant, ctx = self.station.plant, self.checker.plant_context
+        plant.SetPositions(ctx, self._base_instance, np.asarray(base_pose, float))
+        plant.SetPositions(ctx, self._object_instance, np.asarray(object_pose, float))
+
+    def compute(self, base_pose, object_pose=(0.0, 0.0, 0.0), *, reasons: bool = True) -> IkSet:
+        """The IK set of a base pose.
+
+        Args:
+            base_pose: (x, y, theta) of the base frame B in W (m, rad).
+            object_pose: (x, y, yaw) of the object on the table top (m, rad).
+            reasons: Name the colliding pairs of rejected branches (slower when many collide).
+
+        Returns:
+            The :class:`IkSet`.
+        """
+        base_pose = np.asarray(base_pose, dtype=float)
+        object_pose = np.asarray(object_pose, dtype=float)
+        st = self.station
+        X_AF, X_WF = self.flange_targets(base_pose, object_pose)
+        q_all, valid = analytic_ik(X_AF)
+        self._set_scene(base_pose, object_pose)
+        lo, hi = st.arm_lower, st.arm_upper
+        tol = st.scenario.ik.duplicate_tolerance
+        grasps = []
+        for g, name in enumerate(st.grasp_names):
+            accepted, rejected = [], []
+            branches = _dedupe(q_all[g][valid[g]], 1e-9)
+            in_limits = np.all((branches >= lo) & (branches <= hi), axis=1)
+            for q, ok in zip(branches, in_limits):
+                if not ok:
+                    rejected.append(Rejected(q, "joint limits"))
+                    continue
+                self.checker.set_arm(q)
+                if self.checker.in_collision():
+                    if reasons:
+                        why = "; ".join(str(c) for c in self.checker.contacts())
+                    else:
+                        why = "collision"
+                    rejected.append(Rejected(q, f"collision: {why}"))
+                else:
+                    accepted.append(q)
+            grasps.append(GraspIk(name, X_WF[g], _dedupe(np.array(accepted).reshape(-1, 6), tol),
+                                  rejected))
+        return IkSet(base_pose, object_pose, self.X_WA(base_pose), grasps)
+
+    def count(self, base_pose, object_pose=(0.0, 0.0, 0.0)) -> int:
+        """|IK| of a base pose (no reasons kept)."""
+        return self.compute(base_pose, object_pose, reasons=False).count
+
+
+def drake_program_ik_set(station: Station, base_pose, object_pose=(0.0, 0.0, 0.0),
+                         solver: IkSetSolver | None = None) -> IkSet:
+    """The IK set re-derived by Drake ``InverseKinematics`` programs (SNOPT).
+
+    For every grasp and every analytic branch (accepted or not) one program is solved, seeded at
+    that branch: flange position and orientation equal to the grasp's flange target (within the
+    scenario's tolerances), all unfiltered SceneGraph pairs at least ``ik.minimum_distance``
+    apart, joint limits, and the base and object held at the given poses. Distinct successful
+    solutions (wrapped to (-pi, pi]) form the set.
+
+    Args:
+        station: The station.
+        base_pose: (x, y, theta) of B in W.
+        object_pose: (x, y, yaw) of the object on the table top.
+        solver: An :class:`IkSetSolver` to reuse for the analytic seeds.
+
+    Returns:
+        An :class:`IkSet` (rejected seeds carry the solver's failure as reason).
+    """
+    solver = solver or IkSetSolver(station)
+    cfg = station.scenario.ik
+    plant, f = station.plant, station.frames
+    base_pose = np.asarray(base_pose, float)
+    object_pose = np.asarray(object_pose, float)
+    q_all, valid = solver.branches(base_pose, object_pose)
+    _, X_WF = solver.flange_targets(base_pose, object_pose)
+    context = station.diagram.CreateDefaultContext()
+    plant_context = plant.GetMyMutableContextFromRoot(context)
+    grasps = []
+    for g, name in enumerate(station.grasp_names):
+        X = RigidTransform(X_WF[g])
+        ik = InverseKinematics(plant, plant_context, with_joint_limits=True)
+        qv = ik.q()
+        ik.AddPositionConstraint(f["flange"], np.zeros(3), f["world"],
+                                 X.translation() - cfg.position_tolerance,
+                                 X.translation() + cfg.position_tolerance)
+        ik.AddOrientationConstraint(f["world"], X.rotation(), f["flange"],
+                                    X.rotation().inverse().multiply(X.rotation()),
+                                    cfg.orientation_tolerance)
+        ik.AddMinimumDistanceLowerBoundConstraint(cfg.minimum_distance, cfg.influence_distance)
+        prog = ik.get_mutable_prog()
+        for idx, value in zip(station.base_q, base_pose):
+            prog.AddBoundingBoxConstraint(value, value, qv[idx])
+        for idx, value in zip(station.object_q, object_pose):
+            prog.AddBoundingBoxConstraint(value, value, qv[idx])
+        accepted, rejected = [], []
+        for seed in _dedupe(q_all[g][valid[g]], 1e-9):
+            q0 = station.full_q(base_pose, seed, object_pose)
+            result = Solve(prog, q0)
+            if result.is_success():
+                accepted.append(wrap_to_pi(result.GetSolution(qv)[station.arm_q]))
+            else:
+                rejected.append(Rejected(seed, f"program failed: {result.get_solution_result()}"))
+        sols = _dedupe(np.array(accepted).reshape(-1, 6), cfg.duplicate_tolerance)
+        grasps.append(GraspIk(name, X_WF[g], sols, rejected))
+    return IkSet(base_pose, object_pose, solver.X_WA(base_pose), grasps)

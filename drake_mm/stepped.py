@@ -1,0 +1,204 @@
+"""The stepped scene: the station's Drake Diagram advanced one control step at a time.
+
+Planners and the gymnasium environment both step this object; nothing else simulates the world.
+A step applies a command (v, omega, six arm joint velocities) for ``control.dt`` seconds:
+
+* the commands are clamped to the limits (|v| <= v_max, |omega| <= omega_max,
+  |qdot| <= arm.velocity_max) and the arm to its joint limits;
+* the unicycle is integrated exactly (arc of radius v/omega), the arm linearly;
+* SceneGraph is queried at ``control.collision_substeps`` evenly spaced instants of the step; at
+  the first colliding instant the robot stops there and the step reports the classified contacts
+  (base-table, arm-table, arm-base, arm-self, arm-object);
+* the observation is the object pose in the base frame with distance-proportional noise.
+"""
+
+import dataclasses as dc
+
+import numpy as np
+
+from drake_mm.collision import CollisionChecker, Contact
+from drake_mm.noise import PoseNoiseModel
+from drake_mm.scenes import Scene
+from drake_mm.se2 import relative, wrap_angle
+from drake_mm.station import Station
+
+
+def integrate_unicycle(pose: np.ndarray, v: float, omega: float, t: float) -> np.ndarray:
+    """Exact pose (x, y, theta) after driving at constant (v, omega) for t seconds."""
+    x, y, th = (float(c) for c in pose)
+    if abs(omega) < 1e-12:
+        return np.array([x + v * t * np.cos(th), y + v * t * np.sin(th), th])
+    th1 = th + omega * t
+    r = v / omega
+    return np.array([x + r * (np.sin(th1) - np.sin(th)), y - r * (np.cos(th1) - np.cos(th)),
+                     float(wrap_angle(th1))])
+
+
+@dc.dataclass
+class StepResult:
+    """Outcome of one control step.
+
+    Attributes:
+        base_pose: Base pose (x, y, theta) in W after the step.
+        q_arm: Arm configuration (rad) after the step.
+        command: The command actually applied after clamping, (v, omega, qdot_1..6).
+        clamped: Whether any command component was clamped.
+        contacts: Classified contacts at the first colliding instant (empty if none).
+        collision_time: Time into the step (s) of that instant, or None.
+        observation: Noisy object pose (x, y, yaw) in the base frame after the step.
+        time: Episode time (s) after the step.
+    """
+
+    base_pose: np.ndarray
+    q_arm: np.ndarray
+    command: np.ndarray
+    clamped: bool
+    contacts: list[Contact]
+    collision_time: float | None
+    observation: np.ndarray
+    time: float
+
+    @property
+    def collided(self) -> bool:
+        return bool(self.contacts)
+
+    def categories(self) -> set[str]:
+        return {c.category for c in self.contacts}
+
+
+class SteppedScene:
+    """Robot, table and object in the station's Diagram, advanced by :meth:`step`.
+
+    Args:
+        station: The station (its Diagram, plant and SceneGraph are used).
+        noise: Pose-noise model of the observation; None uses the scenario's noise block.
+    """
+
+    def __init__(self, station: Station, noise: PoseNoiseModel | None = None):
+        self.station = station
+        sc = station.scenario
+        self.noise = noise if noise is not None else PoseNoiseModel.from_config(sc.noise)
+        self.dt = sc.control.dt
+        self.substeps = sc.control.collision_substeps
+        self.v_max, self.omega_max = sc.base.v_max, sc.base.omega_max
+        self.qdot_max = sc.arm.velocity_max
+        self.checker = CollisionChecker(station)
+        self.context = self.checker.context
+        self._rng = np.random.default_rng(0)
+        self.base_pose = np.zeros(3)
+        self.q_arm = np.asarray(sc.arm.tucked, dtype=float).copy()
+        self.object_pose = np.zeros(3)
+        self.time = 0.0
+        self.steps = 0
+
+    # -- state -------------------------------------------------------------------------------
+    def reset(self, scene: Scene | None = None, *, base_pose=None, object_pose=None,
+              q_arm=None, rng: np.random.Generator | None = None) -> np.ndarray:
+        """Puts the robot and object at an initial condition and returns the first observation.
+
+        Args:
+            scene: A sampled scene (its base pose, object pose and noise seed); the keyword
+                arguments override its fields.
+            base_pose: Start pose (x, y, theta) of B in W.
+            object_pose: (x, y, yaw) of the object on the table top.
+            q_arm: Start arm configuration; default the scenario's tucked configuration.
+            rng: Generator of the observation noise; default the scene's own.
+
+        Raises:
+            ValueError: non-finite values, an object off the table, or a start in collision.
+        """
+        st = self.station
+        if scene is not None:
+            base_pose = scene.base_pose if base_pose is None else base_pose
+            object_pose = scene.object_pose if object_pose is None else object_pose
+            rng = scene.rng() if rng is None else rng
+        base_pose = np.zeros(3) if base_pose is None else np.asarray(base_pose, float)
+        object_pose = np.zeros(3) if object_pose is None else np.asarray(object_pose, float)
+        q_arm = np.asarray(st.scenario.arm.tucked if q_arm is None else q_arm, float)
+        for name, v, n in (("base_pose", base_pose, 3), ("object_pose", object_pose, 3),
+                           ("q_arm", q_arm, 6)):
+            if v.shape != (n,) or not np.all(np.isfinite(v)):
+                raise ValueError(f"{name} must be {n} finite numbers, got {v.tolist()}")
+        # The object's footprint (its half-diagonal) must stay on the table top.
+        if np.hypot(object_pose[0], object_pose[1]) + 0.05 / np.sqrt(2) > st.table_radius:
+            raise ValueError(f"object off the table: ({object_pose[0]:.3f}, "
+                             f"{object_pose[1]:.3f}) is beyond the table radius "
+                             f"{st.table_radius} m")
+        if np.any(q_arm < st.arm_lower) or np.any(q_arm > st.arm_upper):
+            raise ValueError(f"q_arm outside the joint limits: {q_arm.tolist()}")
+        self._rng = rng if rng is not None else np.random.default_rng(0)
+        self.base_pose, self.object_pose, self.q_arm = base_pose, object_pose, q_arm.copy()
+        self.time, self.steps = 0.0, 0
+        self._write()
+        contacts = self.checker.contacts() if self.checker.in_collision() else []
+        if contacts:
+            raise ValueError("start configuration in collision: "
+                             + "; ".join(str(c) for c in contacts))
+        return self.observe()
+
+    def _write(self, base_pose=None, q_arm=None) -> None:
+        st = self.station
+        q = st.full_q(self.base_pose if base_pose is None else base_pose,
+                      self.q_arm if q_arm is None else q_arm, self.object_pose)
+        self.checker.set_positions(q)
+
+    # -- observation -------------------------------------------------------------------------
+    def true_object_in_base(self) -> np.ndarray:
+        """True planar pose (x, y, yaw) of the object frame in the base frame."""
+        return relative(self.base_pose, self.object_pose)
+
+    def observe(self) -> np.ndarray:
+        """A fresh noisy observation of the object pose in the base frame."""
+        return self.noise.observe(self.true_object_in_base(), self._rng)
+
+    # -- stepping ----------------------------------------------------------------------------
+    def clamp(self, command: np.ndarray) -> tuple[np.ndarray, bool]:
+        """Command (v, omega, qdot_1..6) clamped to the limits, and whether anything changed."""
+        c = np.asarray(command, dtype=float)
+        lim = np.r_[self.v_max, self.omega_max, np.full(6, self.qdot_max)]
+        out = np.clip(c, -lim, lim)
+        return out, bool(np.any(out != c))
+
+    def step(self, v: float, omega: float, qdot_arm=None) -> StepResult:
+        """Advances one control step of ``dt`` under (v, omega, qdot_arm).
+
+        Args:
+            v: Forward speed (m/s).
+            omega: Turn rate (rad/s).
+            qdot_arm: Six arm joint velocities (rad/s); None keeps the arm still.
+
+        Raises:
+            ValueError: a non-finite or wrongly shaped command.
+        """
+        qdot = np.zeros(6) if qdot_arm is None else np.asarray(qdot_arm, dtype=float)
+        raw = np.r_[float(v), float(omega), qdot.ravel()]
+        if raw.shape != (8,):
+            raise ValueError(f"qdot_arm must have 6 entries, got {qdot.size}")
+        if not np.all(np.isfinite(raw)):
+            raise ValueError(f"command contains NaN or inf: {raw.tolist()}")
+        cmd, clamped = self.clamp(raw)
+        st = self.station
+        start_pose, start_q = self.base_pose, self.q_arm
+        contacts: list[Contact] = []
+        collision_time = None
+        pose, q = start_pose, start_q
+        for k in range(1, self.substeps + 1):
+            t = self.dt * k / self.substeps
+            pose = integrate_unicycle(start_pose, cmd[0], cmd[1], t)
+            q = np.clip(start_q + cmd[2:] * t, st.arm_lower, st.arm_upper)
+            self._write(pose, q)
+            if self.checker.in_collision():
+                contacts = self.checker.contacts()
+                collision_time = t
+                break
+        self.base_pose, self.q_arm = pose, q
+        self.time += self.dt if collision_time is None else collision_time
+        self.steps += 1
+        return StepResult(pose.copy(), q.copy(), cmd, clamped, contacts, collision_time,
+                          self.observe(), self.time)
+
+    def publish(self) -> None:
+        """Sends the current state to the station's visualizers (Meshcat), at the episode time."""
+        self._write()
+        self.context.SetTime(self.time)
+        self.station.diagram.ForcedPublish(self.context)

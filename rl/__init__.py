@@ -1,0 +1,1 @@
+"""Layered reinforcement learning over the stepped scene (see the layered-learning issue)."""
