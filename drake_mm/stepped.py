@@ -27,7 +27,7 @@ def integrate_unicycle(pose: np.ndarray, v: float, omega: float, t: float) -> np
     """Exact pose (x, y, theta) after driving at constant (v, omega) for t seconds."""
     x, y, th = (float(c) for c in pose)
     if abs(omega) < 1e-12:
-        return np.array([x + v * t * np.cos(th), y + v * t * np.sin(th), th])
+        return np.array([x + v * t * np.cos(th), y + v * t * np.sin(th), float(wrap_angle(th))])
     th1 = th + omega * t
     r = v / omega
     return np.array([x + r * (np.sin(th1) - np.sin(th)), y - r * (np.cos(th1) - np.cos(th)),

@@ -1,0 +1,36 @@
+# drake-mm developer entry points. Every target creates .venv when it is missing.
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.drake-mm-installed
+
+.PHONY: demo test test-all check bench clean
+
+$(STAMP): pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	# The CPU build of torch first (pinned exactly, so pip takes the wheel on disk when present);
+	# the project's range admits it, so installing the project adds nothing heavier.
+	$(PY) -m pip install -q "torch==2.13.0"
+	$(PY) -m pip install -q -e ".[dev]"
+	touch $(STAMP)
+
+demo: $(STAMP)  ## the main job: show the scene and an IK set, write a Meshcat HTML recording
+	$(VENV)/bin/drake-mm ik --base-pose -0.95 0 0
+	$(VENV)/bin/drake-mm show --base-pose -0.95 0 0 --html out/demo/scene.html
+
+test: $(STAMP)  ## the default test suite (excludes tests marked slow)
+	$(PY) -m pytest -q
+
+test-all: $(STAMP)  ## every test, slow ones included
+	$(PY) -m pytest -q -m ""
+
+check: $(STAMP)  ## lint, format check and type check
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check drake_mm optimization rl tests benchmarks examples
+	$(VENV)/bin/mypy
+
+bench: $(STAMP)  ## benchmarks, printed as ratios against the references
+	$(PY) benchmarks/run_all.py
+
+clean:
+	rm -rf $(VENV) out .pytest_cache .mypy_cache .ruff_cache

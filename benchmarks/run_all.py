@@ -1,0 +1,167 @@
+"""drake-mm benchmarks, each printed as a ratio against a reference run side by side.
+
+Run ``make bench`` (or ``python benchmarks/run_all.py [--quick]``). Single-threaded numpy is
+enforced so "one core" means one core. Figures are recorded in BENCHMARKS.md.
+"""
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import platform  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+
+def _best_rate(fn, n_items: int, repeats: int = 5) -> float:
+    """Items per second of the fastest of ``repeats`` runs of fn()."""
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return n_items / best
+
+
+def bench_ik(quick: bool) -> list[tuple[str, float, str]]:
+    from pydrake.all import InverseKinematics, RigidTransform, Solve
+
+    from drake_mm.config import Scenario
+    from drake_mm.station import make_station
+    from drake_mm.ur_kinematics import analytic_ik, dh_forward_kinematics
+
+    rng = np.random.default_rng(0)
+    n = 20_000 if quick else 100_000
+    X = np.ascontiguousarray(dh_forward_kinematics(rng.uniform(-np.pi, np.pi, (n, 6))))
+    rate_batched = _best_rate(lambda: analytic_ik(X), n)
+
+    rows = [("analytic IK, batched numpy (all 8 branches)", rate_batched, "poses/s")]
+    try:
+        from ur_analytic_ik import ur5e
+    except ImportError:
+        print("ur-analytic-ik not installed (pip install '.[dev]'); skipping that reference")
+        rate_cpp = float("nan")
+    else:
+        m = n // 5
+        rate_cpp = _best_rate(lambda: [ur5e.inverse_kinematics(X[i]) for i in range(m)], m)
+        rows.append(("ur-analytic-ik (C++), one call per pose", rate_cpp, "poses/s"))
+
+    # Drake InverseKinematics + SNOPT from a random seed, one pose at a time (one branch each).
+    station = make_station(Scenario())
+    plant = station.plant
+    ctx = plant.CreateDefaultContext()
+    f = station.frames
+    q_base = station.full_q((0, 0, 0), np.zeros(6))
+    m = 10 if quick else 30
+    t0 = time.perf_counter()
+    solved = 0
+    for i in range(m):
+        q_arm = rng.uniform(-np.pi, np.pi, 6)
+        plant.SetPositions(ctx, station.full_q((0, 0, 0), q_arm))
+        X_WF = plant.CalcRelativeTransform(ctx, f["world"], f["flange"])
+        ik = InverseKinematics(plant, ctx)
+        qv = ik.q()
+        ik.AddPositionConstraint(f["flange"], np.zeros(3), f["world"], X_WF.translation() - 1e-6,
+                                 X_WF.translation() + 1e-6)
+        ik.AddOrientationConstraint(f["world"], X_WF.rotation(), f["flange"],
+                                    RigidTransform().rotation(), 1e-6)
+        prog = ik.get_mutable_prog()
+        for k in list(station.base_q) + list(station.object_q):
+            prog.AddBoundingBoxConstraint(q_base[k], q_base[k], qv[k])
+        seed = q_base.copy()
+        seed[station.arm_q] = rng.uniform(-np.pi, np.pi, 6)
+        solved += Solve(prog, seed).is_success()
+    rate_snopt = m / (time.perf_counter() - t0)
+    rows.append((f"Drake InverseKinematics + SNOPT, random seed ({solved}/{m} solved)",
+                 rate_snopt, "poses/s"))
+    print(f"\nbatched analytic IK / ur-analytic-ik per pose = {rate_batched / rate_cpp:.1f}x "
+          "(target >= 5x)")
+    print(f"batched analytic IK / Drake IK (SNOPT) = {rate_batched / rate_snopt:.0f}x "
+          "(and the analytic path returns all 8 branches, SNOPT one)")
+    return rows
+
+
+def bench_ik_set(quick: bool) -> list[tuple[str, float, str]]:
+    from drake_mm.config import Scenario
+    from drake_mm.ik_set import IkSetSolver, drake_program_ik_set
+    from drake_mm.station import make_station
+
+    station = make_station(Scenario())
+    solver = IkSetSolver(station)
+    rng = np.random.default_rng(1)
+    poses = []
+    while len(poses) < 200:
+        r, b = rng.uniform(0.9, 1.3), rng.uniform(-np.pi, np.pi)
+        poses.append((r * np.cos(b), r * np.sin(b), b + np.pi + rng.uniform(-0.5, 0.5)))
+    objs = [(0.0, 0.0, y) for y in rng.uniform(-np.pi, np.pi, len(poses))]
+    reps = 2 if quick else 5
+    rate = _best_rate(lambda: [solver.compute(p, o, reasons=False) for p, o in zip(poses, objs)],
+                      len(poses), reps)
+    m = 3 if quick else 10
+    t0 = time.perf_counter()
+    for p, o in zip(poses[:m], objs[:m]):
+        drake_program_ik_set(station, p, o, solver=solver)
+    ref = m / (time.perf_counter() - t0)
+    print(f"\nIK set (analytic + SceneGraph): {1e3 / rate:.3f} ms per base pose "
+          f"(target <= 0.5 ms); {rate / ref:.0f}x the Drake-program IK set")
+    return [("IK set of one base pose, analytic + SceneGraph filtering", 1e3 / rate, "ms"),
+            ("IK set of one base pose, Drake InverseKinematics programs", 1e3 / ref, "ms")]
+
+
+def bench_step(quick: bool) -> list[tuple[str, float, str]]:
+    from drake_mm.collision import CollisionChecker
+    from drake_mm.config import Scenario
+    from drake_mm.scenes import sample_scenes
+    from drake_mm.station import make_station
+    from drake_mm.stepped import SteppedScene
+
+    station = make_station(Scenario())
+    scene = SteppedScene(station)
+    scenes = sample_scenes(station.scenario.sampler, 20, seed=0)
+    rng = np.random.default_rng(2)
+    cmds = rng.uniform(-1, 1, (25, 8)) * np.r_[0.1, 0.25, np.full(6, 0.5)]
+    n = 20 * 25
+
+    def run():
+        for s in scenes:
+            scene.reset(s)
+            for c in cmds:
+                scene.step(c[0], c[1], c[2:])
+
+    rate = _best_rate(run, n, 3 if quick else 5)
+    checker = CollisionChecker(station)
+    q = station.full_q((2.0, 0.0, 0.0), station.scenario.arm.tucked)
+
+    def query():
+        for i in range(n):
+            q[station.arm_q[0]] = 1e-4 * i
+            checker.set_positions(q)
+            checker.in_collision()
+
+    ref = _best_rate(query, n, 5)
+    sub = station.scenario.control.collision_substeps
+    print(f"\nstepped scene: {1e3 / rate:.3f} ms per control step (target <= 0.5 ms), "
+          f"= {ref / rate:.1f}x one SceneGraph set-positions+HasCollisions query "
+          f"({sub} queries per step)")
+    return [("one control step of the stepped scene", 1e3 / rate, "ms"),
+            ("one SceneGraph set-positions + HasCollisions", 1e3 / ref, "ms")]
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--quick", action="store_true", help="smaller sizes (CI smoke run)")
+    args = p.parse_args()
+    print(f"python {platform.python_version()} on {platform.machine()}, "
+          f"{os.cpu_count()} cores visible, numpy threads = 1")
+    rows = bench_ik(args.quick) + bench_ik_set(args.quick) + bench_step(args.quick)
+    print("\n| benchmark | value | unit |\n|---|---:|---|")
+    for name, value, unit in rows:
+        print(f"| {name} | {value:,.3f} | {unit} |" if unit == "ms"
+              else f"| {name} | {value:,.0f} | {unit} |")
+
+
+if __name__ == "__main__":
+    main()

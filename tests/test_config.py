@@ -1,0 +1,169 @@
+"""Scenario loading: defaults, override order and error messages naming the offending key."""
+
+import dataclasses as dc
+import math
+
+import pytest
+
+from drake_mm.config import Scenario, ScenarioError, load_scenario
+
+
+def test_defaults_load():
+    s = load_scenario()
+    assert s == Scenario()
+    # Paper, Section VI-A: base 0.1 m/s and 0.25 rad/s; arm 0.5 rad/s and 0.25 rad/s^2.
+    assert (s.base.v_max, s.base.omega_max) == (0.1, 0.25)
+    assert (s.arm.velocity_max, s.arm.acceleration_max) == (0.5, 0.25)
+    assert [g.name for g in s.grasps] == ["side_minus_x", "side_plus_x", "top"]
+    for g in s.grasps:
+        assert math.isclose(math.hypot(*g.approach), 1.0)
+        assert math.isclose(math.hypot(*g.closing), 1.0)
+        assert abs(sum(a * c for a, c in zip(g.approach, g.closing))) < 1e-12
+    assert len(s.arm.tucked) == 6
+    # Each call gets fresh mutable defaults (no shared lists between instances).
+    s.arm.tucked[0] = 99.0
+    assert Scenario().arm.tucked[0] != 99.0
+
+
+def test_plain_file(tmp_path):
+    f = tmp_path / "s.yaml"
+    f.write_text("base:\n  v_max: 0.3\n  omega_max: 0.4\ncontrol: {horizon: 7}\n")
+    s = load_scenario(f)
+    assert (s.base.v_max, s.base.omega_max, s.control.horizon) == (0.3, 0.4, 7)
+    # Untouched fields keep their defaults.
+    assert s.control.dt == Scenario().control.dt
+    assert s.arm == Scenario().arm
+    # str paths work as well as Path.
+    assert load_scenario(str(f)) == s
+
+
+def test_override_order_file_child_text(tmp_path):
+    f = tmp_path / "multi.yaml"
+    f.write_text(
+        "fast:\n"
+        "  base: {v_max: 0.5, omega_max: 0.6}\n"
+        "  control: {dt: 1.0, horizon: 10}\n"
+        "slow:\n"
+        "  base: {v_max: 0.05}\n"
+        "  control: {dt: 3.0}\n"
+        "  noise: {position_per_m: 0.0}\n"
+    )
+    slow = load_scenario(f, "slow")
+    assert slow.base.v_max == 0.05
+    assert slow.base.omega_max == 0.25          # default, the "fast" child is not applied
+    assert slow.control.dt == 3.0
+    assert slow.control.horizon == 25           # default
+    assert slow.noise.position_per_m == 0.0
+    fast = load_scenario(f, "fast")
+    assert (fast.base.v_max, fast.base.omega_max, fast.control.horizon) == (0.5, 0.6, 10)
+
+    # Text is applied last, on top of the child, field by field inside nested structs.
+    s = load_scenario(f, "fast", "control: {dt: 2.0}\nbase: {omega_max: 0.7}")
+    assert s.control.dt == 2.0                  # text beats child
+    assert s.control.horizon == 10              # child survives a partial text override
+    assert s.base.v_max == 0.5                  # child
+    assert s.base.omega_max == 0.7              # text
+    assert s.noise == Scenario().noise          # default
+
+
+def test_text_only_and_list_replacement():
+    s = load_scenario(scenario_text="grasps:\n- {name: only, p_OG: [0, 0, 0.1]}\n")
+    assert [g.name for g in s.grasps] == ["only"]
+    g = s.grasps[0]
+    assert g.p_OG == [0.0, 0.0, 0.1]
+    default = Scenario().grasps[0].__class__()
+    assert g.approach == default.approach and g.closing == default.closing
+    s = load_scenario(scenario_text="arm: {tucked: [0, -1.5, 1, -1, -1.5, 0]}")
+    assert s.arm.tucked == [0.0, -1.5, 1.0, -1.0, -1.5, 0.0]
+    assert s.arm.velocity_max == Scenario().arm.velocity_max
+
+
+def _raises_naming(key, **kwargs):
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(**kwargs)
+    assert key in str(info.value), f"{key!r} not named in: {info.value}"
+    return str(info.value)
+
+
+@pytest.mark.parametrize("text,key", [
+    ("bogus_key: 1", "bogus_key"),
+    ("base: {v_maxx: 0.2}", "v_maxx"),
+    ("grasps: [{name: a, foo: 1}]", "foo"),
+    ("control: {dtt: 1.0}", "dtt"),
+])
+def test_unknown_key(text, key):
+    _raises_naming(key, scenario_text=text)
+
+
+def test_unknown_key_in_file_and_child(tmp_path):
+    f = tmp_path / "bad.yaml"
+    f.write_text("base: {v_max: 0.2}\nwhatever: 3\n")
+    _raises_naming("whatever", scenario_file=f)
+    f.write_text("good:\n  base: {v_max: 0.2}\nbad:\n  base: {speed: 0.2}\n")
+    assert load_scenario(f, "good").base.v_max == 0.2
+    _raises_naming("speed", scenario_file=f, scenario_name="bad")
+
+
+@pytest.mark.parametrize("text,key", [
+    ("control: {horizon: 2.5}", "horizon"),
+    ("base: {v_max: true}", "v_max"),
+    ("sampler: {random_heading: 0.5}", "random_heading"),
+    ("directives: 5", "directives"),
+    pytest.param("base: {v_max: fast}", "v_max", marks=pytest.mark.xfail(
+        strict=True, reason="bug: message is Drake's 'could not convert string to float'")),
+    pytest.param("arm: {tucked: 3.0}", "tucked", marks=pytest.mark.xfail(
+        strict=True, reason="bug: message is \"'float' object is not iterable\"")),
+])
+def test_wrong_type(text, key):
+    _raises_naming(key, scenario_text=text)
+
+
+@pytest.mark.parametrize("text,key", [
+    ("base: {v_max: -1.0}", "v_max"),
+    ("base: {omega_max: 0.0}", "omega_max"),
+    ("arm: {velocity_max: 0}", "velocity_max"),
+    ("arm: {acceleration_max: -0.1}", "acceleration_max"),
+    ("arm: {tucked: [1, 2]}", "tucked"),
+    ("control: {dt: 0}", "dt"),
+    ("control: {horizon: 0}", "horizon"),
+    ("control: {collision_substeps: 0}", "collision_substeps"),
+    ("noise: {position_per_m: -0.1}", "position_per_m"),
+    ("noise: {yaw_per_m: -1}", "yaw_per_m"),
+    ("sampler: {start_distance: [3.0, 2.0]}", "start_distance"),
+    ("sampler: {start_distance: [0.0, 2.0]}", "start_distance"),
+    ("sampler: {start_distance: [1.0]}", "start_distance"),
+    ("sampler: {object_yaw: [1.0, 0.0]}", "object_yaw"),
+    ("grasps: []", "grasps"),
+    ("grasps: [{name: a}, {name: a}]", "duplicate grasp names"),
+    ("grasps: [{name: a, approach: [1, 0, 0], closing: [1, 0, 0]}]", "approach"),
+    ("grasps: [{name: a, p_OG: [.nan, 0, 0]}]", "p_OG"),
+    ("grasps: [{name: a, closing: [0, 1]}]", "closing"),
+])
+def test_bad_value(text, key):
+    _raises_naming(key, scenario_text=text)
+
+
+def test_missing_file(tmp_path):
+    missing = tmp_path / "nope.yaml"
+    _raises_naming("nope.yaml", scenario_file=missing)
+
+
+def test_missing_child(tmp_path):
+    f = tmp_path / "m.yaml"
+    f.write_text("a:\n  base: {v_max: 0.2}\n")
+    _raises_naming("not_there", scenario_file=f, scenario_name="not_there")
+
+
+def test_name_without_file():
+    with pytest.raises(ScenarioError):
+        load_scenario(scenario_name="x")
+
+
+def test_malformed_yaml():
+    with pytest.raises(ScenarioError):
+        load_scenario(scenario_text="base: {v_max: [")
+
+
+def test_scenario_error_is_a_value_error():
+    assert issubclass(ScenarioError, ValueError)
+    assert dc.is_dataclass(Scenario)

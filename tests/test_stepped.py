@@ -1,0 +1,110 @@
+"""The stepped scene: exact unicycle integration, clamping, collisions, noisy observations."""
+
+import numpy as np
+import pytest
+
+from drake_mm.noise import PoseNoiseModel
+from drake_mm.scenes import sample_scenes
+from drake_mm.se2 import wrap_angle
+from drake_mm.stepped import SteppedScene, integrate_unicycle
+
+
+def _euler(pose, v, w, t, n=200_000):
+    """Midpoint-rule quadrature of the unicycle ODE (independent of the closed form)."""
+    x, y, th = pose
+    h = t / n
+    ths = th + w * h * (np.arange(n) + 0.5)
+    return np.array([x + v * h * np.cos(ths).sum(), y + v * h * np.sin(ths).sum(), th + w * t])
+
+
+def test_integrate_unicycle_matches_fine_quadrature():
+    for v, w in [(0.1, 0.25), (0.07, -0.2), (-0.1, 0.1), (0.1, 0.0)]:
+        exact = integrate_unicycle(np.array([0.3, -0.2, 1.0]), v, w, 1.5)
+        ref = _euler((0.3, -0.2, 1.0), v, w, 1.5)
+        np.testing.assert_allclose(exact[:2], ref[:2], atol=1e-9)
+        assert wrap_angle(exact[2] - ref[2]) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_known_command_sequence_reaches_the_exact_pose(station):
+    scene = SteppedScene(station, PoseNoiseModel(0, 0))
+    scene.reset(base_pose=(3.0, 0.0, np.pi))
+    # Hand computation: 4 steps straight (0.1 m/s * 1.5 s each = 0.6 m) -> x = 2.4;
+    # then turn in place at 0.25 rad/s for 2 steps -> theta = pi + 0.75;
+    # then 2 steps of a circular arc with radius r = v / w = 0.4 m turning another 0.75 rad.
+    for _ in range(4):
+        scene.step(0.1, 0.0)
+    np.testing.assert_allclose(scene.base_pose, [2.4, 0.0, -np.pi], atol=1e-12)
+    for _ in range(2):
+        scene.step(0.0, 0.25)
+    th0 = np.pi + 0.75
+    assert wrap_angle(scene.base_pose[2] - th0) == pytest.approx(0, abs=1e-12)
+    for _ in range(2):
+        r = scene.step(0.1, 0.25)
+    th1 = th0 + 0.75
+    expected = [2.4 + 0.4 * (np.sin(th1) - np.sin(th0)), -0.4 * (np.cos(th1) - np.cos(th0))]
+    np.testing.assert_allclose(r.base_pose[:2], expected, atol=1e-12)
+    assert r.time == pytest.approx(8 * 1.5)
+    assert not r.collided
+
+
+def test_commands_are_clamped_and_arm_integrates(station):
+    scene = SteppedScene(station)
+    q0 = np.array(station.scenario.arm.tucked)
+    scene.reset(base_pose=(3.0, 0.0, 0.0), rng=np.random.default_rng(0))
+    r = scene.step(5.0, -3.0, [1.0, 0, 0, 0, 0, -0.2])
+    assert r.clamped
+    np.testing.assert_allclose(r.command, [0.1, -0.25, 0.5, 0, 0, 0, 0, -0.2])
+    np.testing.assert_allclose(r.q_arm, q0 + 1.5 * np.array([0.5, 0, 0, 0, 0, -0.2]))
+
+
+def test_bad_commands_and_initial_conditions_raise(station):
+    scene = SteppedScene(station)
+    scene.reset(base_pose=(3.0, 0.0, 0.0))
+    with pytest.raises(ValueError, match="NaN"):
+        scene.step(np.nan, 0.0)
+    with pytest.raises(ValueError, match="6 entries"):
+        scene.step(0.1, 0.0, [0.0, 0.0])
+    with pytest.raises(ValueError, match="off the table"):
+        scene.reset(base_pose=(3.0, 0.0, 0.0), object_pose=(0.5, 0.0, 0.0))
+    with pytest.raises(ValueError, match="base-table"):
+        scene.reset(base_pose=(0.6, 0.0, 0.0))
+
+
+def test_driving_into_the_table_reports_base_table_and_stops(station):
+    scene = SteppedScene(station, PoseNoiseModel(0, 0))
+    scene.reset(base_pose=(1.2, 0.0, np.pi))
+    # The front edge is at x = 1.2 - 0.45 = 0.75; the table edge at 0.425. 0.325 m is hit in
+    # the 3rd step (after 0.3 m two steps are clear).
+    results = [scene.step(0.1, 0.0) for _ in range(3)]
+    assert not results[0].collided and not results[1].collided
+    assert "base-table" in results[2].categories()
+    # The robot stopped at the first colliding sub-instant, inside step 3.
+    assert 0.9 - 0.15 <= scene.base_pose[0] <= 0.9
+
+
+def test_folding_the_elbow_ends_in_a_self_collision(station):
+    scene = SteppedScene(station, PoseNoiseModel(0, 0))
+    q = np.array([0.0, -np.pi / 2, 0.0, -np.pi / 2, 0.0, 0.0])  # arm straight up
+    scene.reset(base_pose=(3.0, 0.0, 0.0), q_arm=q)
+    # Folding the elbow at 0.5 rad/s brings the wrist back onto the upper arm / shoulder
+    # before the elbow reaches pi (the 0.39 m forearm would lie on the 0.425 m upper arm), or
+    # onto the base top when the fold points down: either way a collision within 8 steps
+    # (8 * 0.75 rad = 6 rad of travel, clamped at the 2 pi limit).
+    r = None
+    for _ in range(8):
+        r = scene.step(0.0, 0.0, [0, 0, 0.5, 0, 0, 0])
+        if r.collided:
+            break
+    assert r is not None and r.collided
+    assert r.categories() & {"arm-self", "arm-base"}
+    assert r.collision_time is not None and 0 < r.collision_time <= scene.dt
+
+
+def test_observation_noise_is_seeded(station):
+    scenes = sample_scenes(station.scenario.sampler, 3, seed=4)
+    a, b = SteppedScene(station), SteppedScene(station)
+    obs_a = [a.reset(scenes[1])] + [a.step(0.1, 0.1).observation for _ in range(3)]
+    obs_b = [b.reset(scenes[1])] + [b.step(0.1, 0.1).observation for _ in range(3)]
+    np.testing.assert_array_equal(np.array(obs_a), np.array(obs_b))
+    truth = a.true_object_in_base()
+    assert np.hypot(*(obs_a[-1][:2] - truth[:2])) < 0.2  # ~1 % of ~2.5 m, far below 20 cm
