@@ -58,16 +58,22 @@ def bench_ik(quick: bool) -> list[tuple[str, float, str]]:
     m = 10 if quick else 30
     t0 = time.perf_counter()
     solved = 0
-    for i in range(m):
+    for _ in range(m):
         q_arm = rng.uniform(-np.pi, np.pi, 6)
         plant.SetPositions(ctx, station.full_q((0, 0, 0), q_arm))
         X_WF = plant.CalcRelativeTransform(ctx, f["world"], f["flange"])
         ik = InverseKinematics(plant, ctx)
         qv = ik.q()
-        ik.AddPositionConstraint(f["flange"], np.zeros(3), f["world"], X_WF.translation() - 1e-6,
-                                 X_WF.translation() + 1e-6)
-        ik.AddOrientationConstraint(f["world"], X_WF.rotation(), f["flange"],
-                                    RigidTransform().rotation(), 1e-6)
+        ik.AddPositionConstraint(
+            f["flange"],
+            np.zeros(3),
+            f["world"],
+            X_WF.translation() - 1e-6,
+            X_WF.translation() + 1e-6,
+        )
+        ik.AddOrientationConstraint(
+            f["world"], X_WF.rotation(), f["flange"], RigidTransform().rotation(), 1e-6
+        )
         prog = ik.get_mutable_prog()
         for k in list(station.base_q) + list(station.object_q):
             prog.AddBoundingBoxConstraint(q_base[k], q_base[k], qv[k])
@@ -75,12 +81,21 @@ def bench_ik(quick: bool) -> list[tuple[str, float, str]]:
         seed[station.arm_q] = rng.uniform(-np.pi, np.pi, 6)
         solved += Solve(prog, seed).is_success()
     rate_snopt = m / (time.perf_counter() - t0)
-    rows.append((f"Drake InverseKinematics + SNOPT, random seed ({solved}/{m} solved)",
-                 rate_snopt, "poses/s"))
-    print(f"\nbatched analytic IK / ur-analytic-ik per pose = {rate_batched / rate_cpp:.1f}x "
-          "(target >= 5x)")
-    print(f"batched analytic IK / Drake IK (SNOPT) = {rate_batched / rate_snopt:.0f}x "
-          "(and the analytic path returns all 8 branches, SNOPT one)")
+    rows.append(
+        (
+            f"Drake InverseKinematics + SNOPT, random seed ({solved}/{m} solved)",
+            rate_snopt,
+            "poses/s",
+        )
+    )
+    print(
+        f"\nbatched analytic IK / ur-analytic-ik per pose = {rate_batched / rate_cpp:.1f}x "
+        "(target >= 5x)"
+    )
+    print(
+        f"batched analytic IK / Drake IK (SNOPT) = {rate_batched / rate_snopt:.0f}x "
+        "(and the analytic path returns all 8 branches, SNOPT one)"
+    )
     return rows
 
 
@@ -98,17 +113,22 @@ def bench_ik_set(quick: bool) -> list[tuple[str, float, str]]:
         poses.append((r * np.cos(b), r * np.sin(b), b + np.pi + rng.uniform(-0.5, 0.5)))
     objs = [(0.0, 0.0, y) for y in rng.uniform(-np.pi, np.pi, len(poses))]
     reps = 2 if quick else 5
-    rate = _best_rate(lambda: [solver.compute(p, o, reasons=False) for p, o in zip(poses, objs)],
-                      len(poses), reps)
+    rate = _best_rate(
+        lambda: [solver.compute(p, o, reasons=False) for p, o in zip(poses, objs)], len(poses), reps
+    )
     m = 3 if quick else 10
     t0 = time.perf_counter()
     for p, o in zip(poses[:m], objs[:m]):
         drake_program_ik_set(station, p, o, solver=solver)
     ref = m / (time.perf_counter() - t0)
-    print(f"\nIK set (analytic + SceneGraph): {1e3 / rate:.3f} ms per base pose "
-          f"(target <= 0.5 ms); {rate / ref:.0f}x the Drake-program IK set")
-    return [("IK set of one base pose, analytic + SceneGraph filtering", 1e3 / rate, "ms"),
-            ("IK set of one base pose, Drake InverseKinematics programs", 1e3 / ref, "ms")]
+    print(
+        f"\nIK set (analytic + SceneGraph): {1e3 / rate:.3f} ms per base pose "
+        f"(target <= 0.5 ms); {rate / ref:.0f}x the Drake-program IK set"
+    )
+    return [
+        ("IK set of one base pose, analytic + SceneGraph filtering", 1e3 / rate, "ms"),
+        ("IK set of one base pose, Drake InverseKinematics programs", 1e3 / ref, "ms"),
+    ]
 
 
 def bench_step(quick: bool) -> list[tuple[str, float, str]]:
@@ -143,24 +163,33 @@ def bench_step(quick: bool) -> list[tuple[str, float, str]]:
 
     ref = _best_rate(query, n, 5)
     sub = station.scenario.control.collision_substeps
-    print(f"\nstepped scene: {1e3 / rate:.3f} ms per control step (target <= 0.5 ms), "
-          f"= {ref / rate:.1f}x one SceneGraph set-positions+HasCollisions query "
-          f"({sub} queries per step)")
-    return [("one control step of the stepped scene", 1e3 / rate, "ms"),
-            ("one SceneGraph set-positions + HasCollisions", 1e3 / ref, "ms")]
+    print(
+        f"\nstepped scene: {1e3 / rate:.3f} ms per control step (target <= 0.5 ms), "
+        f"= {ref / rate:.1f}x one SceneGraph set-positions+HasCollisions query "
+        f"({sub} queries per step)"
+    )
+    return [
+        ("one control step of the stepped scene", 1e3 / rate, "ms"),
+        ("one SceneGraph set-positions + HasCollisions", 1e3 / ref, "ms"),
+    ]
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="smaller sizes (CI smoke run)")
     args = p.parse_args()
-    print(f"python {platform.python_version()} on {platform.machine()}, "
-          f"{os.cpu_count()} cores visible, numpy threads = 1")
+    print(
+        f"python {platform.python_version()} on {platform.machine()}, "
+        f"{os.cpu_count()} cores visible, numpy threads = 1"
+    )
     rows = bench_ik(args.quick) + bench_ik_set(args.quick) + bench_step(args.quick)
     print("\n| benchmark | value | unit |\n|---|---:|---|")
     for name, value, unit in rows:
-        print(f"| {name} | {value:,.3f} | {unit} |" if unit == "ms"
-              else f"| {name} | {value:,.0f} | {unit} |")
+        print(
+            f"| {name} | {value:,.3f} | {unit} |"
+            if unit == "ms"
+            else f"| {name} | {value:,.0f} | {unit} |"
+        )
 
 
 if __name__ == "__main__":

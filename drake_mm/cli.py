@@ -47,11 +47,22 @@ def _scenario(args) -> Scenario:
 
 
 def _base_pose_flag(p: argparse.ArgumentParser, default=None) -> None:
-    p.add_argument("--base-pose", nargs=3, type=_finite_float, metavar=("X", "Y", "THETA"),
-                   default=default, required=default is None,
-                   help="base frame pose in the world: x (m), y (m), yaw (rad)")
-    p.add_argument("--object-yaw", type=_finite_float, default=0.0, metavar="PSI",
-                   help="object yaw on the table (rad), default 0")
+    p.add_argument(
+        "--base-pose",
+        nargs=3,
+        type=_finite_float,
+        metavar=("X", "Y", "THETA"),
+        default=default,
+        required=default is None,
+        help="base frame pose in the world: x (m), y (m), yaw (rad)",
+    )
+    p.add_argument(
+        "--object-yaw",
+        type=_finite_float,
+        default=0.0,
+        metavar="PSI",
+        help="object yaw on the table (rad), default 0",
+    )
 
 
 def _check_base_clear(station, base_pose) -> None:
@@ -63,8 +74,9 @@ def _check_base_clear(station, base_pose) -> None:
     bad = [c for c in checker.contacts() if c.category in ("base-table", "base-object")]
     if bad:
         x, y, th = base_pose
-        raise CliError(f"base pose ({x:g}, {y:g}, {th:g}) puts the base inside the table "
-                       f"({bad[0]})")
+        raise CliError(
+            f"base pose ({x:g}, {y:g}, {th:g}) puts the base inside the table ({bad[0]})"
+        )
 
 
 def _fmt_matrix(X: np.ndarray) -> str:
@@ -82,8 +94,10 @@ def cmd_ik(args) -> int:
     if args.json:
         print(json.dumps(ik.to_json()))
         return 0
-    print(f"IK set at base pose {base_pose.tolist()} (object yaw {args.object_yaw}): "
-          f"|IK| = {ik.count}")
+    print(
+        f"IK set at base pose {base_pose.tolist()} (object yaw {args.object_yaw}): "
+        f"|IK| = {ik.count}"
+    )
     print("X_WA (UR5e DH base frame in world):")
     print(_fmt_matrix(ik.X_WA))
     for g in ik.grasps:
@@ -102,11 +116,17 @@ def cmd_fk(args) -> int:
     station = make_station(_scenario(args))
     fk = Kinematics(station).fk(np.array(args.base_pose), np.array(args.q))
     if args.json:
-        print(json.dumps({"X_WA": fk.X_WA.tolist(), "X_WF": fk.X_WF.tolist(),
-                          "X_WT": fk.X_WT.tolist()}))
+        print(
+            json.dumps(
+                {"X_WA": fk.X_WA.tolist(), "X_WF": fk.X_WF.tolist(), "X_WT": fk.X_WT.tolist()}
+            )
+        )
         return 0
-    for name, X in (("X_WA (arm DH base)", fk.X_WA), ("X_WF (flange)", fk.X_WF),
-                    ("X_WT (TCP)", fk.X_WT)):
+    for name, X in (
+        ("X_WA (arm DH base)", fk.X_WA),
+        ("X_WF (flange)", fk.X_WF),
+        ("X_WT (TCP)", fk.X_WT),
+    ):
         print(f"{name}:")
         print(_fmt_matrix(X))
     return 0
@@ -128,8 +148,10 @@ def cmd_show(args) -> int:
     frames = [station.full_q(base_pose, tucked, object_pose)]
     frames += [station.full_q(base_pose, q, object_pose) for q in ik.all_solutions()]
     animate_configurations(station, frames, seconds_per_frame=args.seconds_per_solution)
-    print(f"|IK| = {ik.count} at base pose {base_pose.tolist()}; "
-          f"{len(frames)} frames (tucked, then each IK solution)")
+    print(
+        f"|IK| = {ik.count} at base pose {base_pose.tolist()}; "
+        f"{len(frames)} frames (tucked, then each IK solution)"
+    )
     for g in ik.grasps:
         print(f"  {g.name}: {len(g.solutions)} solution(s)")
     if args.html:
@@ -155,11 +177,17 @@ def build_parser() -> argparse.ArgumentParser:
     ik.set_defaults(func=cmd_ik)
 
     fk = sub.add_parser("fk", help="forward kinematics: arm base, flange and TCP in the world")
-    fk.add_argument("--base-pose", nargs=3, type=_finite_float, required=True,
-                    metavar=("X", "Y", "THETA"))
-    fk.add_argument("--q", nargs=6, type=_finite_float, required=True,
-                    metavar=("Q1", "Q2", "Q3", "Q4", "Q5", "Q6"),
-                    help="UR5e joint angles (rad, official DH convention)")
+    fk.add_argument(
+        "--base-pose", nargs=3, type=_finite_float, required=True, metavar=("X", "Y", "THETA")
+    )
+    fk.add_argument(
+        "--q",
+        nargs=6,
+        type=_finite_float,
+        required=True,
+        metavar=("Q1", "Q2", "Q3", "Q4", "Q5", "Q6"),
+        help="UR5e joint angles (rad, official DH convention)",
+    )
     fk.add_argument("--json", action="store_true")
     _add_scenario_flags(fk)
     fk.set_defaults(func=cmd_fk)

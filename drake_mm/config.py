@@ -5,7 +5,6 @@ keys are an error). Override order, as in Drake's ``hardware_sim``: file -> name
 YAML text. All values are SI (m, s, rad) unless the field name says otherwise.
 """
 
-
 import dataclasses as dc
 import math
 from pathlib import Path
@@ -63,7 +62,8 @@ class ArmConfig:
     velocity_max: float = 0.5
     acceleration_max: float = 0.25
     tucked: list[float] = dc.field(
-        default_factory=lambda: [math.pi, -2.2, -2.6, 0.0, -math.pi / 2, 0.0])
+        default_factory=lambda: [math.pi, -2.2, -2.6, 0.0, -math.pi / 2, 0.0]
+    )
 
 
 @dc.dataclass
@@ -133,31 +133,45 @@ def _validate(s: Scenario) -> Scenario:
     for g in s.grasps:
         for key in ("p_OG", "approach", "closing"):
             v = getattr(g, key)
-            need(len(v) == 3 and all(math.isfinite(x) for x in v),
-                 f"scenario: grasps[{g.name}].{key} must be 3 finite numbers, got {v}")
+            need(
+                len(v) == 3 and all(math.isfinite(x) for x in v),
+                f"scenario: grasps[{g.name}].{key} must be 3 finite numbers, got {v}",
+            )
         a, c = g.approach, g.closing
         dot = sum(x * y for x, y in zip(a, c))
-        need(abs(dot) < 1e-9 * max(1.0, math.hypot(*a) * math.hypot(*c)),
-             f"scenario: grasps[{g.name}] approach and closing must be orthogonal")
-    need(s.base.v_max > 0 and s.base.omega_max > 0,
-         f"scenario: base.v_max and base.omega_max must be positive, got {s.base.v_max}, "
-         f"{s.base.omega_max}")
-    need(s.arm.velocity_max > 0 and s.arm.acceleration_max > 0,
-         f"scenario: arm.velocity_max and arm.acceleration_max must be positive, got "
-         f"{s.arm.velocity_max}, {s.arm.acceleration_max}")
+        need(
+            abs(dot) < 1e-9 * max(1.0, math.hypot(*a) * math.hypot(*c)),
+            f"scenario: grasps[{g.name}] approach and closing must be orthogonal",
+        )
+    need(
+        s.base.v_max > 0 and s.base.omega_max > 0,
+        f"scenario: base.v_max and base.omega_max must be positive, got {s.base.v_max}, "
+        f"{s.base.omega_max}",
+    )
+    need(
+        s.arm.velocity_max > 0 and s.arm.acceleration_max > 0,
+        f"scenario: arm.velocity_max and arm.acceleration_max must be positive, got "
+        f"{s.arm.velocity_max}, {s.arm.acceleration_max}",
+    )
     need(len(s.arm.tucked) == 6, "scenario: arm.tucked must have 6 joint angles")
     need(s.control.dt > 0, "scenario: control.dt must be positive")
     need(s.control.horizon >= 1, "scenario: control.horizon must be >= 1")
     need(s.control.collision_substeps >= 1, "scenario: control.collision_substeps must be >= 1")
-    need(s.noise.position_per_m >= 0 and s.noise.yaw_per_m >= 0,
-         f"scenario: noise.position_per_m and noise.yaw_per_m must be >= 0, got "
-         f"{s.noise.position_per_m}, {s.noise.yaw_per_m}")
-    lo, hi = (s.sampler.start_distance + [math.nan, math.nan])[:2]
-    need(len(s.sampler.start_distance) == 2 and 0 < lo <= hi,
-         f"scenario: sampler.start_distance must be [min, max] with 0 < min <= max, "
-         f"got {s.sampler.start_distance}")
-    need(len(s.sampler.object_yaw) == 2 and s.sampler.object_yaw[0] <= s.sampler.object_yaw[1],
-         "scenario: sampler.object_yaw must be [min, max]")
+    need(
+        s.noise.position_per_m >= 0 and s.noise.yaw_per_m >= 0,
+        f"scenario: noise.position_per_m and noise.yaw_per_m must be >= 0, got "
+        f"{s.noise.position_per_m}, {s.noise.yaw_per_m}",
+    )
+    lo, hi = [*s.sampler.start_distance, math.nan, math.nan][:2]
+    need(
+        len(s.sampler.start_distance) == 2 and 0 < lo <= hi,
+        f"scenario: sampler.start_distance must be [min, max] with 0 < min <= max, "
+        f"got {s.sampler.start_distance}",
+    )
+    need(
+        len(s.sampler.object_yaw) == 2 and s.sampler.object_yaw[0] <= s.sampler.object_yaw[1],
+        "scenario: sampler.object_yaw must be [min, max]",
+    )
     return s
 
 
@@ -187,8 +201,9 @@ def load_scenario(
             path = Path(scenario_file)
             if not path.is_file():
                 raise ScenarioError(f"scenario file not found: {path}")
-            scenario = yaml_load_typed(filename=str(path), child_name=scenario_name,
-                                       defaults=scenario)
+            scenario = yaml_load_typed(
+                filename=str(path), child_name=scenario_name, defaults=scenario
+            )
         if scenario_text:
             scenario = yaml_load_typed(data=scenario_text, defaults=scenario)
     except ScenarioError:

@@ -73,12 +73,15 @@ class IkSet:
             "base_pose": [float(x) for x in self.base_pose],
             "object_pose": [float(x) for x in self.object_pose],
             "X_WA": self.X_WA.tolist(),
-            "grasps": [{
-                "name": g.name,
-                "X_WF": g.X_WF.tolist(),
-                "solutions": g.solutions.tolist(),
-                "rejected": [{"q": r.q.tolist(), "reason": r.reason} for r in g.rejected],
-            } for g in self.grasps],
+            "grasps": [
+                {
+                    "name": g.name,
+                    "X_WF": g.X_WF.tolist(),
+                    "solutions": g.solutions.tolist(),
+                    "rejected": [{"q": r.q.tolist(), "reason": r.reason} for r in g.rejected],
+                }
+                for g in self.grasps
+            ],
             "ik_count": self.count,
         }
 
@@ -119,7 +122,9 @@ class IkSetSolver:
         """Pose (4x4) in W of the object frame for its (x, y, yaw) on the table top."""
         return self._X_WTop @ planar_to_matrix(object_pose)
 
-    def flange_targets(self, base_pose, object_pose=(0.0, 0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
+    def flange_targets(
+        self, base_pose, object_pose=(0.0, 0.0, 0.0)
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Flange targets of every grasp: (X_AF, X_WF), each of shape (G, 4, 4)."""
         X_WF = self.X_WO(object_pose) @ self._X_OF
         X_AW = np.linalg.inv(self.X_WA(base_pose))
@@ -172,8 +177,9 @@ class IkSetSolver:
                     rejected.append(Rejected(q, f"collision: {why}"))
                 else:
                     accepted.append(q)
-            grasps.append(GraspIk(name, X_WF[g], _dedupe(np.array(accepted).reshape(-1, 6), tol),
-                                  rejected))
+            grasps.append(
+                GraspIk(name, X_WF[g], _dedupe(np.array(accepted).reshape(-1, 6), tol), rejected)
+            )
         return IkSet(base_pose, object_pose, self.X_WA(base_pose), grasps)
 
     def count(self, base_pose, object_pose=(0.0, 0.0, 0.0)) -> int:
@@ -181,8 +187,9 @@ class IkSetSolver:
         return self.compute(base_pose, object_pose, reasons=False).count
 
 
-def drake_program_ik_set(station: Station, base_pose, object_pose=(0.0, 0.0, 0.0),
-                         solver: IkSetSolver | None = None) -> IkSet:
+def drake_program_ik_set(
+    station: Station, base_pose, object_pose=(0.0, 0.0, 0.0), solver: IkSetSolver | None = None
+) -> IkSet:
     """The IK set re-derived by Drake ``InverseKinematics`` programs (SNOPT).
 
     For every grasp and every analytic branch (accepted or not) one program is solved, seeded at
@@ -214,12 +221,20 @@ def drake_program_ik_set(station: Station, base_pose, object_pose=(0.0, 0.0, 0.0
         X = RigidTransform(X_WF[g])
         ik = InverseKinematics(plant, plant_context, with_joint_limits=True)
         qv = ik.q()
-        ik.AddPositionConstraint(f["flange"], np.zeros(3), f["world"],
-                                 X.translation() - cfg.position_tolerance,
-                                 X.translation() + cfg.position_tolerance)
-        ik.AddOrientationConstraint(f["world"], X.rotation(), f["flange"],
-                                    X.rotation().inverse().multiply(X.rotation()),
-                                    cfg.orientation_tolerance)
+        ik.AddPositionConstraint(
+            f["flange"],
+            np.zeros(3),
+            f["world"],
+            X.translation() - cfg.position_tolerance,
+            X.translation() + cfg.position_tolerance,
+        )
+        ik.AddOrientationConstraint(
+            f["world"],
+            X.rotation(),
+            f["flange"],
+            X.rotation().inverse().multiply(X.rotation()),
+            cfg.orientation_tolerance,
+        )
         ik.AddMinimumDistanceLowerBoundConstraint(cfg.minimum_distance, cfg.influence_distance)
         prog = ik.get_mutable_prog()
         for idx, value in zip(station.base_q, base_pose):

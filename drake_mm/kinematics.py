@@ -40,8 +40,10 @@ class Kinematics:
         """World poses of A, F and T for a base pose and arm configuration."""
         self.set(base_pose, q_arm)
         f, plant = self.station.frames, self.station.plant
+
         def pose(name: str) -> np.ndarray:
             return plant.CalcRelativeTransform(self.context, f["world"], f[name]).GetAsMatrix4()
+
         return FkResult(pose("arm_base"), pose("flange"), pose("tcp"))
 
     def arm_fk(self, q_arm: np.ndarray) -> np.ndarray:
@@ -58,8 +60,13 @@ class Kinematics:
         plant, f = self.station.plant, self.station.frames
         plant.SetPositions(self.context, self._arm, np.asarray(q_arm, float))
         J = plant.CalcJacobianSpatialVelocity(
-            self.context, JacobianWrtVariable.kV, f["flange"], np.zeros(3), f["arm_base"],
-            f["arm_base"])
+            self.context,
+            JacobianWrtVariable.kV,
+            f["flange"],
+            np.zeros(3),
+            f["arm_base"],
+            f["arm_base"],
+        )
         return J[:, self.station.arm_q]
 
     def manipulability(self, q_arm: np.ndarray) -> float:

@@ -39,5 +39,10 @@ class PoseNoiseModel:
             raise ValueError(f"object pose must be finite, got {pose_BO}")
         s_xy, s_yaw = self.sigmas(np.hypot(pose_BO[0], pose_BO[1]))
         e = rng.standard_normal(3)
-        return np.array([pose_BO[0] + s_xy * e[0], pose_BO[1] + s_xy * e[1],
-                         float(wrap_angle(pose_BO[2] + s_yaw * e[2]))])
+        return np.array(
+            [
+                pose_BO[0] + s_xy * e[0],
+                pose_BO[1] + s_xy * e[1],
+                float(wrap_angle(pose_BO[2] + s_yaw * e[2])),
+            ]
+        )

@@ -38,11 +38,12 @@ def sample_scene(config: SamplerConfig, rng: np.random.Generator, index: int = 0
     bearing = rng.uniform(-np.pi, np.pi)  # where the robot stands, seen from the object
     x, y = dist * np.cos(bearing), dist * np.sin(bearing)
     if config.random_heading:
-        theta = rng.uniform(-np.pi, np.pi)
+        theta = float(rng.uniform(-np.pi, np.pi))
     else:
-        err = np.deg2rad(config.heading_error_deg)
-        theta = wrap_angle(bearing + np.pi + rng.uniform(-err, err))
-    yaw = rng.uniform(*config.object_yaw)
+        err = float(np.deg2rad(config.heading_error_deg))
+        theta = float(wrap_angle(bearing + np.pi + rng.uniform(-err, err)))
+    yaw_lo, yaw_hi = config.object_yaw
+    yaw = rng.uniform(yaw_lo, yaw_hi)
     seed = int(rng.integers(0, 2**63 - 1))
     return Scene(index, (float(x), float(y), float(theta)), (0.0, 0.0, float(yaw)), seed)
 

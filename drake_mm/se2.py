@@ -2,7 +2,7 @@
 
 import numpy as np
 
-__all__ = ["planar_to_matrix", "matrix_to_planar", "compose", "relative", "wrap_angle"]
+__all__ = ["compose", "matrix_to_planar", "planar_to_matrix", "relative", "wrap_angle"]
 
 
 def wrap_angle(a: np.ndarray | float) -> np.ndarray:
@@ -33,9 +33,14 @@ def compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Planar pose of X_a * X_b for poses (..., 3)."""
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
-    return np.stack([a[..., 0] + c * b[..., 0] - s * b[..., 1],
-                     a[..., 1] + s * b[..., 0] + c * b[..., 1],
-                     wrap_angle(a[..., 2] + b[..., 2])], axis=-1)
+    return np.stack(
+        [
+            a[..., 0] + c * b[..., 0] - s * b[..., 1],
+            a[..., 1] + s * b[..., 0] + c * b[..., 1],
+            wrap_angle(a[..., 2] + b[..., 2]),
+        ],
+        axis=-1,
+    )
 
 
 def relative(a: np.ndarray, b: np.ndarray) -> np.ndarray:

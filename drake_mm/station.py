@@ -32,20 +32,41 @@ from pydrake.visualization import AddFrameTriadIllustration
 from drake_mm.config import GraspConfig, Scenario
 from drake_mm.models import add_package, models_dir
 
-ARM_LINKS = ("ur_base", "shoulder_link", "upper_arm_link", "forearm_link", "wrist_1_link",
-             "wrist_2_link", "wrist_3_link")
-ARM_JOINTS = ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint",
-              "wrist_2_joint", "wrist_3_joint")
+ARM_LINKS = (
+    "ur_base",
+    "shoulder_link",
+    "upper_arm_link",
+    "forearm_link",
+    "wrist_1_link",
+    "wrist_2_link",
+    "wrist_3_link",
+)
+ARM_JOINTS = (
+    "shoulder_pan_joint",
+    "shoulder_lift_joint",
+    "elbow_joint",
+    "wrist_1_joint",
+    "wrist_2_joint",
+    "wrist_3_joint",
+)
 # Bodies whose geometries overlap by construction (neighbours along the chain, the welded
 # gripper, the arm's foot on the base top, the object standing on the table); collisions
 # inside each group are not checked.
 _FILTER_GROUPS = (
-    (("ur5e", "ur_base"), ("ur5e", "shoulder_link"), ("ur5e", "upper_arm_link"),
-     ("mobile_base", "base_link")),
+    (
+        ("ur5e", "ur_base"),
+        ("ur5e", "shoulder_link"),
+        ("ur5e", "upper_arm_link"),
+        ("mobile_base", "base_link"),
+    ),
     (("ur5e", "shoulder_link"), ("ur5e", "upper_arm_link"), ("ur5e", "forearm_link")),
     (("ur5e", "forearm_link"), ("ur5e", "wrist_1_link"), ("ur5e", "wrist_2_link")),
-    (("ur5e", "wrist_1_link"), ("ur5e", "wrist_2_link"), ("ur5e", "wrist_3_link"),
-     ("gripper", "gripper_base")),
+    (
+        ("ur5e", "wrist_1_link"),
+        ("ur5e", "wrist_2_link"),
+        ("ur5e", "wrist_3_link"),
+        ("gripper", "gripper_base"),
+    ),
     (("table", "table"), ("object", "object")),
 )
 
@@ -127,8 +148,9 @@ def _instance(plant: MultibodyPlant, name: str) -> ModelInstanceIndex:
     return plant.GetModelInstanceByName(name)
 
 
-def make_station(scenario: Scenario, meshcat: Meshcat | None = None,
-                 *, illustrate_frames: bool = True) -> Station:
+def make_station(
+    scenario: Scenario, meshcat: Meshcat | None = None, *, illustrate_frames: bool = True
+) -> Station:
     """Builds the plant, scene graph and (optionally) Meshcat visualizer of the scene.
 
     Args:
@@ -153,8 +175,11 @@ def make_station(scenario: Scenario, meshcat: Meshcat | None = None,
     obj = plant.GetBodyByName("object", _instance(plant, "object"))
     grasp_frames = []
     for g in scenario.grasps:
-        grasp_frames.append(plant.AddFrame(
-            FixedOffsetFrame(f"grasp_{g.name}", obj.body_frame(), grasp_transform(g))))
+        grasp_frames.append(
+            plant.AddFrame(
+                FixedOffsetFrame(f"grasp_{g.name}", obj.body_frame(), grasp_transform(g))
+            )
+        )
     plant.Finalize()
 
     frames = {
@@ -172,23 +197,31 @@ def make_station(scenario: Scenario, meshcat: Meshcat | None = None,
     if meshcat is not None:
         if illustrate_frames:
             for name in ["tcp", "arm_base"]:
-                AddFrameTriadIllustration(scene_graph=scene_graph, frame=frames[name],
-                                          length=0.1, radius=0.004)
+                AddFrameTriadIllustration(
+                    scene_graph=scene_graph, frame=frames[name], length=0.1, radius=0.004
+                )
             for f in grasp_frames:
-                AddFrameTriadIllustration(scene_graph=scene_graph, frame=f, length=0.06,
-                                          radius=0.003)
+                AddFrameTriadIllustration(
+                    scene_graph=scene_graph, frame=f, length=0.06, radius=0.003
+                )
     visualizer = None
     if meshcat is not None:
         visualizer = MeshcatVisualizer.AddToBuilder(
-            builder, scene_graph, meshcat, MeshcatVisualizerParams(role=Role.kIllustration))
+            builder, scene_graph, meshcat, MeshcatVisualizerParams(role=Role.kIllustration)
+        )
     diagram = builder.Build()
 
     # Collision filters and geometry bookkeeping.
     inspector = scene_graph.model_inspector()
     geometry_group: dict[GeometryId, str] = {}
     geometry_body: dict[GeometryId, str] = {}
-    group_of_model = {"mobile_base": "base", "ur5e": "arm", "gripper": "arm", "table": "table",
-                      "object": "object"}
+    group_of_model = {
+        "mobile_base": "base",
+        "ur5e": "arm",
+        "gripper": "arm",
+        "table": "table",
+        "object": "object",
+    }
     for i in range(plant.num_bodies()):
         body = plant.get_body(BodyIndex(i))
         model = plant.GetModelInstanceName(body.model_instance())
@@ -227,8 +260,11 @@ def make_station(scenario: Scenario, meshcat: Meshcat | None = None,
         X_OG=[grasp_transform(g) for g in scenario.grasps],
         X_WTop=plant.CalcRelativeTransform(context, frames["world"], frames["table_top"]),
         table_radius=float(table_shape.radius()),
-        footprint=(float(base_shape.width()), float(base_shape.depth()),
-                   float(base_shape.height())),
+        footprint=(
+            float(base_shape.width()),
+            float(base_shape.depth()),
+            float(base_shape.height()),
+        ),
         arm_lower=np.array([j.position_lower_limits()[0] for j in arm_joints]),
         arm_upper=np.array([j.position_upper_limits()[0] for j in arm_joints]),
         geometry_group=geometry_group,
@@ -237,5 +273,12 @@ def make_station(scenario: Scenario, meshcat: Meshcat | None = None,
     )
 
 
-__all__ = ["ARM_JOINTS", "ARM_LINKS", "Station", "grasp_rotation", "grasp_transform",
-           "make_station", "models_dir"]
+__all__ = [
+    "ARM_JOINTS",
+    "ARM_LINKS",
+    "Station",
+    "grasp_rotation",
+    "grasp_transform",
+    "make_station",
+    "models_dir",
+]

@@ -30,8 +30,13 @@ def integrate_unicycle(pose: np.ndarray, v: float, omega: float, t: float) -> np
         return np.array([x + v * t * np.cos(th), y + v * t * np.sin(th), float(wrap_angle(th))])
     th1 = th + omega * t
     r = v / omega
-    return np.array([x + r * (np.sin(th1) - np.sin(th)), y - r * (np.cos(th1) - np.cos(th)),
-                     float(wrap_angle(th1))])
+    return np.array(
+        [
+            x + r * (np.sin(th1) - np.sin(th)),
+            y - r * (np.cos(th1) - np.cos(th)),
+            float(wrap_angle(th1)),
+        ]
+    )
 
 
 @dc.dataclass
@@ -92,8 +97,15 @@ class SteppedScene:
         self.steps = 0
 
     # -- state -------------------------------------------------------------------------------
-    def reset(self, scene: Scene | None = None, *, base_pose=None, object_pose=None,
-              q_arm=None, rng: np.random.Generator | None = None) -> np.ndarray:
+    def reset(
+        self,
+        scene: Scene | None = None,
+        *,
+        base_pose=None,
+        object_pose=None,
+        q_arm=None,
+        rng: np.random.Generator | None = None,
+    ) -> np.ndarray:
         """Puts the robot and object at an initial condition and returns the first observation.
 
         Args:
@@ -115,15 +127,20 @@ class SteppedScene:
         base_pose = np.zeros(3) if base_pose is None else np.asarray(base_pose, float)
         object_pose = np.zeros(3) if object_pose is None else np.asarray(object_pose, float)
         q_arm = np.asarray(st.scenario.arm.tucked if q_arm is None else q_arm, float)
-        for name, v, n in (("base_pose", base_pose, 3), ("object_pose", object_pose, 3),
-                           ("q_arm", q_arm, 6)):
+        for name, v, n in (
+            ("base_pose", base_pose, 3),
+            ("object_pose", object_pose, 3),
+            ("q_arm", q_arm, 6),
+        ):
             if v.shape != (n,) or not np.all(np.isfinite(v)):
                 raise ValueError(f"{name} must be {n} finite numbers, got {v.tolist()}")
         # The object's footprint (its half-diagonal) must stay on the table top.
         if np.hypot(object_pose[0], object_pose[1]) + 0.05 / np.sqrt(2) > st.table_radius:
-            raise ValueError(f"object off the table: ({object_pose[0]:.3f}, "
-                             f"{object_pose[1]:.3f}) is beyond the table radius "
-                             f"{st.table_radius} m")
+            raise ValueError(
+                f"object off the table: ({object_pose[0]:.3f}, "
+                f"{object_pose[1]:.3f}) is beyond the table radius "
+                f"{st.table_radius} m"
+            )
         if np.any(q_arm < st.arm_lower) or np.any(q_arm > st.arm_upper):
             raise ValueError(f"q_arm outside the joint limits: {q_arm.tolist()}")
         self._rng = rng if rng is not None else np.random.default_rng(0)
@@ -132,14 +149,18 @@ class SteppedScene:
         self._write()
         contacts = self.checker.contacts() if self.checker.in_collision() else []
         if contacts:
-            raise ValueError("start configuration in collision: "
-                             + "; ".join(str(c) for c in contacts))
+            raise ValueError(
+                "start configuration in collision: " + "; ".join(str(c) for c in contacts)
+            )
         return self.observe()
 
     def _write(self, base_pose=None, q_arm=None) -> None:
         st = self.station
-        q = st.full_q(self.base_pose if base_pose is None else base_pose,
-                      self.q_arm if q_arm is None else q_arm, self.object_pose)
+        q = st.full_q(
+            self.base_pose if base_pose is None else base_pose,
+            self.q_arm if q_arm is None else q_arm,
+            self.object_pose,
+        )
         self.checker.set_positions(q)
 
     # -- observation -------------------------------------------------------------------------
@@ -194,8 +215,9 @@ class SteppedScene:
         self.base_pose, self.q_arm = pose, q
         self.time += self.dt if collision_time is None else collision_time
         self.steps += 1
-        return StepResult(pose.copy(), q.copy(), cmd, clamped, contacts, collision_time,
-                          self.observe(), self.time)
+        return StepResult(
+            pose.copy(), q.copy(), cmd, clamped, contacts, collision_time, self.observe(), self.time
+        )
 
     def publish(self) -> None:
         """Sends the current state to the station's visualizers (Meshcat), at the episode time."""

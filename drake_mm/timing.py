@@ -20,8 +20,9 @@ def single_joint_time(distance: np.ndarray, v_max: float, a_max: float) -> np.nd
     return np.where(D >= v_max**2 / a_max, D / v_max + v_max / a_max, 2.0 * np.sqrt(D / a_max))
 
 
-def joint_motion_time(q_from: np.ndarray, q_to: np.ndarray, v_max: float = 0.5,
-                      a_max: float = 0.25) -> np.ndarray:
+def joint_motion_time(
+    q_from: np.ndarray, q_to: np.ndarray, v_max: float = 0.5, a_max: float = 0.25
+) -> np.ndarray:
     """Synchronised minimum-time duration (s) of a joint-space straight-line motion.
 
     Args:
@@ -39,8 +40,9 @@ def joint_motion_time(q_from: np.ndarray, q_to: np.ndarray, v_max: float = 0.5,
     return single_joint_time(np.abs(d).max(axis=-1), v_max, a_max)
 
 
-def grasp_time(q_from: np.ndarray, solutions: np.ndarray, v_max: float = 0.5,
-               a_max: float = 0.25) -> tuple[float, int]:
+def grasp_time(
+    q_from: np.ndarray, solutions: np.ndarray, v_max: float = 0.5, a_max: float = 0.25
+) -> tuple[float, int]:
     """Manipulation time to the fastest IK solution and its index.
 
     Args:
@@ -58,8 +60,9 @@ def grasp_time(q_from: np.ndarray, solutions: np.ndarray, v_max: float = 0.5,
     return float(t[k]), k
 
 
-def rotate_translate_rotate_time(start: np.ndarray, goal: np.ndarray, v_max: float = 0.1,
-                                 omega_max: float = 0.25) -> np.ndarray:
+def rotate_translate_rotate_time(
+    start: np.ndarray, goal: np.ndarray, v_max: float = 0.1, omega_max: float = 0.25
+) -> np.ndarray:
     """Navigation time (s) of a unicycle that turns toward the goal, drives straight, turns.
 
     Obstacle-free and at the velocity limits (accelerations neglected, as in the paper's stepped
@@ -78,8 +81,13 @@ def rotate_translate_rotate_time(start: np.ndarray, goal: np.ndarray, v_max: flo
     return (np.abs(turn1) + np.abs(turn2)) / omega_max + dist / v_max
 
 
-def toppra_joint_motion_time(q_from: np.ndarray, q_to: np.ndarray, v_max: float = 0.5,
-                             a_max: float = 0.25, gridpoints: int = 400) -> float:
+def toppra_joint_motion_time(
+    q_from: np.ndarray,
+    q_to: np.ndarray,
+    v_max: float = 0.5,
+    a_max: float = 0.25,
+    gridpoints: int = 400,
+) -> float:
     """Duration (s) of the same straight-line joint motion time-parametrised by Drake's Toppra.
 
     The reference the closed form is checked against. Uses an arm-only UR5e plant.

@@ -8,7 +8,7 @@ import dataclasses as dc
 
 import numpy as np
 
-__all__ = ["UR5E", "DhParameters", "dh_forward_kinematics", "analytic_ik", "wrap_to_pi"]
+__all__ = ["UR5E", "DhParameters", "analytic_ik", "dh_forward_kinematics", "wrap_to_pi"]
 
 
 @dc.dataclass(frozen=True)
@@ -96,7 +96,7 @@ def analytic_ik(X_AF: np.ndarray, dh: DhParameters = UR5E) -> tuple[np.ndarray, 
     single = X.ndim == 2
     X = X.reshape(-1, 4, 4)
     # Chunks keep the temporaries in cache; 4096 poses is the sweet spot measured on x86_64.
-    chunks = [_analytic_ik_chunk(X[i:i + _CHUNK], dh) for i in range(0, X.shape[0], _CHUNK)]
+    chunks = [_analytic_ik_chunk(X[i : i + _CHUNK], dh) for i in range(0, X.shape[0], _CHUNK)]
     if not chunks:
         return np.zeros((0, 8, 6)), np.zeros((0, 8), dtype=bool)
     q = np.concatenate([c[0] for c in chunks])
@@ -150,8 +150,9 @@ def _analytic_ik_chunk(X: np.ndarray, dh: DhParameters) -> tuple[np.ndarray, np.
     Rb = R[:, None, None]  # (N, 1, 1, 3, 3)
     pb = p[:, None, None]
     w0, w1 = -d5 * s6, -d5 * c6
-    v = [pb[..., i] - w0 * Rb[..., i, 0] - w1 * Rb[..., i, 1] - d6 * Rb[..., i, 2]
-         for i in range(3)]
+    v = [
+        pb[..., i] - w0 * Rb[..., i, 0] - w1 * Rb[..., i, 1] - d6 * Rb[..., i, 2] for i in range(3)
+    ]
     v[2] = v[2] - d1
     px = c1e * v[0] + s1e * v[1]
     py = v[2]
@@ -167,16 +168,20 @@ def _analytic_ik_chunk(X: np.ndarray, dh: DhParameters) -> tuple[np.ndarray, np.
     q4 = q234 - q2 - q3
 
     shape = q3.shape  # (N, 2, 2, 2)
-    q = np.stack([
-        np.broadcast_to(q1[:, :, None, None], shape),
-        q2,
-        q3,
-        q4,
-        np.broadcast_to(q5[..., None], shape),
-        np.broadcast_to(q6[..., None], shape),
-    ], axis=-1).reshape(n, 8, 6)
-    valid = np.broadcast_to(ok1[:, None, None, None] & ok5[:, :, None, None] & ok3[..., None],
-                            shape).reshape(n, 8)
+    q = np.stack(
+        [
+            np.broadcast_to(q1[:, :, None, None], shape),
+            q2,
+            q3,
+            q4,
+            np.broadcast_to(q5[..., None], shape),
+            np.broadcast_to(q6[..., None], shape),
+        ],
+        axis=-1,
+    ).reshape(n, 8, 6)
+    valid = np.broadcast_to(
+        ok1[:, None, None, None] & ok5[:, :, None, None] & ok3[..., None], shape
+    ).reshape(n, 8)
     valid &= np.isfinite(q).all(axis=-1)
     q = np.where(valid[..., None], wrap_to_pi(q), np.nan)
     return q, valid

@@ -28,8 +28,9 @@ def start_meshcat(port: int | None = None) -> Meshcat:
         raise MeshcatPortError(f"Meshcat could not listen on {where} (busy?): {e}") from None
 
 
-def animate_configurations(station: Station, frames: Sequence[np.ndarray],
-                           seconds_per_frame: float = 1.0) -> None:
+def animate_configurations(
+    station: Station, frames: Sequence[np.ndarray], seconds_per_frame: float = 1.0
+) -> None:
     """Records the plant at each full configuration (shape (n_q,)) as a Meshcat animation.
 
     The station must have been built with a Meshcat; the recording replaces any earlier one.
@@ -49,8 +50,9 @@ def animate_configurations(station: Station, frames: Sequence[np.ndarray],
     vis.PublishRecording()
 
 
-def draw_points(meshcat: Meshcat, path: str, p_W: np.ndarray, rgba: Rgba,
-                radius: float = 0.01) -> None:
+def draw_points(
+    meshcat: Meshcat, path: str, p_W: np.ndarray, rgba: Rgba, radius: float = 0.01
+) -> None:
     """Small spheres at points p_W, shape (N, 3)."""
     for i, p in enumerate(np.atleast_2d(p_W)):
         meshcat.SetObject(f"{path}/{i}", Sphere(radius), rgba)

@@ -16,8 +16,14 @@ D = (0.1625, 0.0, 0.0, 0.1333, 0.0997, 0.0996)
 A = (0.0, -0.425, -0.3922, 0.0, 0.0, 0.0)
 ALPHA = (math.pi / 2, 0.0, 0.0, math.pi / 2, -math.pi / 2, 0.0)
 MASS = (3.761, 8.058, 2.846, 1.37, 1.3, 0.365)
-LINKS = ("shoulder_link", "upper_arm_link", "forearm_link", "wrist_1_link", "wrist_2_link",
-         "wrist_3_link")
+LINKS = (
+    "shoulder_link",
+    "upper_arm_link",
+    "forearm_link",
+    "wrist_1_link",
+    "wrist_2_link",
+    "wrist_3_link",
+)
 JOINTS = ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3")
 H = math.pi / 2
 # Collision/visual primitives per link, in the link frame L_i: (kind, (radius, length), xyz, rpy).
@@ -47,15 +53,19 @@ def _vec(v) -> str:
 
 
 def _link(name: str, mass: float) -> list[str]:
-    out = [f'  <link name="{name}">',
-           f'    <inertial><mass value="{mass}"/>'
-           '<inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial>']
+    out = [
+        f'  <link name="{name}">',
+        f'    <inertial><mass value="{mass}"/>'
+        '<inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial>',
+    ]
     for k, (kind, (radius, length), xyz, rpy) in enumerate(GEOMETRY.get(name, [])):
         tag = "cylinder" if kind == "cylinder" else "drake:capsule"
         origin = f'<origin xyz="{_vec(xyz)}" rpy="{_vec(rpy)}"/>'
         geom = f'<geometry><{tag} radius="{radius}" length="{length}"/></geometry>'
-        out.append(f'    <visual>{origin}{geom}'
-                   '<material name="ur_blue"><color rgba="0.35 0.55 0.80 1.0"/></material></visual>')
+        out.append(
+            f"    <visual>{origin}{geom}"
+            '<material name="ur_blue"><color rgba="0.35 0.55 0.80 1.0"/></material></visual>'
+        )
         out.append(f'    <collision name="{name}_{k}">{origin}{geom}</collision>')
     out.append("  </link>")
     return out
@@ -74,7 +84,9 @@ def make_urdf() -> str:
     parent = "ur_base"
     for i, (link, joint) in enumerate(zip(LINKS, JOINTS)):
         lines += _link(link, MASS[i])
-        xyz, rpy = ((0, 0, 0), (0, 0, 0)) if i == 0 else ((A[i - 1], 0, D[i - 1]), (ALPHA[i - 1], 0, 0))
+        xyz, rpy = (
+            ((0, 0, 0), (0, 0, 0)) if i == 0 else ((A[i - 1], 0, D[i - 1]), (ALPHA[i - 1], 0, 0))
+        )
         lines += [
             f'  <joint name="{joint}_joint" type="revolute">',
             f'    <parent link="{parent}"/><child link="{link}"/>',

@@ -1,1 +1,1 @@
-"""Model-based planning: IRM, navigation, the PBP/MDI/MNI/MNMM baselines (see the planning issue)."""
+"""Model-based planning: IRM, navigation and the PBP / MDI / MNI / MNMM baselines."""

@@ -1,0 +1,49 @@
+# The default drake-mm scenario, spelled out (identical to drake_mm.config.Scenario()).
+# Copy it, change what you need, and pass it with --scenario-file; or override single values
+# with --scenario-text "{control: {dt: 1.0}}". Unknown keys are an error. SI units (m, s, rad).
+default:
+  directives: package://drake_mm_models/scene.dmd.yaml
+  # TCP frames in the object frame O (bottom-face centre, z up): z_G = approach, y_G = closing.
+  grasps:
+  - name: side_minus_x
+    p_OG: [0.0, 0.0, 0.075]
+    approach: [-1.0, 0.0, 0.0]
+    closing: [0.0, 1.0, 0.0]
+  - name: side_plus_x
+    p_OG: [0.0, 0.0, 0.075]
+    approach: [1.0, 0.0, 0.0]
+    closing: [0.0, -1.0, 0.0]
+  - name: top
+    p_OG: [0.0, 0.0, 0.12]
+    approach: [0.0, 0.0, -1.0]
+    closing: [0.0, -1.0, 0.0]
+  base:
+    v_max: 0.1        # m/s (paper, Section VI-A)
+    omega_max: 0.25   # rad/s
+  arm:
+    velocity_max: 0.5       # rad/s (paper)
+    acceleration_max: 0.25  # rad/s^2 (paper)
+    tucked: [3.141592653589793, -2.2, -2.6, 0.0, -1.5707963267948966, 0.0]
+  control:
+    dt: 1.5               # s per control step (DESIGN.md)
+    horizon: 25           # steps
+    collision_substeps: 3 # SceneGraph queries per step
+  noise:
+    position_per_m: 0.01  # sigma_xy = 1 % of the object-to-robot distance
+    yaw_per_m: 0.01       # sigma_yaw = 0.01 rad per metre
+  sampler:
+    start_distance: [2.5, 3.0]
+    heading_error_deg: 20.0
+    random_heading: false
+    object_yaw: [-3.141592653589793, 3.141592653589793]
+  ik:
+    position_tolerance: 1.0e-06
+    orientation_tolerance: 1.0e-06
+    minimum_distance: 0.0
+    influence_distance: 0.05
+    duplicate_tolerance: 0.01
+# A named variant: ground-truth observations (Fig. 7 of the paper).
+ground_truth:
+  noise:
+    position_per_m: 0.0
+    yaw_per_m: 0.0
