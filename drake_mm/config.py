@@ -101,11 +101,77 @@ class SamplerConfig:
 class IkConfig:
     """Tolerances of the Drake ``InverseKinematics`` program that re-derives the IK set."""
 
-    position_tolerance: float = 1e-6
-    orientation_tolerance: float = 1e-6
+    position_tolerance: float = 1e-5
+    orientation_tolerance: float = 1e-4
     minimum_distance: float = 0.0
     influence_distance: float = 0.05
     duplicate_tolerance: float = 1e-2
+
+
+@dc.dataclass
+class IrmConfig:
+    """Grid of the inverse reachability map, in the object frame (base poses around the table).
+
+    Attributes:
+        position_step: Grid spacing of the base position (m).
+        yaw_step_deg: Grid spacing of the base yaw (deg).
+        radius_min, radius_max: Annulus of base positions around the object (m).
+        cache_dir: Where built maps are cached; empty means $DRAKE_MM_CACHE or
+            ~/.cache/drake-mm.
+        workers: Processes used to build a map.
+    """
+
+    position_step: float = 0.02
+    yaw_step_deg: float = 5.0
+    radius_min: float = 0.72
+    radius_max: float = 1.5
+    cache_dir: str = ""
+    workers: int = 2
+
+
+@dc.dataclass
+class NavigationConfig:
+    """Navigation of the base around the table.
+
+    Attributes:
+        table_margin: Clearance kept between the footprint and the table (m).
+        nlp_intervals: Shooting intervals of the casadi minimum-time NLP.
+        barrier_rate: Class-K gain gamma of the discrete control-barrier condition
+            h(x+) >= (1 - gamma) h(x) used by the safety filter.
+    """
+
+    table_margin: float = 0.02
+    nlp_intervals: int = 40
+    barrier_rate: float = 0.5
+
+
+@dc.dataclass
+class PlannerConfig:
+    """The four planning baselines and their re-planning executor (paper Section V-B).
+
+    Attributes:
+        pbp_radius: Distance of PBP's predefined base poses from the table centre (m).
+        pbp_count: Number of predefined base poses on PBP's ring.
+        mni_ik_weight: MNI's reward per IK solution, in seconds of navigation time.
+        mnmm_manipulability_weight: MNMM's reward per unit of manipulability (s).
+        mnmm_pregrasp_offset: Pre-grasp TCP pose = grasp pose moved back along the approach (m).
+        mnmm_seeds: IRM cells used as seeds of the MNMM program.
+        mnmm_min_distance: Clearance the pre-grasp configuration keeps from everything (m).
+        max_replans: Re-plans allowed after arrival checks fail (paper: 3).
+        replan: Whether the executor re-checks and re-plans on arrival at all.
+        max_steps: Step budget of one executed episode.
+    """
+
+    pbp_radius: float = 0.9
+    pbp_count: int = 16
+    mni_ik_weight: float = 2.0
+    mnmm_manipulability_weight: float = 100.0
+    mnmm_pregrasp_offset: float = 0.10
+    mnmm_seeds: int = 3
+    mnmm_min_distance: float = 0.03
+    max_replans: int = 3
+    replan: bool = True
+    max_steps: int = 80
 
 
 @dc.dataclass
@@ -120,6 +186,9 @@ class Scenario:
     noise: NoiseConfig = dc.field(default_factory=NoiseConfig)
     sampler: SamplerConfig = dc.field(default_factory=SamplerConfig)
     ik: IkConfig = dc.field(default_factory=IkConfig)
+    irm: IrmConfig = dc.field(default_factory=IrmConfig)
+    navigation: NavigationConfig = dc.field(default_factory=NavigationConfig)
+    planners: PlannerConfig = dc.field(default_factory=PlannerConfig)
 
 
 def _validate(s: Scenario) -> Scenario:
@@ -172,6 +241,12 @@ def _validate(s: Scenario) -> Scenario:
         len(s.sampler.object_yaw) == 2 and s.sampler.object_yaw[0] <= s.sampler.object_yaw[1],
         "scenario: sampler.object_yaw must be [min, max]",
     )
+    need(s.irm.position_step > 0 and s.irm.yaw_step_deg > 0, "scenario: irm steps must be > 0")
+    need(0 < s.irm.radius_min < s.irm.radius_max, "scenario: irm needs 0 < radius_min < radius_max")
+    need(s.irm.workers >= 1, "scenario: irm.workers must be >= 1")
+    need(0 < s.navigation.barrier_rate <= 1, "scenario: navigation.barrier_rate must be in (0, 1]")
+    need(s.planners.max_replans >= 0, "scenario: planners.max_replans must be >= 0")
+    need(s.planners.pbp_count >= 1, "scenario: planners.pbp_count must be >= 1")
     return s
 
 
@@ -210,5 +285,49 @@ def load_scenario(
         raise
     except Exception as e:  # yaml_load_typed raises RuntimeError/KeyError/TypeError/yaml errors.
         msg = " ".join(str(e).split())
-        raise ScenarioError(f"invalid scenario: {msg}") from None
+        where = _locate_bad_key(scenario_file, scenario_name, scenario_text)
+        prefix = f"invalid scenario value at '{where}'" if where else "invalid scenario"
+        raise ScenarioError(f"{prefix}: {msg}") from None
     return _validate(scenario)
+
+
+def _locate_bad_key(scenario_file, scenario_name, scenario_text) -> str:
+    """The dotted key whose value fails to load, found by loading subtrees one at a time
+    ('' when it cannot be isolated, e.g. a YAML syntax error)."""
+    import yaml
+
+    docs = []
+    try:
+        if scenario_file is not None:
+            doc = yaml.safe_load(Path(scenario_file).read_text())
+            docs.append(doc.get(scenario_name, {}) if scenario_name else doc)
+        if scenario_text:
+            docs.append(yaml.safe_load(scenario_text))
+    except Exception:
+        return ""
+
+    def loads(tree: dict) -> bool:
+        try:
+            yaml_load_typed(data=yaml.safe_dump(tree), defaults=Scenario())
+            return True
+        except Exception:
+            return False
+
+    def search(tree, path: list[str]) -> str:
+        if not isinstance(tree, dict):
+            return ".".join(path)
+        for key, value in tree.items():
+            sub = value
+            for k in reversed([*path, str(key)]):
+                sub = {k: sub}
+            if not loads(sub):
+                deeper = search(value, [*path, str(key)])
+                return deeper or ".".join([*path, str(key)])
+        return ""
+
+    for doc in docs:
+        if isinstance(doc, dict):
+            found = search(doc, [])
+            if found:
+                return found
+    return ""

@@ -15,7 +15,7 @@ import dataclasses as dc
 import numpy as np
 from pydrake.math import RigidTransform
 from pydrake.multibody.inverse_kinematics import InverseKinematics
-from pydrake.solvers import Solve
+from pydrake.solvers import SnoptSolver, Solve, SolverOptions
 
 from drake_mm.collision import CollisionChecker
 from drake_mm.se2 import planar_to_matrix
@@ -187,6 +187,26 @@ class IkSetSolver:
         return self.compute(base_pose, object_pose, reasons=False).count
 
 
+def _violation(checker: CollisionChecker, q: np.ndarray, X_WF: RigidTransform, cfg) -> str:
+    """Why a program solution breaks the constraints it was solved under ('' if it does not):
+    re-checked with Drake FK and SceneGraph, independently of the solver."""
+    st = checker.station
+    checker.set_positions(q)
+    X = st.plant.CalcRelativeTransform(
+        checker.plant_context, st.frames["world"], st.frames["flange"]
+    )
+    dp = np.abs(X.translation() - X_WF.translation()).max()
+    dR = X.rotation().inverse().multiply(X_WF.rotation()).ToAngleAxis().angle()
+    if dp > 2 * cfg.position_tolerance:
+        return f"position error {dp:.2e} m"
+    if dR > 2 * cfg.orientation_tolerance:
+        return f"orientation error {dR:.2e} rad"
+    d = checker.minimum_distance(cfg.influence_distance)
+    if d < cfg.minimum_distance - 1e-9 or checker.in_collision():
+        return f"minimum distance {d:.2e} m"
+    return ""
+
+
 def drake_program_ik_set(
     station: Station, base_pose, object_pose=(0.0, 0.0, 0.0), solver: IkSetSolver | None = None
 ) -> IkSet:
@@ -216,6 +236,11 @@ def drake_program_ik_set(
     _, X_WF = solver.flange_targets(base_pose, object_pose)
     context = station.diagram.CreateDefaultContext()
     plant_context = plant.GetMyMutableContextFromRoot(context)
+    checker = CollisionChecker(station)
+    # SNOPT's feasibility tolerance is relative to its scaling: results can slip slightly past
+    # the bounds, so every result is re-checked below (Drake FK and SceneGraph).
+    options = SolverOptions()
+    options.SetOption(SnoptSolver.id(), "Major feasibility tolerance", 1e-8)
     grasps = []
     for g, name in enumerate(station.grasp_names):
         X = RigidTransform(X_WF[g])
@@ -244,11 +269,16 @@ def drake_program_ik_set(
         accepted, rejected = [], []
         for seed in _dedupe(q_all[g][valid[g]], 1e-9):
             q0 = station.full_q(base_pose, seed, object_pose)
-            result = Solve(prog, q0)
-            if result.is_success():
-                accepted.append(wrap_to_pi(result.GetSolution(qv)[station.arm_q]))
-            else:
+            result = Solve(prog, q0, options)
+            if not result.is_success():
                 rejected.append(Rejected(seed, f"program failed: {result.get_solution_result()}"))
+                continue
+            q_sol = result.GetSolution(qv)
+            why = _violation(checker, q_sol, X, cfg)
+            if why:
+                rejected.append(Rejected(seed, f"solver result violates its constraints: {why}"))
+            else:
+                accepted.append(wrap_to_pi(q_sol[station.arm_q]))
         sols = _dedupe(np.array(accepted).reshape(-1, 6), cfg.duplicate_tolerance)
         grasps.append(GraspIk(name, X_WF[g], sols, rejected))
     return IkSet(base_pose, object_pose, solver.X_WA(base_pose), grasps)

@@ -8,7 +8,14 @@ import dataclasses as dc
 
 import numpy as np
 
-__all__ = ["UR5E", "DhParameters", "analytic_ik", "dh_forward_kinematics", "wrap_to_pi"]
+__all__ = [
+    "UR5E",
+    "DhParameters",
+    "analytic_ik",
+    "dh_forward_kinematics",
+    "ur_manipulability",
+    "wrap_to_pi",
+]
 
 
 @dc.dataclass(frozen=True)
@@ -196,3 +203,23 @@ def _inv(T: np.ndarray) -> np.ndarray:
     out[..., :3, 3] = -(Rt @ T[..., :3, 3:4])[..., 0]
     out[..., 3, 3] = 1.0
     return out
+
+
+def ur_manipulability(q: np.ndarray, dh: DhParameters = UR5E) -> np.ndarray:
+    """Yoshikawa manipulability of a UR arm in closed form, batch (..., 6) -> (...).
+
+    For the 6x6 geometric Jacobian, sqrt(det(J J^T)) = |det J| =
+    |a2 a3 s3 s5 (a2 c2 + a3 c23 + d5 s234)| (checked against Drake's Jacobian in the tests).
+    """
+    q = np.asarray(q)
+    if q.dtype != object:  # object arrays (e.g. Drake AutoDiffXd) are differentiated through
+        q = q.astype(float)
+    a2, a3, d5 = dh.a[1], dh.a[2], dh.d[4]
+    q2, q3, q4, q5 = q[..., 1], q[..., 2], q[..., 3], q[..., 4]
+    return np.abs(
+        a2
+        * a3
+        * np.sin(q3)
+        * np.sin(q5)
+        * (a2 * np.cos(q2) + a3 * np.cos(q2 + q3) + d5 * np.sin(q2 + q3 + q4))
+    )

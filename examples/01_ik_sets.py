@@ -22,14 +22,18 @@ def main() -> None:
         ik = solver.compute(base_pose, object_pose=(0.0, 0.0, 0.0))
         best = max((kin.manipulability(q) for q in ik.all_solutions()), default=0.0)
         per_grasp = ", ".join(f"{g.name}={len(g.solutions)}" for g in ik.grasps)
-        print(f"  bearing {bearing_deg:3d} deg: |IK| = {ik.count:2d} ({per_grasp}); "
-              f"best manipulability {best:.4f}")
+        print(
+            f"  bearing {bearing_deg:3d} deg: |IK| = {ik.count:2d} ({per_grasp}); "
+            f"best manipulability {best:.4f}"
+        )
 
     base_pose = (-0.95, 0.0, 0.0)
     fast = solver.compute(base_pose)
     ref = drake_program_ik_set(station, base_pose, solver=solver)
-    print(f"\nbase pose {base_pose}: analytic |IK| = {fast.count}, "
-          f"Drake InverseKinematics programs |IK| = {ref.count}")
+    print(
+        f"\nbase pose {base_pose}: analytic |IK| = {fast.count}, "
+        f"Drake InverseKinematics programs |IK| = {ref.count}"
+    )
     for g in fast.grasps:
         for r in g.rejected[:2]:
             print(f"  {g.name} rejected: {r.reason}")

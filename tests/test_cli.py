@@ -20,8 +20,9 @@ def run(capsys, *argv):
 
 
 def test_ik_json_contract(capsys):
-    rc, out, _ = run(capsys, "ik", "--base-pose", "-0.95", "0", "0", "--object-yaw", "0.3",
-                     "--json")
+    rc, out, _ = run(
+        capsys, "ik", "--base-pose", "-0.95", "0", "0", "--object-yaw", "0.3", "--json"
+    )
     assert rc == 0
     data = json.loads(out)
     assert set(data) >= {"X_WA", "grasps", "ik_count"}
@@ -55,15 +56,18 @@ def test_fk_json_matches_dh(capsys):
     np.testing.assert_allclose(X_WA[:3, 3], [1 + 0.3 * np.cos(0.5), 2 + 0.3 * np.sin(0.5), 0.35])
 
 
-@pytest.mark.parametrize("argv, needle", [
-    (["ik", "--base-pose", "1", "abc", "0"], "not a number: 'abc'"),
-    (["ik", "--base-pose", "0.3", "0", "0"], "inside the table"),
-    (["ik", "--base-pose", "2", "0", "0", "--scenario-text", "bogus_key: 1"], "bogus_key"),
-    (["ik", "--base-pose", "2", "0", "0", "--scenario-file", "/nonexistent.yaml"], "not found"),
-    (["fk", "--base-pose", "0", "0", "0", "--q", "1", "2"], "--q"),
-])
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["ik", "--base-pose", "1", "abc", "0"], "not a number: 'abc'"),
+        (["ik", "--base-pose", "0.3", "0", "0"], "inside the table"),
+        (["ik", "--base-pose", "2", "0", "0", "--scenario-text", "bogus_key: 1"], "bogus_key"),
+        (["ik", "--base-pose", "2", "0", "0", "--scenario-file", "/nonexistent.yaml"], "not found"),
+        (["fk", "--base-pose", "0", "0", "0", "--q", "1", "2"], "--q"),
+    ],
+)
 def test_errors_are_one_line(capsys, argv, needle):
-    rc, out, err = run(capsys, *argv)
+    rc, _out, err = run(capsys, *argv)
     assert rc == 2
     assert needle in err
     assert len(err.strip().splitlines()) == 1
@@ -71,8 +75,12 @@ def test_errors_are_one_line(capsys, argv, needle):
 
 
 def test_console_script_error_has_no_traceback():
-    p = subprocess.run([sys.executable, "-m", "drake_mm.cli", "ik", "--base-pose", "0", "0", "0"],
-                       capture_output=True, text=True, timeout=120)
+    p = subprocess.run(
+        [sys.executable, "-m", "drake_mm.cli", "ik", "--base-pose", "0", "0", "0"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert p.returncode == 2
     assert "Traceback" not in p.stderr and "inside the table" in p.stderr
 

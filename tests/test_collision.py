@@ -56,13 +56,19 @@ def pair_distance(station, checker, body_a, body_b, name_b=None):
     ins = station.scene_graph.model_inspector()
 
     def gid(body, name=None):
-        ids = [g for g, b in station.geometry_body.items()
-               if b == body and (name is None or ins.GetName(g) == name)]
+        ids = [
+            g
+            for g, b in station.geometry_body.items()
+            if b == body and (name is None or ins.GetName(g) == name)
+        ]
         assert len(ids) == 1
         return ids[0]
 
-    return checker.query().ComputeSignedDistancePairClosestPoints(
-        gid(body_a), gid(body_b, name_b)).distance
+    return (
+        checker.query()
+        .ComputeSignedDistancePairClosestPoints(gid(body_a), gid(body_b, name_b))
+        .distance
+    )
 
 
 def test_categories_listed():
@@ -92,8 +98,9 @@ def test_arm_pointing_down_into_base_is_arm_base(station, checker):
     q = [0.0, math.pi / 2, 0.0, -math.pi / 2, 0.0, 0.0]
     contacts = contacts_at(station, checker, FAR, q)
     assert {c.category for c in contacts} == {"arm-base"}
-    assert ("mobile_base::base_link", "ur5e::forearm_link") in {(c.body_a, c.body_b)
-                                                                for c in contacts}
+    assert ("mobile_base::base_link", "ur5e::forearm_link") in {
+        (c.body_a, c.body_b) for c in contacts
+    }
 
 
 def test_base_overlapping_table_is_base_table(station, checker):
@@ -103,9 +110,11 @@ def test_base_overlapping_table_is_base_table(station, checker):
     # the table's radius 0.425: the only contact is base-table.
     contacts = contacts_at(station, checker, (-0.7, 0.0, math.pi), UP)
     assert [(c.category, c.body_a, c.body_b) for c in contacts] == [
-        ("base-table", "mobile_base::base_link", "table::table")]
-    assert pair_distance(station, checker, "mobile_base::base_link", "table::table") == \
-        pytest.approx(-0.175, abs=1e-4)
+        ("base-table", "mobile_base::base_link", "table::table")
+    ]
+    assert pair_distance(
+        station, checker, "mobile_base::base_link", "table::table"
+    ) == pytest.approx(-0.175, abs=1e-4)
 
 
 @pytest.mark.parametrize("yaw,half_extent", [(0.0, 0.45), (math.pi / 2, 0.30)])
@@ -122,8 +131,9 @@ def test_base_table_boundary(station, checker, yaw, half_extent, gap):
         assert contacts == []
     else:
         assert {c.category for c in contacts} == {"base-table"}
-    assert pair_distance(station, checker, "mobile_base::base_link", "table::table") == \
-        pytest.approx(gap, abs=1e-4)
+    assert pair_distance(
+        station, checker, "mobile_base::base_link", "table::table"
+    ) == pytest.approx(gap, abs=1e-4)
 
 
 def test_arm_stretched_into_table_is_arm_table(station, checker):
@@ -158,11 +168,12 @@ def test_elbow_folded_is_arm_self(station, checker):
         q = [0.0, -math.pi / 2, q3, q4, 0.0, 0.0]
         contacts = contacts_at(station, checker, FAR, q)
         assert {c.category for c in contacts} == {"arm-self"}
-        assert ("ur5e::upper_arm_link", "ur5e::wrist_1_link") in {(c.body_a, c.body_b)
-                                                                  for c in contacts}
-        assert pair_distance(station, checker, "ur5e::wrist_1_link", "ur5e::upper_arm_link",
-                             "ur5e::upper_arm_link_0") == pytest.approx(axis_gap - 0.11,
-                                                                        abs=1e-6)
+        assert ("ur5e::upper_arm_link", "ur5e::wrist_1_link") in {
+            (c.body_a, c.body_b) for c in contacts
+        }
+        assert pair_distance(
+            station, checker, "ur5e::wrist_1_link", "ur5e::upper_arm_link", "ur5e::upper_arm_link_0"
+        ) == pytest.approx(axis_gap - 0.11, abs=1e-6)
 
 
 def test_gripper_into_object_is_arm_object(station, checker, kin):

@@ -50,20 +50,20 @@ def test_override_order_file_child_text(tmp_path):
     )
     slow = load_scenario(f, "slow")
     assert slow.base.v_max == 0.05
-    assert slow.base.omega_max == 0.25          # default, the "fast" child is not applied
+    assert slow.base.omega_max == 0.25  # default, the "fast" child is not applied
     assert slow.control.dt == 3.0
-    assert slow.control.horizon == 25           # default
+    assert slow.control.horizon == 25  # default
     assert slow.noise.position_per_m == 0.0
     fast = load_scenario(f, "fast")
     assert (fast.base.v_max, fast.base.omega_max, fast.control.horizon) == (0.5, 0.6, 10)
 
     # Text is applied last, on top of the child, field by field inside nested structs.
     s = load_scenario(f, "fast", "control: {dt: 2.0}\nbase: {omega_max: 0.7}")
-    assert s.control.dt == 2.0                  # text beats child
-    assert s.control.horizon == 10              # child survives a partial text override
-    assert s.base.v_max == 0.5                  # child
-    assert s.base.omega_max == 0.7              # text
-    assert s.noise == Scenario().noise          # default
+    assert s.control.dt == 2.0  # text beats child
+    assert s.control.horizon == 10  # child survives a partial text override
+    assert s.base.v_max == 0.5  # child
+    assert s.base.omega_max == 0.7  # text
+    assert s.noise == Scenario().noise  # default
 
 
 def test_text_only_and_list_replacement():
@@ -85,12 +85,15 @@ def _raises_naming(key, **kwargs):
     return str(info.value)
 
 
-@pytest.mark.parametrize("text,key", [
-    ("bogus_key: 1", "bogus_key"),
-    ("base: {v_maxx: 0.2}", "v_maxx"),
-    ("grasps: [{name: a, foo: 1}]", "foo"),
-    ("control: {dtt: 1.0}", "dtt"),
-])
+@pytest.mark.parametrize(
+    "text,key",
+    [
+        ("bogus_key: 1", "bogus_key"),
+        ("base: {v_maxx: 0.2}", "v_maxx"),
+        ("grasps: [{name: a, foo: 1}]", "foo"),
+        ("control: {dtt: 1.0}", "dtt"),
+    ],
+)
 def test_unknown_key(text, key):
     _raises_naming(key, scenario_text=text)
 
@@ -104,41 +107,45 @@ def test_unknown_key_in_file_and_child(tmp_path):
     _raises_naming("speed", scenario_file=f, scenario_name="bad")
 
 
-@pytest.mark.parametrize("text,key", [
-    ("control: {horizon: 2.5}", "horizon"),
-    ("base: {v_max: true}", "v_max"),
-    ("sampler: {random_heading: 0.5}", "random_heading"),
-    ("directives: 5", "directives"),
-    pytest.param("base: {v_max: fast}", "v_max", marks=pytest.mark.xfail(
-        strict=True, reason="bug: message is Drake's 'could not convert string to float'")),
-    pytest.param("arm: {tucked: 3.0}", "tucked", marks=pytest.mark.xfail(
-        strict=True, reason="bug: message is \"'float' object is not iterable\"")),
-])
+@pytest.mark.parametrize(
+    "text,key",
+    [
+        ("control: {horizon: 2.5}", "horizon"),
+        ("base: {v_max: true}", "v_max"),
+        ("sampler: {random_heading: 0.5}", "random_heading"),
+        ("directives: 5", "directives"),
+        ("base: {v_max: fast}", "v_max"),
+        ("arm: {tucked: 3.0}", "tucked"),
+    ],
+)
 def test_wrong_type(text, key):
     _raises_naming(key, scenario_text=text)
 
 
-@pytest.mark.parametrize("text,key", [
-    ("base: {v_max: -1.0}", "v_max"),
-    ("base: {omega_max: 0.0}", "omega_max"),
-    ("arm: {velocity_max: 0}", "velocity_max"),
-    ("arm: {acceleration_max: -0.1}", "acceleration_max"),
-    ("arm: {tucked: [1, 2]}", "tucked"),
-    ("control: {dt: 0}", "dt"),
-    ("control: {horizon: 0}", "horizon"),
-    ("control: {collision_substeps: 0}", "collision_substeps"),
-    ("noise: {position_per_m: -0.1}", "position_per_m"),
-    ("noise: {yaw_per_m: -1}", "yaw_per_m"),
-    ("sampler: {start_distance: [3.0, 2.0]}", "start_distance"),
-    ("sampler: {start_distance: [0.0, 2.0]}", "start_distance"),
-    ("sampler: {start_distance: [1.0]}", "start_distance"),
-    ("sampler: {object_yaw: [1.0, 0.0]}", "object_yaw"),
-    ("grasps: []", "grasps"),
-    ("grasps: [{name: a}, {name: a}]", "duplicate grasp names"),
-    ("grasps: [{name: a, approach: [1, 0, 0], closing: [1, 0, 0]}]", "approach"),
-    ("grasps: [{name: a, p_OG: [.nan, 0, 0]}]", "p_OG"),
-    ("grasps: [{name: a, closing: [0, 1]}]", "closing"),
-])
+@pytest.mark.parametrize(
+    "text,key",
+    [
+        ("base: {v_max: -1.0}", "v_max"),
+        ("base: {omega_max: 0.0}", "omega_max"),
+        ("arm: {velocity_max: 0}", "velocity_max"),
+        ("arm: {acceleration_max: -0.1}", "acceleration_max"),
+        ("arm: {tucked: [1, 2]}", "tucked"),
+        ("control: {dt: 0}", "dt"),
+        ("control: {horizon: 0}", "horizon"),
+        ("control: {collision_substeps: 0}", "collision_substeps"),
+        ("noise: {position_per_m: -0.1}", "position_per_m"),
+        ("noise: {yaw_per_m: -1}", "yaw_per_m"),
+        ("sampler: {start_distance: [3.0, 2.0]}", "start_distance"),
+        ("sampler: {start_distance: [0.0, 2.0]}", "start_distance"),
+        ("sampler: {start_distance: [1.0]}", "start_distance"),
+        ("sampler: {object_yaw: [1.0, 0.0]}", "object_yaw"),
+        ("grasps: []", "grasps"),
+        ("grasps: [{name: a}, {name: a}]", "duplicate grasp names"),
+        ("grasps: [{name: a, approach: [1, 0, 0], closing: [1, 0, 0]}]", "approach"),
+        ("grasps: [{name: a, p_OG: [.nan, 0, 0]}]", "p_OG"),
+        ("grasps: [{name: a, closing: [0, 1]}]", "closing"),
+    ],
+)
 def test_bad_value(text, key):
     _raises_naming(key, scenario_text=text)
 

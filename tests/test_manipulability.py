@@ -22,10 +22,14 @@ def dh_frames(q):
     for i in range(6):
         ct, st = np.cos(q[i]), np.sin(q[i])
         ca, sa = np.cos(ALPHA[i]), np.sin(ALPHA[i])
-        X = X @ np.array([[ct, -st * ca, st * sa, A[i] * ct],
-                          [st, ct * ca, -ct * sa, A[i] * st],
-                          [0.0, sa, ca, D[i]],
-                          [0.0, 0.0, 0.0, 1.0]])
+        X = X @ np.array(
+            [
+                [ct, -st * ca, st * sa, A[i] * ct],
+                [st, ct * ca, -ct * sa, A[i] * st],
+                [0.0, sa, ca, D[i]],
+                [0.0, 0.0, 0.0, 1.0],
+            ]
+        )
         out.append(X)
     return out
 
@@ -134,7 +138,21 @@ def test_manipulability_is_invariant_to_reference_point_and_frame(station, kin, 
         assert abs(np.sqrt(max(np.linalg.det(Jp @ Jp.T), 0.0)) - m) < 1e-9 * max(1.0, m)
         # Drake's Jacobian of the TCP point, expressed in the world, for a random base pose.
         plant.SetPositions(ctx, station.full_q(rng.uniform(-2, 2, 3), q))
-        Jw = plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, f["tcp"],
-                                               np.array([0.01, -0.02, 0.03]), f["world"],
-                                               f["world"])[:, station.arm_q]
+        Jw = plant.CalcJacobianSpatialVelocity(
+            ctx,
+            JacobianWrtVariable.kV,
+            f["tcp"],
+            np.array([0.01, -0.02, 0.03]),
+            f["world"],
+            f["world"],
+        )[:, station.arm_q]
         assert abs(np.sqrt(max(np.linalg.det(Jw @ Jw.T), 0.0)) - m) < 1e-9
+
+
+def test_product_closed_form_matches_drake_jacobian(kin, qs):
+    from drake_mm.ur_kinematics import ur_manipulability
+
+    ref = np.array([abs(np.linalg.det(kin.arm_jacobian(q))) for q in qs])
+    np.testing.assert_allclose(ur_manipulability(qs), ref, rtol=1e-9, atol=1e-14)
+    assert ur_manipulability(qs.reshape(4, 10, 6)).shape == (4, 10)
+    assert float(ur_manipulability(qs[0])) == pytest.approx(ref[0], rel=1e-9)

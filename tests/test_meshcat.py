@@ -20,9 +20,13 @@ def test_headless_meshcat_receives_the_scene(meshcat):
     scene.reset(base_pose=(2.0, 0.0, np.pi))
     scene.step(0.1, 0.0)
     scene.publish()
-    for path in ("/drake/visualizer/mobile_base", "/drake/visualizer/ur5e",
-                 "/drake/visualizer/table", "/drake/visualizer/object",
-                 "/drake/visualizer/gripper"):
+    for path in (
+        "/drake/visualizer/mobile_base",
+        "/drake/visualizer/ur5e",
+        "/drake/visualizer/table",
+        "/drake/visualizer/object",
+        "/drake/visualizer/gripper",
+    ):
         assert meshcat.HasPath(path), path
     q = station.full_q((2.0, 0.0, np.pi), station.scenario.arm.tucked)
     animate_configurations(station, [q, q])

@@ -57,7 +57,8 @@ def test_rotate_translate_rotate_by_hand():
     assert rotate_translate_rotate_time([0, 0, 0], [1, 0, 0]) == pytest.approx(10.0)
     # Goal 1 m to the left, final heading +pi/2: turn pi/2 (2 pi s), drive 10 s, no final turn.
     assert rotate_translate_rotate_time([0, 0, 0], [0, 1, np.pi / 2]) == pytest.approx(
-        10.0 + (np.pi / 2) / 0.25)
+        10.0 + (np.pi / 2) / 0.25
+    )
     # Goal behind, same heading: drive backwards, no turns.
     assert rotate_translate_rotate_time([0, 0, 0], [-1, 0, 0]) == pytest.approx(10.0)
     # Turn in place by pi.

@@ -87,8 +87,9 @@ def test_reference_fk_known_configuration():
     # along -x of A: x = a2 + a3, y = -(d4 + d6) (alpha1 = pi/2 and alpha5 = -pi/2 turn the z
     # axes so that d4 and d6 act along -y), z = d1 - d5 (alpha4 = pi/2 makes z4 point to -z).
     X = ref_fk(np.zeros(6))
-    np.testing.assert_allclose(X[:3, 3], [-0.425 - 0.3922, -(0.1333 + 0.0996), 0.1625 - 0.0997],
-                               atol=1e-15)
+    np.testing.assert_allclose(
+        X[:3, 3], [-0.425 - 0.3922, -(0.1333 + 0.0996), 0.1625 - 0.0997], atol=1e-15
+    )
     # With every theta = 0 the rotation is Rx(sum alpha) = Rx(pi/2): x_F = x_A, z_F = -y_A.
     np.testing.assert_allclose(X[:3, :3], _rx(np.pi / 2)[:3, :3], atol=1e-15)
 

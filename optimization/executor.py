@@ -1,0 +1,186 @@
+"""Runs a planning baseline in the stepped scene, with noisy estimates and re-planning.
+
+One episode: observe (noisy) -> plan from the start pose and the estimate -> drive the planned
+path step by step (through the osqp safety filter; MNMM's arm moves to its pre-grasp
+configuration meanwhile) -> on arrival observe again and check the IK set for the fresh
+estimate -> re-plan from where the robot stands, up to ``planners.max_replans`` times -> grasp.
+The grasp succeeds when the IK set for the *true* object pose at the final base pose is
+non-empty and nothing collided; its time is the synchronised minimum-time motion from the arm
+configuration at the grasp decision to the fastest IK solution.
+"""
+
+import dataclasses as dc
+
+import numpy as np
+
+from drake_mm.collision import CollisionChecker
+from drake_mm.scenes import Scene
+from drake_mm.se2 import compose
+from drake_mm.stepped import SteppedScene
+from optimization.arm_motion import plan_arm_motion
+from optimization.navigation import SafetyFilter
+from optimization.planners.base import Plan, Planner, PlanningContext, grasp_time_from
+
+
+@dc.dataclass
+class Episode:
+    """Outcome of one executed episode (times in s)."""
+
+    method: str
+    scene: int
+    success: bool
+    failure: str
+    nav_time: float
+    manip_time: float
+    replans: int
+    steps: int
+    plan_compute_s: float
+    final_base_pose: np.ndarray
+    ik_true: int
+    path: np.ndarray = dc.field(repr=False, default_factory=lambda: np.zeros((0, 3)))
+    plans: list[Plan] = dc.field(repr=False, default_factory=list)
+    arm_path: np.ndarray = dc.field(repr=False, default_factory=lambda: np.zeros((0, 6)))
+
+    @property
+    def total_time(self) -> float:
+        return self.nav_time + self.manip_time
+
+    def row(self) -> dict:
+        return {
+            "method": self.method,
+            "scene": self.scene,
+            "success": int(self.success),
+            "failure": self.failure,
+            "nav_time": self.nav_time,
+            "manip_time": self.manip_time,
+            "total_time": self.total_time,
+            "replans": self.replans,
+            "steps": self.steps,
+            "plan_compute_s": self.plan_compute_s,
+            "ik_true": self.ik_true,
+            "final_x": self.final_base_pose[0],
+            "final_y": self.final_base_pose[1],
+            "final_theta": self.final_base_pose[2],
+        }
+
+
+class Executor:
+    """Executes planners in a stepped scene.
+
+    Args:
+        ctx: Planning context (station, IRM, IK-set solver).
+        scene: The stepped scene to drive (must be built on ``ctx.station``).
+        replan: Re-check and re-plan on arrival (None: the scenario's ``planners.replan``).
+    """
+
+    def __init__(self, ctx: PlanningContext, scene: SteppedScene, replan: bool | None = None):
+        self.ctx = ctx
+        self.scene = scene
+        sc = ctx.station.scenario
+        self.replan = sc.planners.replan if replan is None else replan
+        self.max_replans = sc.planners.max_replans
+        self.max_steps = sc.planners.max_steps
+        self.filter = SafetyFilter(ctx.station)
+        self._checker = CollisionChecker(ctx.station)
+
+    def _arm_command(self, q: np.ndarray, waypoints: list[np.ndarray]) -> np.ndarray:
+        """Synchronised joint velocities toward the first unreached waypoint (drops reached
+        ones from the list)."""
+        while waypoints and np.abs(waypoints[0] - q).max() <= 1e-9:
+            waypoints.pop(0)
+        if not waypoints:
+            return np.zeros(6)
+        target = waypoints[0]
+        vmax = self.ctx.station.scenario.arm.velocity_max
+        # Straight line in joint space, synchronised so that all joints arrive together.
+        delta = target - q
+        steps_needed = np.ceil(np.abs(delta).max() / (vmax * self.scene.dt) - 1e-9)
+        if steps_needed <= 0:
+            return np.zeros(6)
+        return delta / (steps_needed * self.scene.dt)
+
+    def run(self, planner: Planner, scene: Scene) -> Episode:
+        """One episode of ``planner`` on ``scene``."""
+        st = self.ctx.station
+        sim = self.scene
+        obs = sim.reset(scene)
+        estimate = compose(sim.base_pose, obs)
+        poses, arm = [sim.base_pose.copy()], [sim.q_arm.copy()]
+        plans: list[Plan] = []
+        replans, compute, failure = 0, 0.0, ""
+        plan = planner.plan(sim.base_pose.copy(), estimate)
+        while True:
+            if plan is None:
+                failure = "no valid base pose"
+                break
+            plans.append(plan)
+            compute += plan.compute_s
+            waypoints = (
+                []
+                if plan.q_pregrasp is None
+                else plan_arm_motion(st, sim.q_arm, plan.q_pregrasp, self._checker)
+            )
+            for cmd in plan.path.commands(
+                st.scenario.base.v_max, st.scenario.base.omega_max, sim.dt
+            ):
+                if sim.steps >= self.max_steps:
+                    failure = "step budget exhausted"
+                    break
+                u, _ = self.filter.filter(sim.base_pose, cmd)
+                r = sim.step(u[0], u[1], self._arm_command(sim.q_arm, waypoints))
+                poses.append(r.base_pose.copy())
+                arm.append(r.q_arm.copy())
+                if r.collided:
+                    failure = "collision: " + ", ".join(sorted(r.categories()))
+                    break
+            if failure:
+                break
+            # Finish the pre-grasp arm motion if the base arrived first.
+            while waypoints and sim.steps < self.max_steps:
+                qdot = self._arm_command(sim.q_arm, waypoints)
+                if not waypoints:
+                    break
+                r = sim.step(0.0, 0.0, qdot)
+                arm.append(r.q_arm.copy())
+                poses.append(r.base_pose.copy())
+                if r.collided:
+                    failure = "collision: " + ", ".join(sorted(r.categories()))
+                    break
+            if failure or not self.replan:
+                break
+            estimate = compose(sim.base_pose, sim.observe())
+            if self.ctx.solver.compute(sim.base_pose, estimate, reasons=False).count > 0:
+                break
+            if replans >= self.max_replans:
+                break
+            replans += 1
+            plan = planner.plan(sim.base_pose.copy(), estimate)
+
+        true_ik = self.ctx.solver.compute(sim.base_pose, sim.object_pose, reasons=False)
+        sc = st.scenario
+        success = not failure and true_ik.count > 0
+        if not failure and true_ik.count == 0:
+            failure = "no IK solution for the true object pose"
+        manip = (
+            grasp_time_from(
+                sim.q_arm, true_ik.all_solutions(), sc.arm.velocity_max, sc.arm.acceleration_max
+            )
+            if success
+            else float("nan")
+        )
+        return Episode(
+            planner.name,
+            scene.index,
+            success,
+            failure,
+            sim.time,
+            manip,
+            replans,
+            sim.steps,
+            compute,
+            sim.base_pose.copy(),
+            true_ik.count,
+            np.array(poses),
+            plans,
+            np.array(arm),
+        )
