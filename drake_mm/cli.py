@@ -166,6 +166,70 @@ def cmd_show(args) -> int:
     return 0
 
 
+def cmd_irm(args) -> int:
+    from optimization.irm import cache_path, load_or_build_irm
+
+    scenario = _scenario(args)
+    irm = load_or_build_irm(scenario, rebuild=args.rebuild)
+    counts = irm.total_counts
+    print(f"IRM {cache_path(scenario)}")
+    print(f"  grid: {irm.grid}; {irm.cells_total} cells evaluated, {len(irm)} with |IK| > 0")
+    print(f"  |IK| histogram (1..): {np.bincount(counts)[1:].tolist()}; "
+          f"per grasp: {dict(zip(irm.grasp_names, (irm.counts > 0).sum(axis=0).tolist()))}")
+    print(f"  build time {irm.build_seconds:.1f} s")
+    return 0
+
+
+def cmd_evaluate(args) -> int:
+    from drake_mm.evaluation import EvaluationConfig, evaluate
+
+    scenario = _scenario(args)
+    cfg = EvaluationConfig(methods=args.methods.split(","), episodes=args.episodes,
+                           seed=args.seed, noise=args.noise, replan=not args.no_replan,
+                           workers=args.workers)
+    summary = evaluate(cfg, scenario, args.out, progress=not args.quiet)
+    from drake_mm.evaluation import table_markdown
+
+    print(table_markdown(summary), end="")
+    print(f"wrote {args.out}/summary.json, episodes.csv, table.md")
+    return 0
+
+
+def cmd_show_plan(args) -> int:
+    from drake_mm.scenes import sample_scenes
+    from drake_mm.station import make_station
+    from drake_mm.viz import start_meshcat, write_html
+    from optimization.irm import load_or_build_irm
+    from optimization.planners import PLANNERS, PlanningContext
+    from optimization.show import show_episode
+
+    if args.method.lower() not in PLANNERS:
+        raise CliError(f"unknown method {args.method!r}; known: {', '.join(PLANNERS)}")
+    scenario = _scenario(args)
+    irm = load_or_build_irm(scenario)
+    meshcat = start_meshcat(args.port)
+    station = make_station(scenario, meshcat)
+    ctx = PlanningContext.create(station, irm)
+    scene = sample_scenes(scenario.sampler, args.scene + 1, args.seed)[args.scene]
+    ep = show_episode(ctx, args.method.lower(), scene, replan=not args.no_replan)
+    print(f"{args.method.upper()} on scene {args.scene} of seed {args.seed}: "
+          f"{'success' if ep.success else 'failure (' + ep.failure + ')'}, "
+          f"navigation {ep.nav_time:.1f} s, manipulation {ep.manip_time:.1f} s, "
+          f"{ep.replans} re-plan(s)")
+    for k, plan in enumerate(ep.plans):
+        print(f"  plan {k}: base goal {np.round(plan.base_goal, 3).tolist()}, "
+              f"|IK| {plan.expected_ik}, path {plan.path.time:.1f} s")
+    if args.html:
+        print(f"wrote Meshcat recording {write_html(meshcat, args.html)}")
+    elif not args.no_wait:
+        print(f"Meshcat at {meshcat.web_url()} - press Enter (or Ctrl-C) to quit")
+        try:
+            input()
+        except (EOFError, KeyboardInterrupt):
+            pass
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="drake-mm", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -200,6 +264,35 @@ def build_parser() -> argparse.ArgumentParser:
     show.add_argument("--no-wait", action="store_true", help="exit without waiting for Enter")
     _add_scenario_flags(show)
     show.set_defaults(func=cmd_show)
+
+    irm = sub.add_parser("irm", help="build (or load from the cache) the inverse reachability map")
+    irm.add_argument("--rebuild", action="store_true", help="ignore the cache")
+    _add_scenario_flags(irm)
+    irm.set_defaults(func=cmd_irm)
+
+    ev = sub.add_parser("evaluate", help="paired evaluation of methods on the same scenes")
+    ev.add_argument("--methods", default="pbp,mdi,mni,mnmm",
+                    help="comma-separated method names (default: pbp,mdi,mni,mnmm)")
+    ev.add_argument("--episodes", type=int, default=2000)
+    ev.add_argument("--seed", type=int, default=0)
+    ev.add_argument("--noise", choices=["paper", "none"], default="paper")
+    ev.add_argument("--no-replan", action="store_true", help="switch re-planning off")
+    ev.add_argument("--workers", type=int, default=1, help="processes (use the cores)")
+    ev.add_argument("--out", required=True, help="output folder")
+    ev.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_scenario_flags(ev)
+    ev.set_defaults(func=cmd_evaluate)
+
+    sp = sub.add_parser("show-plan", help="animate one planning episode in Meshcat")
+    sp.add_argument("--method", required=True)
+    sp.add_argument("--seed", type=int, default=0)
+    sp.add_argument("--scene", type=int, default=0, help="index of the scene in the seed's list")
+    sp.add_argument("--no-replan", action="store_true")
+    sp.add_argument("--html")
+    sp.add_argument("--port", type=int)
+    sp.add_argument("--no-wait", action="store_true")
+    _add_scenario_flags(sp)
+    sp.set_defaults(func=cmd_show_plan)
     return p
 
 

@@ -136,13 +136,17 @@ class NavigationConfig:
     Attributes:
         table_margin: Clearance kept between the footprint and the table (m).
         nlp_intervals: Shooting intervals of the casadi minimum-time NLP.
-        barrier_rate: Class-K gain gamma of the discrete control-barrier condition
-            h(x+) >= (1 - gamma) h(x) used by the safety filter.
+        final_approach: Minimum length of the straight final approach along the goal
+            heading in planned paths (m).
+        barrier_rate: Gain gamma of the discrete control-barrier condition
+            h(x+) >= (1 - gamma) h(x) of the safety filter; 1 only forbids entering the
+            (grown) table, smaller values also slow the approach to it.
     """
 
     table_margin: float = 0.02
     nlp_intervals: int = 40
-    barrier_rate: float = 0.5
+    final_approach: float = 0.3
+    barrier_rate: float = 1.0
 
 
 @dc.dataclass

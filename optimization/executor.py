@@ -113,6 +113,7 @@ class Executor:
             if plan is None:
                 failure = "no valid base pose"
                 break
+            plan.object_estimate = estimate.copy()
             plans.append(plan)
             compute += plan.compute_s
             waypoints = (

@@ -110,19 +110,22 @@ class Path:
         return out
 
 
-def _approach_options(fp: Footprint, pose: np.ndarray, R: float):
-    """Points outside radius R from which the base can reach ``pose`` by driving straight along
-    its heading (forward s=+1 or backward s=-1) without touching the table; yields
-    (point, s, length)."""
+def _approach_options(fp: Footprint, pose: np.ndarray, R: float, min_length: float = 0.0):
+    """Points from which the base reaches ``pose`` by driving straight along its heading
+    (forward s=+1 or backward s=-1) without touching the table, at least ``min_length`` away
+    and outside radius R (so that turning in place there is safe); yields (point, s, length).
+    With ``min_length`` 0 and the pose outside R, the pose itself is the only option."""
     d = np.hypot(pose[0], pose[1])
-    if d >= R:
+    if d >= R and min_length <= 0.0:
         yield pose[:2].copy(), 0, 0.0
         return
     h = np.array([np.cos(pose[2]), np.sin(pose[2])])
     for s in (1.0, -1.0):
-        # |pose - s L h| = R  ->  L^2 - 2 s L (p.h) + d^2 - R^2 = 0, take the positive root.
-        ph = s * float(pose[:2] @ h)
-        L = ph + np.sqrt(ph**2 + R**2 - d**2)
+        L = min_length
+        if np.hypot(*(pose[:2] - s * L * h)) < R:
+            # |pose - s L h| = R  ->  L^2 - 2 s L (p.h) + d^2 - R^2 = 0: the larger root.
+            ph = s * float(pose[:2] @ h)
+            L = max(L, ph + np.sqrt(max(ph**2 + R**2 - d**2, 0.0)))
         point = pose[:2] - s * L * h
         # The swept box spans from the point to the pose along x_B.
         if fp.clearance(pose, extra_length=L, offset=-s * L / 2) >= 0.0:
@@ -163,7 +166,9 @@ def plan_path(station: Station, start: np.ndarray, goal: np.ndarray) -> Path:
 
     Pieces: optional straight departure along the start heading (when the start is inside the
     safety circle), turn, tangent line / arc / tangent line around the safety circle (driven
-    forward or backward), turn, straight final approach along the goal heading.
+    forward or backward), turn, straight final approach along the goal heading of at least
+    ``navigation.final_approach`` metres (no turning in place at the goal, where an arm held
+    in its pre-grasp configuration would sweep across the object).
     """
     sc = station.scenario
     v, w = sc.base.v_max, sc.base.omega_max
@@ -175,7 +180,7 @@ def plan_path(station: Station, start: np.ndarray, goal: np.ndarray) -> Path:
     best = Path([], float("inf"), goal)
     # Departure: reversing the roles, a straight leg along the start heading out of the circle.
     departures = [(p, s, L) for p, s, L in _approach_options(fp, start, R)]
-    approaches = list(_approach_options(fp, goal, R))
+    approaches = list(_approach_options(fp, goal, R, sc.navigation.final_approach))
     for D, s_d, L_d in departures:
         for P, s_a, L_a in approaches:
             for pieces in _circle_paths(D, P, R):

@@ -1,12 +1,19 @@
 """The four planning baselines behind one interface, and their registry."""
 
+from collections.abc import Callable
+
 from optimization.planners.base import Plan, Planner, PlanningContext
 from optimization.planners.mdi import MdiPlanner
 from optimization.planners.mni import MniPlanner
 from optimization.planners.mnmm import MnmmPlanner
 from optimization.planners.pbp import PbpPlanner
 
-PLANNERS = {"pbp": PbpPlanner, "mdi": MdiPlanner, "mni": MniPlanner, "mnmm": MnmmPlanner}
+PLANNERS: dict[str, Callable[[PlanningContext], Planner]] = {
+    "pbp": PbpPlanner,
+    "mdi": MdiPlanner,
+    "mni": MniPlanner,
+    "mnmm": MnmmPlanner,
+}
 
 
 def make_planner(name: str, ctx: PlanningContext) -> Planner:

@@ -38,6 +38,7 @@ class Plan:
         expected_ik: |IK| at base_goal for the object estimate the plan used.
         objective: The planner's objective value at the plan (s).
         compute_s: Wall time spent planning (s).
+        object_estimate: The object-pose estimate (x, y, yaw) in W the plan was made for.
     """
 
     method: str
@@ -47,6 +48,7 @@ class Plan:
     expected_ik: int
     objective: float
     compute_s: float = 0.0
+    object_estimate: np.ndarray = dc.field(default_factory=lambda: np.zeros(3))
 
 
 class Planner(Protocol):
