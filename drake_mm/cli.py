@@ -174,8 +174,10 @@ def cmd_irm(args) -> int:
     counts = irm.total_counts
     print(f"IRM {cache_path(scenario)}")
     print(f"  grid: {irm.grid}; {irm.cells_total} cells evaluated, {len(irm)} with |IK| > 0")
-    print(f"  |IK| histogram (1..): {np.bincount(counts)[1:].tolist()}; "
-          f"per grasp: {dict(zip(irm.grasp_names, (irm.counts > 0).sum(axis=0).tolist()))}")
+    print(
+        f"  |IK| histogram (1..): {np.bincount(counts)[1:].tolist()}; "
+        f"per grasp: {dict(zip(irm.grasp_names, (irm.counts > 0).sum(axis=0).tolist()))}"
+    )
     print(f"  build time {irm.build_seconds:.1f} s")
     return 0
 
@@ -184,9 +186,14 @@ def cmd_evaluate(args) -> int:
     from drake_mm.evaluation import EvaluationConfig, evaluate
 
     scenario = _scenario(args)
-    cfg = EvaluationConfig(methods=args.methods.split(","), episodes=args.episodes,
-                           seed=args.seed, noise=args.noise, replan=not args.no_replan,
-                           workers=args.workers)
+    cfg = EvaluationConfig(
+        methods=args.methods.split(","),
+        episodes=args.episodes,
+        seed=args.seed,
+        noise=args.noise,
+        replan=not args.no_replan,
+        workers=args.workers,
+    )
     summary = evaluate(cfg, scenario, args.out, progress=not args.quiet)
     from drake_mm.evaluation import table_markdown
 
@@ -212,13 +219,17 @@ def cmd_show_plan(args) -> int:
     ctx = PlanningContext.create(station, irm)
     scene = sample_scenes(scenario.sampler, args.scene + 1, args.seed)[args.scene]
     ep = show_episode(ctx, args.method.lower(), scene, replan=not args.no_replan)
-    print(f"{args.method.upper()} on scene {args.scene} of seed {args.seed}: "
-          f"{'success' if ep.success else 'failure (' + ep.failure + ')'}, "
-          f"navigation {ep.nav_time:.1f} s, manipulation {ep.manip_time:.1f} s, "
-          f"{ep.replans} re-plan(s)")
+    print(
+        f"{args.method.upper()} on scene {args.scene} of seed {args.seed}: "
+        f"{'success' if ep.success else 'failure (' + ep.failure + ')'}, "
+        f"navigation {ep.nav_time:.1f} s, manipulation {ep.manip_time:.1f} s, "
+        f"{ep.replans} re-plan(s)"
+    )
     for k, plan in enumerate(ep.plans):
-        print(f"  plan {k}: base goal {np.round(plan.base_goal, 3).tolist()}, "
-              f"|IK| {plan.expected_ik}, path {plan.path.time:.1f} s")
+        print(
+            f"  plan {k}: base goal {np.round(plan.base_goal, 3).tolist()}, "
+            f"|IK| {plan.expected_ik}, path {plan.path.time:.1f} s"
+        )
     if args.html:
         print(f"wrote Meshcat recording {write_html(meshcat, args.html)}")
     elif not args.no_wait:
@@ -271,8 +282,11 @@ def build_parser() -> argparse.ArgumentParser:
     irm.set_defaults(func=cmd_irm)
 
     ev = sub.add_parser("evaluate", help="paired evaluation of methods on the same scenes")
-    ev.add_argument("--methods", default="pbp,mdi,mni,mnmm",
-                    help="comma-separated method names (default: pbp,mdi,mni,mnmm)")
+    ev.add_argument(
+        "--methods",
+        default="pbp,mdi,mni,mnmm",
+        help="comma-separated method names (default: pbp,mdi,mni,mnmm)",
+    )
     ev.add_argument("--episodes", type=int, default=2000)
     ev.add_argument("--seed", type=int, default=0)
     ev.add_argument("--noise", choices=["paper", "none"], default="paper")

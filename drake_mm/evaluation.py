@@ -48,8 +48,9 @@ def check_methods(methods: Sequence[str]) -> list[str]:
     names = [m.strip().lower() for m in methods if m.strip()]
     unknown = [m for m in names if m not in known_methods()]
     if unknown or not names:
-        raise ValueError(f"unknown method(s) {unknown or methods}; known: "
-                         f"{', '.join(known_methods())}")
+        raise ValueError(
+            f"unknown method(s) {unknown or methods}; known: {', '.join(known_methods())}"
+        )
     return names
 
 
@@ -107,31 +108,44 @@ def summarise(rows: list[dict], methods: list[str]) -> dict:
             "nav_time": _stats([r["nav_time"] for r in ok]),
             "manip_time": _stats([r["manip_time"] for r in ok]),
             "total_time": _stats([r["total_time"] for r in ok]),
-            "replans": {"mean": round(float(np.mean([r["replans"] for r in rs])), 6)
-                        if rs else None},
-            "plan_compute_s": {"mean": round(float(np.mean([r["plan_compute_s"] for r in rs])),
-                                             6) if rs else None},
-            "failures": {f: sum(1 for r in rs if r["failure"] == f)
-                         for f in sorted({r["failure"] for r in rs if r["failure"]})},
+            "replans": {
+                "mean": round(float(np.mean([r["replans"] for r in rs])), 6) if rs else None
+            },
+            "plan_compute_s": {
+                "mean": round(float(np.mean([r["plan_compute_s"] for r in rs])), 6) if rs else None
+            },
+            "failures": {
+                f: sum(1 for r in rs if r["failure"] == f)
+                for f in sorted({r["failure"] for r in rs if r["failure"]})
+            },
         }
     return out
 
 
 def table_markdown(summary: dict) -> str:
     """Table I layout: navigation, manipulation, total time (s) and success rate (%)."""
-    lines = ["| Method | Navigation time (s) | Manipulation time (s) | Total time (s) | "
-             "Success rate (%) |", "|---|---|---|---|---|"]
+    lines = [
+        "| Method | Navigation time (s) | Manipulation time (s) | Total time (s) | "
+        "Success rate (%) |",
+        "|---|---|---|---|---|",
+    ]
     for m, s in summary["methods"].items():
+
         def pm(d):
             return "–" if d["mean"] is None else f"{d['mean']:.2f} ± {d['std']:.2f}"
+
         total = "–" if s["total_time"]["mean"] is None else f"{s['total_time']['mean']:.2f}"
-        lines.append(f"| {m.upper()} | {pm(s['nav_time'])} | {pm(s['manip_time'])} | {total} | "
-                     f"{100 * s['success_rate']:.2f} |")
+        lines.append(
+            f"| {m.upper()} | {pm(s['nav_time'])} | {pm(s['manip_time'])} | {total} | "
+            f"{100 * s['success_rate']:.2f} |"
+        )
     c = summary["config"]
     lines.append("")
-    lines.append(f"{c['episodes']} paired scenes (seed {c['seed']}), noise: {c['noise']}, "
-                 f"re-planning: {'on' if c['replan'] else 'off'}. Times are means ± std over "
-                 "successful episodes.")
+    lines.append(
+        f"{c['episodes']} paired scenes (seed {c['seed']}), noise: {c['noise']}, "
+        f"re-planning: {'on' if c['replan'] else 'off'}. Times are means ± std over "
+        "successful episodes."
+    )
     return "\n".join(lines) + "\n"
 
 
@@ -141,8 +155,9 @@ def _write_atomic(path: Path, text: str) -> None:
     tmp.replace(path)
 
 
-def evaluate(cfg: EvaluationConfig, scenario: Scenario, out: Path | None = None,
-             progress: bool = True) -> dict:
+def evaluate(
+    cfg: EvaluationConfig, scenario: Scenario, out: Path | None = None, progress: bool = True
+) -> dict:
     """Runs every method on the same scenes and (optionally) writes the three outputs.
 
     Returns:
@@ -171,18 +186,25 @@ def evaluate(cfg: EvaluationConfig, scenario: Scenario, out: Path | None = None,
             bar.update()
     else:
         ctx = mp.get_context("spawn")
-        with ctx.Pool(cfg.workers, initializer=_init,
-                      initargs=(scenario, scale, cfg.replan)) as pool:
+        with ctx.Pool(
+            cfg.workers, initializer=_init, initargs=(scenario, scale, cfg.replan)
+        ) as pool:
             for row in pool.imap(_work, items, chunksize=4):
                 rows.append(row)
                 bar.update()
     bar.close()
     summary = {
         "methods": summarise(rows, methods),
-        "config": {"methods": methods, "episodes": cfg.episodes, "seed": cfg.seed,
-                   "noise": cfg.noise, "replan": cfg.replan,
-                   "max_replans": scenario.planners.max_replans, "dt": scenario.control.dt,
-                   "horizon": scenario.control.horizon},
+        "config": {
+            "methods": methods,
+            "episodes": cfg.episodes,
+            "seed": cfg.seed,
+            "noise": cfg.noise,
+            "replan": cfg.replan,
+            "max_replans": scenario.planners.max_replans,
+            "dt": scenario.control.dt,
+            "horizon": scenario.control.horizon,
+        },
     }
     if out is not None:
         out = Path(out)

@@ -387,7 +387,7 @@ class SafetyFilter:
             l=np.array([-np.inf, -1.0, -1.0]),
             u=np.array([np.inf, 1.0, 1.0]),
             verbose=False,
-            polish=True,
+            polishing=False,
             eps_abs=1e-9,
             eps_rel=1e-9,
         )
@@ -425,7 +425,7 @@ class SafetyFilter:
             l=np.array([-self.gamma * h0, -self.limits[0], -self.limits[1]]),
             u=np.array([np.inf, self.limits[0], self.limits[1]]),
         )
-        res = self._solver.solve()
+        res = self._solver.solve(raise_error=False)
         u = (
             np.asarray(res.x, float)
             if res.x is not None and np.all(np.isfinite(res.x))

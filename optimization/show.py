@@ -13,8 +13,12 @@ from drake_mm.viz import animate_configurations
 from optimization.executor import Episode, Executor
 from optimization.planners import PlanningContext, make_planner
 
-_PLAN_COLOURS = [Rgba(0.1, 0.6, 1.0, 0.35), Rgba(1.0, 0.6, 0.1, 0.35), Rgba(0.9, 0.2, 0.9, 0.35),
-                 Rgba(0.2, 0.9, 0.3, 0.35)]
+_PLAN_COLOURS = [
+    Rgba(0.1, 0.6, 1.0, 0.35),
+    Rgba(1.0, 0.6, 0.1, 0.35),
+    Rgba(0.9, 0.2, 0.9, 0.35),
+    Rgba(0.2, 0.9, 0.3, 0.35),
+]
 
 
 def irm_point_cloud(ctx: PlanningContext, object_pose: np.ndarray) -> PointCloud:
@@ -36,8 +40,9 @@ def irm_point_cloud(ctx: PlanningContext, object_pose: np.ndarray) -> PointCloud
     return cloud
 
 
-def show_episode(ctx: PlanningContext, method: str, scene, replan: bool = True,
-                 seconds_per_step: float = 0.5) -> Episode:
+def show_episode(
+    ctx: PlanningContext, method: str, scene, replan: bool = True, seconds_per_step: float = 0.5
+) -> Episode:
     """Runs one episode and records it in the station's Meshcat (station built with one)."""
     st = ctx.station
     meshcat = st.meshcat
@@ -50,8 +55,7 @@ def show_episode(ctx: PlanningContext, method: str, scene, replan: bool = True,
     meshcat.Delete("/drake_mm")
     # The IRM slice around the first plan's object estimate.
     estimate = episode.plans[0].object_estimate if episode.plans else np.asarray(scene.object_pose)
-    meshcat.SetObject("/drake_mm/irm", irm_point_cloud(ctx, estimate),
-                      point_size=0.012)
+    meshcat.SetObject("/drake_mm/irm", irm_point_cloud(ctx, estimate), point_size=0.012)
     a, b, h = st.footprint
     for k, plan in enumerate(episode.plans):
         path = f"/drake_mm/plans/{k}"

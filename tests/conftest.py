@@ -14,3 +14,18 @@ def scenario() -> Scenario:
 @pytest.fixture(scope="session")
 def station(scenario):
     return make_station(scenario)
+
+
+@pytest.fixture(scope="session")
+def irm(scenario):
+    """The default-resolution IRM (built once, ~40 s on 2 cores, then read from the cache)."""
+    from optimization.irm import load_or_build_irm
+
+    return load_or_build_irm(scenario, progress=False)
+
+
+@pytest.fixture(scope="session")
+def planning(station, irm):
+    from optimization.planners import PlanningContext
+
+    return PlanningContext.create(station, irm)

@@ -1,0 +1,165 @@
+"""The inverse reachability map against the IK-set paths, and its on-disk cache."""
+
+import dataclasses as dc
+import warnings
+
+import numpy as np
+import pytest
+
+from drake_mm.collision import CollisionChecker
+from drake_mm.config import IrmConfig, Scenario
+from drake_mm.ik_set import IkSetSolver, drake_program_ik_set
+from drake_mm.kinematics import Kinematics
+from optimization.irm import (
+    IrmCacheError,
+    base_overlaps_table,
+    build_irm,
+    cache_path,
+    grid_poses,
+    irm_key,
+    load_irm,
+    load_or_build_irm,
+    save_irm,
+)
+
+
+def test_grid_covers_the_annulus_at_the_configured_resolution():
+    cfg = IrmConfig(position_step=0.1, yaw_step_deg=30.0, radius_min=0.7, radius_max=1.5)
+    P = grid_poses(cfg)
+    r = np.hypot(P[:, 0], P[:, 1])
+    assert r.min() >= 0.7 and r.max() <= 1.5
+    assert len(np.unique(P[:, 2])) == 12
+    xs = np.unique(np.round(P[:, 0], 9))
+    np.testing.assert_allclose(np.diff(xs), 0.1, atol=1e-9)
+
+
+def test_cells_match_the_ik_set_solver(station, irm):
+    solver = IkSetSolver(station)
+    rng = np.random.default_rng(0)
+    for i in rng.choice(len(irm), 60, replace=False):
+        ik = solver.compute(irm.poses[i], (0.0, 0.0, 0.0), reasons=False)
+        np.testing.assert_array_equal([len(g.solutions) for g in ik.grasps], irm.counts[i])
+
+
+def test_cells_match_the_drake_program_ik_set(station, irm):
+    rng = np.random.default_rng(1)
+    solver = IkSetSolver(station)
+    for i in rng.choice(len(irm), 4, replace=False):
+        ref = drake_program_ik_set(station, irm.poses[i], (0.0, 0.0, 0.0), solver=solver)
+        assert ref.count == irm.total_counts[i]
+
+
+def test_cells_left_out_are_empty(station, irm, scenario):
+    solver = IkSetSolver(station)
+    stored = {tuple(np.round(p, 6)) for p in irm.poses}
+    grid = grid_poses(scenario.irm)
+    rng = np.random.default_rng(2)
+    checked = 0
+    for i in rng.choice(len(grid), 400, replace=False):
+        if tuple(np.round(grid[i], 6)) in stored:
+            continue
+        assert solver.count(grid[i]) == 0
+        checked += 1
+    assert checked > 300
+
+
+def test_best_manipulability_is_drakes(station, irm):
+    kin = Kinematics(station)
+    for i in np.random.default_rng(3).choice(len(irm), 20, replace=False):
+        assert irm.best_manipulability[i] == pytest.approx(
+            kin.manipulability(irm.best_q[i]), rel=1e-6
+        )
+        sols, _ = irm.cell_solutions(i)
+        assert max(kin.manipulability(q) for q in sols) == pytest.approx(
+            irm.best_manipulability[i], rel=1e-6
+        )
+
+
+def test_to_world_moves_cells_with_the_object(station, irm):
+    # Exact for a turned object at the table centre (the map is built there); for an estimate
+    # off the centre the table does not move with the object, which the planners re-check.
+    solver = IkSetSolver(station)
+    obj = np.array([0.0, 0.0, 1.2])
+    world = irm.to_world(obj)
+    for i in np.random.default_rng(4).choice(len(irm), 20, replace=False):
+        assert solver.count(world[i], obj) == irm.total_counts[i]
+
+
+def test_footprint_prefilter_matches_scenegraph(station):
+    checker = CollisionChecker(station)
+    rng = np.random.default_rng(5)
+    poses = np.column_stack([rng.uniform(-1.3, 1.3, (3000, 2)), rng.uniform(-np.pi, np.pi, 3000)])
+    fast = base_overlaps_table(station, poses)
+    tucked = station.scenario.arm.tucked
+    ref = []
+    for p in poses:
+        checker.set_positions(station.full_q(p, tucked))
+        ref.append(any(c.category == "base-table" for c in checker.contacts()))
+    assert fast.sum() > 100 and (~fast).sum() > 100
+    np.testing.assert_array_equal(fast, np.array(ref))
+
+
+@pytest.fixture()
+def coarse(tmp_path):
+    s = Scenario()
+    s.irm = IrmConfig(position_step=0.1, yaw_step_deg=30.0, cache_dir=str(tmp_path), workers=1)
+    return s
+
+
+def test_cache_roundtrip_and_corruption_is_detected_and_rebuilt(coarse):
+    irm = load_or_build_irm(coarse, progress=False)
+    path = cache_path(coarse)
+    assert path.exists()
+    again = load_irm(path, irm_key(coarse))
+    np.testing.assert_array_equal(again.solutions, irm.solutions)
+    # Truncated file (as a killed copy would leave it).
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+    with pytest.raises(IrmCacheError, match="corrupt"):
+        load_irm(path, irm_key(coarse))
+    with pytest.warns(UserWarning, match="rebuilding"):
+        rebuilt = load_or_build_irm(coarse, progress=False)
+    np.testing.assert_array_equal(rebuilt.counts, irm.counts)
+    # A flipped byte inside an array (zip CRC or our checksum catches it).
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    path.write_bytes(bytes(data))
+    with pytest.raises(IrmCacheError):
+        load_irm(path, irm_key(coarse))
+
+
+def test_stale_cache_is_rebuilt(coarse):
+    irm = load_or_build_irm(coarse, progress=False)
+    other = dc.replace(coarse, grasps=coarse.grasps[:2])
+    assert irm_key(other) != irm_key(coarse)
+    # Plant the old map where the new key's cache would be: detected as stale.
+    save_irm(irm, cache_path(other))
+    with pytest.raises(IrmCacheError, match="stale"):
+        load_irm(cache_path(other), irm_key(other))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        fresh = load_or_build_irm(other, progress=False)
+    assert any("stale" in str(w.message) for w in caught)
+    assert fresh.counts.shape[1] == 2
+
+
+def test_interrupted_write_leaves_no_valid_file(coarse, monkeypatch):
+    irm = build_irm(coarse, workers=1, progress=False)
+    path = cache_path(coarse)
+
+    def boom(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr("optimization.irm.os.replace", boom)
+    with pytest.raises(KeyboardInterrupt):
+        save_irm(irm, path)
+    assert not path.exists()
+    assert not list(path.parent.glob(".*.tmp"))
+
+
+def test_parallel_build_equals_serial(coarse):
+    a = build_irm(coarse, workers=1, progress=False)
+    b = build_irm(coarse, workers=2, progress=False, chunk=500)
+    np.testing.assert_array_equal(a.poses, b.poses)
+    np.testing.assert_array_equal(a.counts, b.counts)
+    np.testing.assert_array_equal(a.solutions, b.solutions)
