@@ -174,6 +174,39 @@ def bench_step(quick: bool) -> list[tuple[str, float, str]]:
     ]
 
 
+def bench_irm(quick: bool) -> list[tuple[str, float, str]]:
+    import tempfile
+
+    from drake_mm.config import Scenario
+    from drake_mm.ik_set import IkSetSolver
+    from drake_mm.station import make_station
+    from optimization.irm import build_irm, grid_poses
+
+    scenario = Scenario()
+    if quick:
+        scenario.irm.position_step = 0.05
+    with tempfile.TemporaryDirectory() as tmp:
+        scenario.irm.cache_dir = tmp
+        t0 = time.perf_counter()
+        irm = build_irm(scenario, progress=False)
+        build = time.perf_counter() - t0
+    # Reference: the per-pose IK-set call (reasons off) on a sample of the same grid.
+    poses = grid_poses(scenario.irm)
+    sample = poses[np.random.default_rng(0).choice(len(poses), 3000, replace=False)]
+    solver = IkSetSolver(make_station(scenario))
+    t0 = time.perf_counter()
+    for p in sample:
+        solver.compute(p, reasons=False)
+    per_pose = (time.perf_counter() - t0) / len(sample)
+    ref = per_pose * len(poses)
+    print(f"\nIRM build ({irm.cells_total:,} cells at {scenario.irm.position_step * 100:.0f} cm / "
+          f"{scenario.irm.yaw_step_deg:.0f} deg, {scenario.irm.workers} workers): {build:.1f} s "
+          f"(target <= 60 s at 2 cm); {ref / build:.1f}x one IkSetSolver call per cell "
+          f"({ref:.0f} s, extrapolated from 3,000 cells)")
+    return [("IRM build, default grid, 2 workers", build, "s"),
+            ("same grid, one IkSetSolver.compute per cell (extrapolated)", ref, "s")]
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="smaller sizes (CI smoke run)")
@@ -182,7 +215,8 @@ def main() -> None:
         f"python {platform.python_version()} on {platform.machine()}, "
         f"{os.cpu_count()} cores visible, numpy threads = 1"
     )
-    rows = bench_ik(args.quick) + bench_ik_set(args.quick) + bench_step(args.quick)
+    rows = (bench_ik(args.quick) + bench_ik_set(args.quick) + bench_step(args.quick)
+            + bench_irm(args.quick))
     print("\n| benchmark | value | unit |\n|---|---:|---|")
     for name, value, unit in rows:
         print(

@@ -179,6 +179,24 @@ class PlannerConfig:
 
 
 @dc.dataclass
+class RewardConfig:
+    """Reward weights of the paper's eqs. (2), (4), (6), (7) (Section V-A) and the authors'
+    no-grasp penalty. ``scale`` multiplies every term for the learner (ratios unchanged)."""
+
+    alpha1: float = 5e3
+    alpha2: float = -1e5
+    alpha3: float = 1e5
+    alpha4: float = 1e5
+    alpha5: float = 5e5
+    alpha6: float = -5e4
+    alpha7: float = 5e4
+    tau_time: float = 1e4
+    tau_grasp: float = 0.8
+    no_grasp_penalty: float = -5e4
+    scale: float = 1e-5
+
+
+@dc.dataclass
 class Scenario:
     """Everything that defines a drake-mm world. See ``drake_mm/scenarios/default.yaml``."""
 
@@ -193,6 +211,7 @@ class Scenario:
     irm: IrmConfig = dc.field(default_factory=IrmConfig)
     navigation: NavigationConfig = dc.field(default_factory=NavigationConfig)
     planners: PlannerConfig = dc.field(default_factory=PlannerConfig)
+    rewards: RewardConfig = dc.field(default_factory=RewardConfig)
 
 
 def _validate(s: Scenario) -> Scenario:

@@ -56,7 +56,7 @@ def show_episode(
     # The IRM slice around the first plan's object estimate.
     estimate = episode.plans[0].object_estimate if episode.plans else np.asarray(scene.object_pose)
     meshcat.SetObject("/drake_mm/irm", irm_point_cloud(ctx, estimate), point_size=0.012)
-    a, b, h = st.footprint
+    a, b, _ = st.footprint
     for k, plan in enumerate(episode.plans):
         path = f"/drake_mm/plans/{k}"
         meshcat.SetObject(path, Box(a, b, 0.02), _PLAN_COLOURS[k % len(_PLAN_COLOURS)])

@@ -1,0 +1,201 @@
+"""The Drake-backed gymnasium environment of pre-grasp approaching (paper Sections III-IV).
+
+``PreGraspEnv`` steps the foundation's :class:`~drake_mm.stepped.SteppedScene` (the same Drake
+Diagram the planners drive). Observation: s_obj, the noisy object pose in the base frame fed as
+(x, y, cos psi, sin psi), and s_arm, the shoulder-pan, shoulder-lift and elbow angles. Action
+(Box(6) in [-1, 1]): a_base = (v, omega) with v in [0, v_max] (forward only, as the authors'
+code) and omega in [-omega_max, omega_max]; a_arm = three joint-velocity commands scaled to
++-arm.velocity_max; a_grasp = grasp when the relaxed grasp score (a + 1) / 2 exceeds
+``rewards.tau_grasp``. The horizon is ``control.horizon`` steps (``truncated``); a collision or
+a grasp ends the episode (``terminated``).
+
+Every raw reward term of eqs. (2), (4), (6), (7) is returned in ``info["terms"]`` (unscaled);
+the reward is their sum times ``rewards.scale``. The layer wrappers in :mod:`rl.layers`
+re-weight the terms per layer.
+"""
+
+import dataclasses as dc
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from drake_mm.config import Scenario, load_scenario
+from drake_mm.ik_set import IkSetSolver
+from drake_mm.noise import PoseNoiseModel
+from drake_mm.scenes import sample_scene
+from drake_mm.se2 import compose, relative
+from drake_mm.station import make_station
+from drake_mm.stepped import SteppedScene
+from drake_mm.timing import grasp_time
+
+ENV_ID = "drake_mm/PreGrasp-v0"
+ARM_JOINTS = (0, 1, 2)  # shoulder pan, shoulder lift, elbow
+TERMS = ("approach", "collision", "ik", "time", "grasp_ik", "no_grasp", "arm_grasp",
+         "arm_collision", "arm_shaped")
+
+_REACH = 1.45  # base-centre distance to the object beyond which |IK| = 0 (IRM radius_max)
+
+
+def obs_from_pose(pose_BO: np.ndarray) -> np.ndarray:
+    """s_obj features (x, y, cos psi, sin psi) of a planar pose (..., 3)."""
+    p = np.asarray(pose_BO, dtype=float)
+    return np.stack([p[..., 0], p[..., 1], np.cos(p[..., 2]), np.sin(p[..., 2])], axis=-1)
+
+
+def pose_from_obs(s_obj: np.ndarray) -> np.ndarray:
+    """Planar pose (x, y, psi) from s_obj features (..., 4)."""
+    s = np.asarray(s_obj, dtype=float)
+    return np.stack([s[..., 0], s[..., 1], np.arctan2(s[..., 3], s[..., 2])], axis=-1)
+
+
+@dc.dataclass
+class StepInfo:
+    """What one environment step reports besides the observation."""
+
+    terms: dict
+    ik_count: int
+    collided: bool
+    categories: list
+    grasped: bool
+    success: bool
+    nav_time: float
+    manip_time: float | None
+
+
+class PreGraspEnv(gym.Env):
+    """Pre-grasp approaching of the mobile UR5e.
+
+    Args:
+        scenario: The scenario (default: ``load_scenario()``).
+        noise_scale: Multiplies the scenario's pose noise (0 = ground truth).
+        shaping: Optional callable ``(env) -> float`` giving the raw shaped term r_arm^s of
+            eq. (7) for the current state (set by the layer-3 wrapper; 0 when None).
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, scenario: Scenario | None = None, noise_scale: float = 1.0,
+                 shaping=None):
+        super().__init__()
+        self.scenario = scenario or load_scenario()
+        self.station = make_station(self.scenario)
+        noise = PoseNoiseModel.from_config(self.scenario.noise, noise_scale)
+        self.scene = SteppedScene(self.station, noise)
+        self.solver = IkSetSolver(self.station)
+        self.rw = self.scenario.rewards
+        self.shaping = shaping
+        self.horizon = self.scenario.control.horizon
+        hi = np.array([10.0, 10.0, 1.0, 1.0, 2 * np.pi, 2 * np.pi, 2 * np.pi], dtype=np.float32)
+        self.observation_space = spaces.Box(-hi, hi, dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(6,), dtype=np.float32)
+        self._obs_pose = np.zeros(3)
+        self.last_info: StepInfo | None = None
+
+    # -- helpers ----------------------------------------------------------------------------
+    def ik_count(self, base_pose=None) -> int:
+        """|IK| for the true object pose at a base pose (default: the current one)."""
+        sim = self.scene
+        base = sim.base_pose if base_pose is None else np.asarray(base_pose, float)
+        if np.hypot(*(base[:2] - sim.object_pose[:2])) > _REACH:
+            return 0
+        return self.solver.compute(base, sim.object_pose, reasons=False).count
+
+    def ik_solutions(self, base_pose, object_pose) -> np.ndarray:
+        """IK solutions (K, 6) at a base pose for an object pose (both planar, in W)."""
+        base = np.asarray(base_pose, float)
+        if np.hypot(*(base[:2] - np.asarray(object_pose)[:2])) > _REACH:
+            return np.zeros((0, 6))
+        return self.solver.compute(base, object_pose, reasons=False).all_solutions()
+
+    def object_estimate_world(self) -> np.ndarray:
+        """The latest noisy object pose estimate, in W."""
+        return compose(self.scene.base_pose, self._obs_pose)
+
+    def _obs(self) -> np.ndarray:
+        o = np.r_[obs_from_pose(self._obs_pose), self.scene.q_arm[list(ARM_JOINTS)]]
+        return np.clip(o, self.observation_space.low, self.observation_space.high).astype(
+            np.float32)
+
+    # -- gymnasium API ----------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        scene = sample_scene(self.scenario.sampler, self.np_random)
+        noise_rng = np.random.default_rng(int(self.np_random.integers(0, 2**63 - 1)))
+        if options and "scene" in options:
+            scene = options["scene"]
+            noise_rng = scene.rng()
+        self._obs_pose = self.scene.reset(scene, rng=noise_rng)
+        self.last_info = None
+        return self._obs(), {"scene": scene}
+
+    def decode(self, action: np.ndarray) -> tuple[float, float, np.ndarray, bool]:
+        """(v, omega, qdot (6,), grasp) of a normalised action (6,)."""
+        a = np.asarray(action, dtype=float)
+        if a.shape != (6,) or not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be 6 finite numbers in [-1, 1], got {a.tolist()}")
+        a = np.clip(a, -1.0, 1.0)
+        sc = self.scenario
+        v = (a[0] + 1.0) / 2.0 * sc.base.v_max
+        omega = a[1] * sc.base.omega_max
+        qdot = np.zeros(6)
+        qdot[list(ARM_JOINTS)] = a[2:5] * sc.arm.velocity_max
+        grasp = (a[5] + 1.0) / 2.0 > self.rw.tau_grasp
+        return v, omega, qdot, bool(grasp)
+
+    def step(self, action):
+        v, omega, qdot, grasp = self.decode(action)
+        sim, rw = self.scene, self.rw
+        d_before = np.hypot(*(sim.base_pose[:2] - sim.object_pose[:2]))
+        terms = dict.fromkeys(TERMS, 0.0)
+        manip_time: float | None = None
+        success = False
+        if grasp:
+            # The grasp decision ends the episode where the robot stands; no motion this step.
+            sols = self.ik_solutions(sim.base_pose, sim.object_pose)
+            n_ik = len(sols)
+            terms["grasp_ik"] = rw.alpha4 * n_ik
+            if n_ik:
+                manip_time, _ = grasp_time(sim.q_arm, sols, self.scenario.arm.velocity_max,
+                                           self.scenario.arm.acceleration_max)
+                # Eq. (6): the solution closest to the current shoulder/elbow angles.
+                gaps = np.abs(sols[:, list(ARM_JOINTS)] - sim.q_arm[list(ARM_JOINTS)]).max(1)
+                gap = float(gaps.min())
+                terms["arm_grasp"] = rw.alpha5 / (1.0 + gap)
+                success = True
+            collided, cats = False, []
+            self._obs_pose = sim.observe()
+        else:
+            r = sim.step(v, omega, qdot)
+            self._obs_pose = r.observation
+            collided, cats = r.collided, sorted(r.categories())
+            n_ik = 0 if collided else self.ik_count()
+            d_after = np.hypot(*(sim.base_pose[:2] - sim.object_pose[:2]))
+            terms["approach"] = rw.alpha1 * (d_before - d_after)
+            terms["ik"] = rw.alpha3 * n_ik
+            terms["time"] = -rw.tau_time
+            if {"base-table", "arm-table"} & set(cats):
+                terms["collision"] = rw.alpha2
+            if {"arm-self", "arm-base"} & set(cats):
+                terms["arm_collision"] = rw.alpha6
+            if self.shaping is not None and not collided:
+                terms["arm_shaped"] = float(self.shaping(self))
+        terminated = grasp or collided
+        truncated = not terminated and sim.steps >= self.horizon
+        if truncated:
+            terms["no_grasp"] = rw.no_grasp_penalty
+        info = StepInfo(terms, int(n_ik), collided, cats, grasp, success,
+                        sim.time, manip_time)
+        self.last_info = info
+        reward = rw.scale * sum(terms.values())
+        return self._obs(), float(reward), bool(terminated), bool(truncated), dc.asdict(info)
+
+    # -- convenience ------------------------------------------------------------------------
+    def object_in_base(self) -> np.ndarray:
+        return relative(self.scene.base_pose, self.scene.object_pose)
+
+
+def register_envs() -> None:
+    """Registers ``drake_mm/PreGrasp-v0`` with gymnasium (idempotent, explicit)."""
+    if ENV_ID not in gym.registry:
+        gym.register(id=ENV_ID, entry_point="rl.envs:PreGraspEnv")

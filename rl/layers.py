@@ -1,0 +1,147 @@
+"""Layer environments of the layered learning (paper Section IV-B, Fig. 2).
+
+Each wraps one :class:`~rl.envs.PreGraspEnv`, exposes that layer's own observation and action,
+drives the frozen lower layers (composite policies, eqs. (3) and (5)) and rewards the layer's
+own terms (scaled by ``rewards.scale``):
+
+* Layer 1, ``BaseLayerEnv``: obs s_obj (4); action a_base (2); reward eq. (2).
+* Layer 2, ``GraspLayerEnv``: obs (s_obj, a_base) (6); action a grasp score in [-1, 1], a grasp
+  when (a + 1) / 2 > tau_grasp (hybrid head); reward eq. (4) plus the authors' no-grasp penalty.
+* Layer 3, ``ArmLayerEnv``: obs (s_obj, s_arm, a_base, a_grasp) (10); action a_arm (3); reward
+  eq. (6) plus the BP-Net shaped reward eq. (7).
+
+Frozen policies are callables ``obs -> action`` (deterministic); see :func:`frozen`.
+"""
+
+from collections.abc import Callable
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from rl.envs import ARM_JOINTS, PreGraspEnv, pose_from_obs
+
+Policy = Callable[[np.ndarray], np.ndarray]
+
+
+def frozen(model) -> Policy:
+    """A deterministic, non-learning view of an SB3 model (its parameters are not touched)."""
+    def act(obs: np.ndarray) -> np.ndarray:
+        action, _ = model.predict(np.asarray(obs, np.float32), deterministic=True)
+        return np.asarray(action, dtype=float)
+    return act
+
+
+class _Layer(gym.Env):
+    metadata = {"render_modes": []}
+    terms: tuple[str, ...] = ()
+
+    def __init__(self, env: PreGraspEnv):
+        super().__init__()
+        self.env = env
+        self._obs = np.zeros(7, np.float32)
+
+    def _reward(self, info: dict) -> float:
+        return self.env.rw.scale * float(sum(info["terms"][t] for t in self.terms))
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self._obs, info = self.env.reset(seed=seed, options=options)
+        return self._layer_obs(), info
+
+    def _layer_obs(self) -> np.ndarray:
+        raise NotImplementedError
+
+
+class BaseLayerEnv(_Layer):
+    """Layer 1: approaching base motion."""
+
+    terms = ("approach", "collision", "ik", "time")
+
+    def __init__(self, env: PreGraspEnv):
+        super().__init__(env)
+        self.observation_space = spaces.Box(env.observation_space.low[:4],
+                                            env.observation_space.high[:4], dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+
+    def _layer_obs(self):
+        return self._obs[:4].copy()
+
+    def step(self, action):
+        a = np.asarray(action, dtype=float)
+        full = np.r_[a, 0.0, 0.0, 0.0, -1.0]
+        self._obs, _, terminated, truncated, info = self.env.step(full)
+        return self._layer_obs(), self._reward(info), terminated, truncated, info
+
+
+class GraspLayerEnv(_Layer):
+    """Layer 2: grasp decision, with the frozen approaching policy driving the base."""
+
+    terms = ("grasp_ik", "no_grasp")
+
+    def __init__(self, env: PreGraspEnv, pi_base: Policy):
+        super().__init__(env)
+        self.pi_base = pi_base
+        lo, hi = env.observation_space.low[:4], env.observation_space.high[:4]
+        self.observation_space = spaces.Box(np.r_[lo, -1.0, -1.0].astype(np.float32),
+                                            np.r_[hi, 1.0, 1.0].astype(np.float32))
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+        self._a_base = np.zeros(2)
+
+    def _layer_obs(self):
+        self._a_base = np.clip(self.pi_base(self._obs[:4]), -1.0, 1.0)
+        return np.r_[self._obs[:4], self._a_base].astype(np.float32)
+
+    def step(self, action):
+        g = float(np.asarray(action, dtype=float).ravel()[0])
+        full = np.r_[self._a_base, 0.0, 0.0, 0.0, g]
+        self._obs, _, terminated, truncated, info = self.env.step(full)
+        return self._layer_obs(), self._reward(info), terminated, truncated, info
+
+
+class ArmLayerEnv(_Layer):
+    """Layer 3: pre-grasp arm motion, with frozen approaching and grasp-decision policies and
+    the BP-Net shaped reward (eq. 7)."""
+
+    terms = ("arm_grasp", "arm_collision", "arm_shaped")
+
+    def __init__(self, env: PreGraspEnv, pi_base: Policy, pi_grasp: Policy, bpnet=None):
+        super().__init__(env)
+        self.pi_base, self.pi_grasp, self.bpnet = pi_base, pi_grasp, bpnet
+        lo, hi = env.observation_space.low, env.observation_space.high
+        self.observation_space = spaces.Box(np.r_[lo, -1.0, -1.0, -1.0].astype(np.float32),
+                                            np.r_[hi, 1.0, 1.0, 1.0].astype(np.float32))
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
+        self._a_base, self._a_grasp = np.zeros(2), -1.0
+        env.shaping = self._shaped if bpnet is not None else None
+
+    def _layer_obs(self):
+        s_obj = self._obs[:4]
+        self._a_base = np.clip(self.pi_base(s_obj), -1.0, 1.0)
+        self._a_grasp = float(np.clip(self.pi_grasp(np.r_[s_obj, self._a_base]), -1, 1)[0])
+        return np.r_[self._obs, self._a_base, self._a_grasp].astype(np.float32)
+
+    def predicted_grasp_base_pose(self) -> np.ndarray:
+        """BP-Net's base pose for grasping, in W, from the current observation."""
+        return self.bpnet.grasp_base_pose(self.env.scene.base_pose, self._obs[:4])
+
+    def _shaped(self, env: PreGraspEnv) -> float:
+        """Eq. (7) for the state after the step: IK set at BP-Net's predicted grasp base pose
+        (object at the current estimate), gap in the infinity norm over s_arm."""
+        s_obj = env._obs()[:4]
+        base = self.bpnet.grasp_base_pose(env.scene.base_pose, s_obj)
+        sols = env.ik_solutions(base, env.object_estimate_world())
+        if len(sols) == 0:
+            return 0.0
+        q = env.scene.q_arm[list(ARM_JOINTS)]
+        gap = np.abs(sols[:, list(ARM_JOINTS)] - q).max(axis=1).min()
+        return env.rw.alpha7 / (1.0 + float(gap))
+
+    def step(self, action):
+        a = np.asarray(action, dtype=float)
+        full = np.r_[self._a_base, a, self._a_grasp]
+        self._obs, _, terminated, truncated, info = self.env.step(full)
+        return self._layer_obs(), self._reward(info), terminated, truncated, info
+
+
+__all__ = ["ArmLayerEnv", "BaseLayerEnv", "GraspLayerEnv", "frozen", "pose_from_obs"]

@@ -1,0 +1,272 @@
+"""Layered training: L1 SAC pi_base -> L2 pi_grasp (SAC hybrid head) -> BP-Net -> L3 SAC pi_arm.
+
+Output folder layout (``--out DIR``)::
+
+    DIR/train.json                 command, configuration, per-layer results (written last)
+    DIR/layer{1,2,3}/model.zip     the trained layer policy (SB3 SAC)
+    DIR/layer{k}/curve.csv         evaluation success and return vs environment steps
+    DIR/layer{k}/checkpoints/      model + replay buffer every ``checkpoint_every`` steps
+    DIR/layer{k}/done.json         written when the layer finished (resume skips it)
+    DIR/bpnet/                     BP-Net weights, standardisation and training history
+    DIR/tb/                        TensorBoard logs
+
+Layer 2 uses a *hybrid head*: SAC outputs a grasp score a in [-1, 1] and the robot grasps when
+(a + 1) / 2 > tau_grasp (0.8). This is the paper's HyRL treatment of the binary action with its
+tau_grasp threshold, keeps the off-policy sample efficiency of SAC and the same machinery as the
+other layers; a DQN head would ignore tau_grasp and explore the episode-ending action with
+epsilon-greedy coin flips.
+"""
+
+import csv
+import dataclasses as dc
+import hashlib
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from drake_mm.config import Scenario
+from drake_mm.scenes import Scene, sample_scenes
+from rl.bpnet import BpNet, CheckpointError, collect_pairs
+from rl.envs import PreGraspEnv
+from rl.layers import ArmLayerEnv, BaseLayerEnv, GraspLayerEnv, frozen
+
+EVAL_SEED = 12345
+
+
+@dc.dataclass
+class TrainConfig:
+    """Budget and hyper-parameters of the layered training (see the module docstring)."""
+
+    steps_per_layer: list[int] = dc.field(default_factory=lambda: [20_000, 10_000, 15_000])
+    seed: int = 0
+    learning_rate: float = 1e-4
+    gamma: float = 0.95
+    net_arch: list[int] = dc.field(default_factory=lambda: [128, 128, 128])
+    batch_size: int = 256
+    learning_starts: int = 1000
+    train_freq: int = 1
+    gradient_steps: int = 1
+    buffer_size: int = 200_000
+    eval_every: int = 2000
+    eval_episodes: int = 50
+    checkpoint_every: int = 5000
+    bpnet_samples: int = 200_000
+    bpnet_epochs: int = 6
+    noise_scale: float = 1.0
+
+
+def params_hash(model) -> str:
+    """SHA-256 of a model's policy parameters (to verify frozen layers do not change)."""
+    h = hashlib.sha256()
+    for name, t in sorted(model.policy.state_dict().items()):
+        h.update(name.encode())
+        h.update(t.detach().cpu().numpy().tobytes())
+    return h.hexdigest()
+
+
+def eval_scenes(scenario: Scenario, n: int) -> list[Scene]:
+    """The fixed evaluation scenes of the learning curves."""
+    return sample_scenes(scenario.sampler, n, EVAL_SEED)
+
+
+def evaluate_layer(layer_env, policy, scenes: list[Scene], layer: int) -> dict:
+    """Success rate and mean return of ``policy`` on fixed scenes (deterministic actions).
+
+    Success: layer 1 reaches a base pose with |IK| > 0 without collision; layers 2 and 3 grasp
+    with |IK| > 0 for the true object pose.
+    """
+    returns, successes, manip = [], [], []
+    for scene in scenes:
+        obs, _ = layer_env.reset(options={"scene": scene})
+        ret, reached = 0.0, False
+        while True:
+            obs, r, term, trunc, info = layer_env.step(policy(obs))
+            ret += r
+            reached |= info["ik_count"] > 0 and not info["collided"]
+            if term or trunc:
+                break
+        ok = reached if layer == 1 else bool(info["success"])
+        successes.append(ok)
+        returns.append(ret)
+        if info["success"] and info["manip_time"] is not None:
+            manip.append(info["manip_time"])
+    return {"success": float(np.mean(successes)), "return": float(np.mean(returns)),
+            "manip_time": float(np.mean(manip)) if manip else None}
+
+
+def _make_layer_env(layer: int, scenario: Scenario, cfg: TrainConfig, lower: dict):
+    env = PreGraspEnv(scenario, noise_scale=cfg.noise_scale)
+    if layer == 1:
+        return BaseLayerEnv(env)
+    if layer == 2:
+        return GraspLayerEnv(env, frozen(lower[1]))
+    return ArmLayerEnv(env, frozen(lower[1]), frozen(lower[2]), lower.get("bpnet"))
+
+
+def _latest_checkpoint(folder: Path) -> tuple[Path, Path, int] | None:
+    best = None
+    for zip_path in folder.glob("sac_*_steps.zip"):
+        steps = int(zip_path.stem.split("_")[-2])
+        buf = folder / f"sac_replay_buffer_{steps}_steps.pkl"
+        if buf.exists() and (best is None or steps > best[2]):
+            best = (zip_path, buf, steps)
+    return best
+
+
+def load_layer(path: Path):
+    """A trained layer policy (SB3 SAC), with a clear error when missing or corrupt."""
+    from stable_baselines3 import SAC
+
+    if not path.exists():
+        raise CheckpointError(f"policy checkpoint missing: {path}")
+    try:
+        return SAC.load(path, device="cpu")
+    except Exception as e:
+        raise CheckpointError(f"corrupt policy checkpoint {path}: {e}") from None
+
+
+def train_layer(layer: int, out: Path, scenario: Scenario, cfg: TrainConfig, lower: dict,
+                resume: bool, progress: bool = True) -> dict:
+    """Trains (or resumes, or skips when done) one layer; returns its result record."""
+    from stable_baselines3 import SAC
+    from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
+
+    folder = out / f"layer{layer}"
+    done = folder / "done.json"
+    if resume and done.exists():
+        return json.loads(done.read_text())
+    folder.mkdir(parents=True, exist_ok=True)
+    total = cfg.steps_per_layer[layer - 1]
+    env = _make_layer_env(layer, scenario, cfg, lower)
+    eval_env = _make_layer_env(layer, scenario, cfg, lower)
+    scenes = eval_scenes(scenario, cfg.eval_episodes)
+    ckpt = _latest_checkpoint(folder / "checkpoints") if resume else None
+    curve_path = folder / "curve.csv"
+    if ckpt is not None:
+        model = SAC.load(ckpt[0], env=env, device="cpu")
+        model.load_replay_buffer(ckpt[1])
+        start_steps = ckpt[2]
+        rows = [r for r in _read_curve(curve_path) if int(r["steps"]) <= start_steps]
+    else:
+        model = SAC("MlpPolicy", env, learning_rate=cfg.learning_rate, gamma=cfg.gamma,
+                    batch_size=cfg.batch_size, learning_starts=cfg.learning_starts,
+                    train_freq=cfg.train_freq, gradient_steps=cfg.gradient_steps,
+                    buffer_size=cfg.buffer_size,
+                    policy_kwargs={"net_arch": list(cfg.net_arch)},
+                    tensorboard_log=str(out / "tb"), seed=cfg.seed + layer, device="cpu",
+                    verbose=0)
+        start_steps = 0
+        rows = []
+    lower_hashes = {k: params_hash(m) for k, m in lower.items() if k in (1, 2)}
+
+    class Curve(BaseCallback):
+        def _on_step(self) -> bool:
+            if self.num_timesteps % cfg.eval_every == 0:
+                res = evaluate_layer(eval_env, frozen(self.model), scenes, layer)
+                rows.append({"steps": self.num_timesteps, "success": res["success"],
+                             "return": res["return"], "manip_time": res["manip_time"],
+                             "wall_s": time.perf_counter() - t0})
+                _write_curve(curve_path, rows)
+                self.logger.record("eval/success", res["success"])
+                self.logger.record("eval/return", res["return"])
+            return True
+
+    if not rows:
+        res = evaluate_layer(eval_env, frozen(model), scenes, layer)
+        rows.append({"steps": 0, "success": res["success"], "return": res["return"],
+                     "manip_time": res["manip_time"], "wall_s": 0.0})
+        _write_curve(curve_path, rows)
+    t0 = time.perf_counter()
+    callbacks = CallbackList([
+        CheckpointCallback(cfg.checkpoint_every, str(folder / "checkpoints"), name_prefix="sac",
+                           save_replay_buffer=True),
+        Curve(),
+    ])
+    remaining = total - start_steps
+    if remaining > 0:
+        model.learn(remaining, callback=callbacks, reset_num_timesteps=ckpt is None,
+                    tb_log_name=f"layer{layer}", progress_bar=progress)
+    train_s = time.perf_counter() - t0
+    model.save(folder / "model.zip")
+    for k, h in lower_hashes.items():
+        if params_hash(lower[k]) != h:
+            raise RuntimeError(f"frozen layer {k} changed while training layer {layer}")
+    final = rows[-1]["success"]
+    reach = next((int(r["steps"]) for r in rows if r["success"] >= 0.9 * final), None)
+    record = {"layer": layer, "steps": total, "final_success": final,
+              "final_return": rows[-1]["return"], "steps_to_90pct_of_final": reach,
+              "train_seconds": train_s,
+              "env_steps_per_s": remaining / train_s if remaining > 0 and train_s > 0 else None,
+              "frozen_layer_hashes": lower_hashes, "params_hash": params_hash(model)}
+    done.write_text(json.dumps(record, indent=2))
+    return record
+
+
+def _read_curve(path: Path) -> list[dict]:
+    if not path.exists():
+        return []
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+def _write_curve(path: Path, rows: list[dict]) -> None:
+    tmp = path.with_suffix(".csv.tmp")
+    with open(tmp, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=["steps", "success", "return", "manip_time", "wall_s"])
+        w.writeheader()
+        w.writerows(rows)
+    tmp.replace(path)
+
+
+def train_bpnet(out: Path, scenario: Scenario, cfg: TrainConfig, lower: dict, resume: bool,
+                progress: bool = True) -> tuple[BpNet, dict]:
+    folder = out / "bpnet"
+    if resume and (folder / "history.json").exists():
+        return BpNet.load(folder), json.loads((folder / "history.json").read_text())
+    env = PreGraspEnv(scenario, noise_scale=cfg.noise_scale)
+    pi_base, pi_grasp = frozen(lower[1]), frozen(lower[2])
+    t0 = time.perf_counter()
+    X, Y, stats = collect_pairs(env, pi_base, pi_grasp, cfg.bpnet_samples, cfg.seed + 1000,
+                                progress)
+    collect_s = time.perf_counter() - t0
+    net = BpNet(seed=cfg.seed)
+    t0 = time.perf_counter()
+    hist = net.fit(X, Y, epochs=cfg.bpnet_epochs, seed=cfg.seed, progress=progress)
+    net.save(folder)
+    record = {"samples": len(X), **stats, "collect_seconds": collect_s,
+              "fit_seconds": time.perf_counter() - t0, "train_mse": hist.train_mse,
+              "val_mse": hist.val_mse, "constant_val_mse": hist.constant_val_mse}
+    (folder / "history.json").write_text(json.dumps(record, indent=2))
+    return net, record
+
+
+def train_pipeline(out: Path, scenario: Scenario, cfg: TrainConfig, layers=(1, 2, 3),
+                   resume: bool = False, progress: bool = True, command: str = "") -> dict:
+    """Runs the requested layers in order (earlier layers must exist in ``out``)."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    lower: dict = {}
+    records: dict = {}
+    for layer in sorted(set(layers)):
+        if layer not in (1, 2, 3):
+            raise ValueError(f"unknown layer {layer}; layers are 1, 2, 3")
+        # Layers below the one being trained are loaded frozen from this folder.
+        for k in range(1, layer):
+            if k not in lower:
+                lower[k] = load_layer(out / f"layer{k}" / "model.zip")
+        if layer == 3 and "bpnet" not in lower:
+            lower["bpnet"], records["bpnet"] = train_bpnet(out, scenario, cfg, lower, resume,
+                                                           progress)
+        records[f"layer{layer}"] = train_layer(layer, out, scenario, cfg, lower, resume,
+                                               progress)
+    manifest = {"command": command, "config": dc.asdict(cfg), "results": records}
+    old = out / "train.json"
+    if old.exists():
+        prev = json.loads(old.read_text())
+        prev["results"].update(records)
+        manifest["results"] = prev["results"]
+    (out / "train.json.tmp").write_text(json.dumps(manifest, indent=2))
+    (out / "train.json.tmp").replace(out / "train.json")
+    return manifest
