@@ -199,12 +199,16 @@ def bench_irm(quick: bool) -> list[tuple[str, float, str]]:
         solver.compute(p, reasons=False)
     per_pose = (time.perf_counter() - t0) / len(sample)
     ref = per_pose * len(poses)
-    print(f"\nIRM build ({irm.cells_total:,} cells at {scenario.irm.position_step * 100:.0f} cm / "
-          f"{scenario.irm.yaw_step_deg:.0f} deg, {scenario.irm.workers} workers): {build:.1f} s "
-          f"(target <= 60 s at 2 cm); {ref / build:.1f}x one IkSetSolver call per cell "
-          f"({ref:.0f} s, extrapolated from 3,000 cells)")
-    return [("IRM build, default grid, 2 workers", build, "s"),
-            ("same grid, one IkSetSolver.compute per cell (extrapolated)", ref, "s")]
+    print(
+        f"\nIRM build ({irm.cells_total:,} cells at {scenario.irm.position_step * 100:.0f} cm / "
+        f"{scenario.irm.yaw_step_deg:.0f} deg, {scenario.irm.workers} workers): {build:.1f} s "
+        f"(target <= 60 s at 2 cm); {ref / build:.1f}x one IkSetSolver call per cell "
+        f"({ref:.0f} s, extrapolated from 3,000 cells)"
+    )
+    return [
+        ("IRM build, default grid, 2 workers", build, "s"),
+        ("same grid, one IkSetSolver.compute per cell (extrapolated)", ref, "s"),
+    ]
 
 
 def main() -> None:
@@ -215,8 +219,12 @@ def main() -> None:
         f"python {platform.python_version()} on {platform.machine()}, "
         f"{os.cpu_count()} cores visible, numpy threads = 1"
     )
-    rows = (bench_ik(args.quick) + bench_ik_set(args.quick) + bench_step(args.quick)
-            + bench_irm(args.quick))
+    rows = (
+        bench_ik(args.quick)
+        + bench_ik_set(args.quick)
+        + bench_step(args.quick)
+        + bench_irm(args.quick)
+    )
     print("\n| benchmark | value | unit |\n|---|---:|---|")
     for name, value, unit in rows:
         print(

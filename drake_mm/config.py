@@ -193,7 +193,7 @@ class RewardConfig:
     tau_time: float = 1e4
     tau_grasp: float = 0.8
     no_grasp_penalty: float = -5e4
-    scale: float = 1e-5
+    scale: float = 1e-4
 
 
 @dc.dataclass

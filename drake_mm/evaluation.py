@@ -24,6 +24,7 @@ from drake_mm.config import Scenario
 from drake_mm.scenes import Scene, sample_scenes
 
 PLANNING_METHODS = ("pbp", "mdi", "mni", "mnmm")
+LEARNED_METHODS = ("ours",)
 NOISE_LEVELS = {"paper": 1.0, "none": 0.0}
 
 
@@ -37,10 +38,11 @@ class EvaluationConfig:
     noise: str = "paper"
     replan: bool = True
     workers: int = 1
+    policy: str | None = None  # folder of the layered policy ("ours"); None: the shipped one
 
 
 def known_methods() -> list[str]:
-    return list(PLANNING_METHODS)
+    return list(PLANNING_METHODS) + list(LEARNED_METHODS)
 
 
 def check_methods(methods: Sequence[str]) -> list[str]:
@@ -55,9 +57,16 @@ def check_methods(methods: Sequence[str]) -> list[str]:
 
 
 class _Runner:
-    """Everything one process needs to run episodes of any planning method."""
+    """Everything one process needs to run episodes of any method."""
 
-    def __init__(self, scenario: Scenario, noise_scale: float, replan: bool):
+    def __init__(
+        self,
+        scenario: Scenario,
+        noise_scale: float,
+        replan: bool,
+        methods: Sequence[str] = PLANNING_METHODS,
+        policy: str | None = None,
+    ):
         from drake_mm.noise import PoseNoiseModel
         from drake_mm.station import make_station
         from drake_mm.stepped import SteppedScene
@@ -71,17 +80,35 @@ class _Runner:
         noise = PoseNoiseModel.from_config(scenario.noise, noise_scale)
         self.executor = Executor(self.ctx, SteppedScene(station, noise), replan=replan)
         self.planners = {m: make_planner(m, self.ctx) for m in PLANNING_METHODS}
+        self.policy = None
+        if "ours" in methods:
+            from rl.envs import PreGraspEnv
+            from rl.policy import DEFAULT_POLICY, LayeredPolicy
+
+            self.policy = LayeredPolicy(policy or DEFAULT_POLICY)
+            self.env = PreGraspEnv(scenario, noise_scale=noise_scale)
 
     def run(self, method: str, scene: Scene) -> dict:
+        if method == "ours":
+            from rl.policy import run_policy_episode
+
+            assert self.policy is not None, "the runner was built without 'ours'"
+            return run_policy_episode(self.env, self.policy, scene)
         return self.executor.run(self.planners[method], scene).row()
 
 
 _RUNNER: _Runner | None = None
 
 
-def _init(scenario: Scenario, noise_scale: float, replan: bool) -> None:
+def _init(
+    scenario: Scenario,
+    noise_scale: float,
+    replan: bool,
+    methods: Sequence[str] = PLANNING_METHODS,
+    policy: str | None = None,
+) -> None:
     global _RUNNER
-    _RUNNER = _Runner(scenario, noise_scale, replan)
+    _RUNNER = _Runner(scenario, noise_scale, replan, methods, policy)
 
 
 def _work(item: tuple[str, Scene]) -> dict:
@@ -175,12 +202,16 @@ def evaluate(
     from optimization.irm import load_or_build_irm
 
     load_or_build_irm(scenario, progress=progress)
+    if "ours" in methods:  # fail early, with the checkpoint's name, before any work
+        from rl.policy import DEFAULT_POLICY, LayeredPolicy
+
+        LayeredPolicy(cfg.policy or DEFAULT_POLICY)
     scenes = sample_scenes(scenario.sampler, cfg.episodes, cfg.seed)
     items = [(m, s) for s in scenes for m in methods]
     bar = tqdm(total=len(items), desc="evaluate", unit="episode", disable=not progress)
     rows: list[dict] = []
     if cfg.workers <= 1:
-        _init(scenario, scale, cfg.replan)
+        _init(scenario, scale, cfg.replan, methods, cfg.policy)
         for it in items:
             rows.append(_work(it))
             bar.update()

@@ -24,17 +24,21 @@ def main() -> None:
     # What the robot sees from its start pose: a noisy object pose in its base frame.
     obs = SteppedScene(station).reset(scene)
     estimate = compose(np.asarray(scene.base_pose), obs)
-    print(f"start {np.round(scene.base_pose, 3).tolist()}, true object "
-          f"{np.round(scene.object_pose, 3).tolist()}, estimate {np.round(estimate, 3).tolist()}")
+    print(
+        f"start {np.round(scene.base_pose, 3).tolist()}, true object "
+        f"{np.round(scene.object_pose, 3).tolist()}, estimate {np.round(estimate, 3).tolist()}"
+    )
     for name in PLANNERS:
         plan = make_planner(name, ctx).plan(np.asarray(scene.base_pose), estimate)
         if plan is None:
             print(f"{name.upper():5s} no valid base pose")
             continue
         arm = "tucked" if plan.q_pregrasp is None else np.round(plan.q_pregrasp, 2).tolist()
-        print(f"{name.upper():5s} base goal {np.round(plan.base_goal, 3).tolist()}, "
-              f"path {plan.path.time:5.1f} s, |IK| {plan.expected_ik:2d}, arm {arm}, "
-              f"planned in {1e3 * plan.compute_s:.0f} ms")
+        print(
+            f"{name.upper():5s} base goal {np.round(plan.base_goal, 3).tolist()}, "
+            f"path {plan.path.time:5.1f} s, |IK| {plan.expected_ik:2d}, arm {arm}, "
+            f"planned in {1e3 * plan.compute_s:.0f} ms"
+        )
 
 
 if __name__ == "__main__":

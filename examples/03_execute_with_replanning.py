@@ -26,8 +26,10 @@ def main() -> None:
         for scene in scenes:
             ep = executor.run(planner, scene)
             status = "ok " if ep.success else f"FAIL ({ep.failure})"
-            print(f"{name:4s} scene {scene.index}: nav {ep.nav_time:5.1f} s, manip "
-                  f"{ep.manip_time:5.2f} s, re-plans {ep.replans} {status}")
+            print(
+                f"{name:4s} scene {scene.index}: nav {ep.nav_time:5.1f} s, manip "
+                f"{ep.manip_time:5.2f} s, re-plans {ep.replans} {status}"
+            )
     meshcat = start_meshcat()
     viz_ctx = PlanningContext.create(make_station(scenario, meshcat), ctx.irm)
     show_episode(viz_ctx, "mnmm", scenes[0])

@@ -17,12 +17,9 @@ from torch import nn
 
 from drake_mm.se2 import compose, wrap_angle
 from rl.envs import obs_from_pose, pose_from_obs
+from rl.errors import CheckpointError
 
 HIDDEN = (128, 512, 4096, 512, 128)
-
-
-class CheckpointError(RuntimeError):
-    """A missing, unreadable or inconsistent policy / network checkpoint."""
 
 
 def _mlp() -> nn.Sequential:
@@ -70,14 +67,28 @@ class BpNet:
         obj_W = compose(np.asarray(base_pose, float), pose_from_obs(s_obj))
         pred = pose_from_obs(self.predict(s_obj))
         c, s = np.cos(pred[2]), np.sin(pred[2])
-        inv = np.array([-(c * pred[0] + s * pred[1]), -(-s * pred[0] + c * pred[1]),
-                        float(wrap_angle(-pred[2]))])
+        inv = np.array(
+            [
+                -(c * pred[0] + s * pred[1]),
+                -(-s * pred[0] + c * pred[1]),
+                float(wrap_angle(-pred[2])),
+            ]
+        )
         return compose(obj_W, inv)
 
     # -- training ----------------------------------------------------------------------------
-    def fit(self, X: np.ndarray, Y: np.ndarray, *, epochs: int = 8, batch: int = 512,
-            lr: float = 1e-3, val_fraction: float = 0.1, seed: int = 0,
-            progress: bool = True) -> BpNetHistory:
+    def fit(
+        self,
+        X: np.ndarray,
+        Y: np.ndarray,
+        *,
+        epochs: int = 8,
+        batch: int = 512,
+        lr: float = 1e-3,
+        val_fraction: float = 0.1,
+        seed: int = 0,
+        progress: bool = True,
+    ) -> BpNetHistory:
         """Trains on (X, Y) feature pairs (N, 4) with a held-out split; returns the history."""
         from tqdm import tqdm
 
@@ -105,7 +116,7 @@ class BpNet:
             perm = torch.as_tensor(tr)[torch.randperm(len(tr), generator=gen)]
             total = 0.0
             for i in range(0, len(perm), batch):
-                b = perm[i:i + batch]
+                b = perm[i : i + batch]
                 opt.zero_grad()
                 loss = loss_fn(self.net(Xs[b]), Ys[b])
                 loss.backward()
@@ -125,9 +136,13 @@ class BpNet:
         tmp = path / "bpnet.pt.tmp"
         torch.save(self.net.state_dict(), tmp)
         tmp.replace(path / "bpnet.pt")
-        meta = {"hidden": list(HIDDEN), "x_mean": self.x_mean.tolist(),
-                "x_std": self.x_std.tolist(), "y_mean": self.y_mean.tolist(),
-                "y_std": self.y_std.tolist()}
+        meta = {
+            "hidden": list(HIDDEN),
+            "x_mean": self.x_mean.tolist(),
+            "x_std": self.x_std.tolist(),
+            "y_mean": self.y_mean.tolist(),
+            "y_std": self.y_std.tolist(),
+        }
         (path / "bpnet.json.tmp").write_text(json.dumps(meta))
         (path / "bpnet.json.tmp").replace(path / "bpnet.json")
 
@@ -153,8 +168,9 @@ class BpNet:
         return out
 
 
-def collect_pairs(env, pi_base, pi_grasp, n_samples: int, seed: int,
-                  progress: bool = True) -> tuple[np.ndarray, np.ndarray, dict]:
+def collect_pairs(
+    env, pi_base, pi_grasp, n_samples: int, seed: int, progress: bool = True
+) -> tuple[np.ndarray, np.ndarray, dict]:
     """(s_obj, s_obj^grasp) pairs from episodes of the frozen layer-1 + layer-2 policies that
     ended in a successful grasp.
 
@@ -169,7 +185,8 @@ def collect_pairs(env, pi_base, pi_grasp, n_samples: int, seed: int,
     """
     from tqdm import tqdm
 
-    X, Y = [], []
+    X: list[np.ndarray] = []
+    Y: list[np.ndarray] = []
     episodes = successes = 0
     bar = tqdm(total=n_samples, desc="BP-Net data", unit="pair", disable=not progress)
     while len(X) < n_samples:

@@ -31,8 +31,17 @@ from drake_mm.timing import grasp_time
 
 ENV_ID = "drake_mm/PreGrasp-v0"
 ARM_JOINTS = (0, 1, 2)  # shoulder pan, shoulder lift, elbow
-TERMS = ("approach", "collision", "ik", "time", "grasp_ik", "no_grasp", "arm_grasp",
-         "arm_collision", "arm_shaped")
+TERMS = (
+    "approach",
+    "collision",
+    "ik",
+    "time",
+    "grasp_ik",
+    "no_grasp",
+    "arm_grasp",
+    "arm_collision",
+    "arm_shaped",
+)
 
 _REACH = 1.45  # base-centre distance to the object beyond which |IK| = 0 (IRM radius_max)
 
@@ -73,10 +82,9 @@ class PreGraspEnv(gym.Env):
             eq. (7) for the current state (set by the layer-3 wrapper; 0 when None).
     """
 
-    metadata = {"render_modes": []}
+    metadata = {"render_modes": []}  # noqa: RUF012 (gymnasium's convention)
 
-    def __init__(self, scenario: Scenario | None = None, noise_scale: float = 1.0,
-                 shaping=None):
+    def __init__(self, scenario: Scenario | None = None, noise_scale: float = 1.0, shaping=None):
         super().__init__()
         self.scenario = scenario or load_scenario()
         self.station = make_station(self.scenario)
@@ -87,6 +95,7 @@ class PreGraspEnv(gym.Env):
         self.shaping = shaping
         self.horizon = self.scenario.control.horizon
         hi = np.array([10.0, 10.0, 1.0, 1.0, 2 * np.pi, 2 * np.pi, 2 * np.pi], dtype=np.float32)
+        self.obs_low, self.obs_high = -hi, hi
         self.observation_space = spaces.Box(-hi, hi, dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(6,), dtype=np.float32)
         self._obs_pose = np.zeros(3)
@@ -114,8 +123,7 @@ class PreGraspEnv(gym.Env):
 
     def _obs(self) -> np.ndarray:
         o = np.r_[obs_from_pose(self._obs_pose), self.scene.q_arm[list(ARM_JOINTS)]]
-        return np.clip(o, self.observation_space.low, self.observation_space.high).astype(
-            np.float32)
+        return np.clip(o, self.obs_low, self.obs_high).astype(np.float32)
 
     # -- gymnasium API ----------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -156,8 +164,12 @@ class PreGraspEnv(gym.Env):
             n_ik = len(sols)
             terms["grasp_ik"] = rw.alpha4 * n_ik
             if n_ik:
-                manip_time, _ = grasp_time(sim.q_arm, sols, self.scenario.arm.velocity_max,
-                                           self.scenario.arm.acceleration_max)
+                manip_time, _ = grasp_time(
+                    sim.q_arm,
+                    sols,
+                    self.scenario.arm.velocity_max,
+                    self.scenario.arm.acceleration_max,
+                )
                 # Eq. (6): the solution closest to the current shoulder/elbow angles.
                 gaps = np.abs(sols[:, list(ARM_JOINTS)] - sim.q_arm[list(ARM_JOINTS)]).max(1)
                 gap = float(gaps.min())
@@ -184,8 +196,7 @@ class PreGraspEnv(gym.Env):
         truncated = not terminated and sim.steps >= self.horizon
         if truncated:
             terms["no_grasp"] = rw.no_grasp_penalty
-        info = StepInfo(terms, int(n_ik), collided, cats, grasp, success,
-                        sim.time, manip_time)
+        info = StepInfo(terms, int(n_ik), collided, cats, grasp, success, sim.time, manip_time)
         self.last_info = info
         reward = rw.scale * sum(terms.values())
         return self._obs(), float(reward), bool(terminated), bool(truncated), dc.asdict(info)
@@ -195,7 +206,39 @@ class PreGraspEnv(gym.Env):
         return relative(self.scene.base_pose, self.scene.object_pose)
 
 
+LAYER_ENV_IDS = {
+    1: "drake_mm/PreGraspBase-v0",
+    2: "drake_mm/PreGraspGrasp-v0",
+    3: "drake_mm/PreGraspArm-v0",
+}
+
+
+def make_layer_env(
+    layer: int,
+    pi_base=None,
+    pi_grasp=None,
+    bpnet=None,
+    scenario: Scenario | None = None,
+    noise_scale: float = 1.0,
+):
+    """A layer environment (see :mod:`rl.layers`); the gymnasium entry point of the layers."""
+    from rl.layers import ArmLayerEnv, BaseLayerEnv, GraspLayerEnv
+
+    env = PreGraspEnv(scenario, noise_scale)
+    if layer == 1:
+        return BaseLayerEnv(env)
+    if pi_base is None or (layer == 3 and pi_grasp is None):
+        raise ValueError(f"layer {layer} needs its frozen lower-layer policies")
+    if layer == 2:
+        return GraspLayerEnv(env, pi_base)
+    return ArmLayerEnv(env, pi_base, pi_grasp, bpnet)
+
+
 def register_envs() -> None:
-    """Registers ``drake_mm/PreGrasp-v0`` with gymnasium (idempotent, explicit)."""
+    """Registers ``drake_mm/PreGrasp-v0`` and the three layer environments with gymnasium
+    (idempotent; call it explicitly, importing this module registers nothing)."""
     if ENV_ID not in gym.registry:
-        gym.register(id=ENV_ID, entry_point="rl.envs:PreGraspEnv")
+        gym.register(id=ENV_ID, entry_point="rl.envs:PreGraspEnv", max_episode_steps=None)
+    for layer, env_id in LAYER_ENV_IDS.items():
+        if env_id not in gym.registry:
+            gym.register(id=env_id, entry_point="rl.envs:make_layer_env", kwargs={"layer": layer})

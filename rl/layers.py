@@ -26,14 +26,16 @@ Policy = Callable[[np.ndarray], np.ndarray]
 
 def frozen(model) -> Policy:
     """A deterministic, non-learning view of an SB3 model (its parameters are not touched)."""
+
     def act(obs: np.ndarray) -> np.ndarray:
         action, _ = model.predict(np.asarray(obs, np.float32), deterministic=True)
         return np.asarray(action, dtype=float)
+
     return act
 
 
 class _Layer(gym.Env):
-    metadata = {"render_modes": []}
+    metadata = {"render_modes": []}  # noqa: RUF012 (gymnasium's convention)
     terms: tuple[str, ...] = ()
 
     def __init__(self, env: PreGraspEnv):
@@ -60,8 +62,7 @@ class BaseLayerEnv(_Layer):
 
     def __init__(self, env: PreGraspEnv):
         super().__init__(env)
-        self.observation_space = spaces.Box(env.observation_space.low[:4],
-                                            env.observation_space.high[:4], dtype=np.float32)
+        self.observation_space = spaces.Box(env.obs_low[:4], env.obs_high[:4], dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
 
     def _layer_obs(self):
@@ -82,9 +83,10 @@ class GraspLayerEnv(_Layer):
     def __init__(self, env: PreGraspEnv, pi_base: Policy):
         super().__init__(env)
         self.pi_base = pi_base
-        lo, hi = env.observation_space.low[:4], env.observation_space.high[:4]
-        self.observation_space = spaces.Box(np.r_[lo, -1.0, -1.0].astype(np.float32),
-                                            np.r_[hi, 1.0, 1.0].astype(np.float32))
+        lo, hi = env.obs_low[:4], env.obs_high[:4]
+        self.observation_space = spaces.Box(
+            np.r_[lo, -1.0, -1.0].astype(np.float32), np.r_[hi, 1.0, 1.0].astype(np.float32)
+        )
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         self._a_base = np.zeros(2)
 
@@ -108,9 +110,11 @@ class ArmLayerEnv(_Layer):
     def __init__(self, env: PreGraspEnv, pi_base: Policy, pi_grasp: Policy, bpnet=None):
         super().__init__(env)
         self.pi_base, self.pi_grasp, self.bpnet = pi_base, pi_grasp, bpnet
-        lo, hi = env.observation_space.low, env.observation_space.high
-        self.observation_space = spaces.Box(np.r_[lo, -1.0, -1.0, -1.0].astype(np.float32),
-                                            np.r_[hi, 1.0, 1.0, 1.0].astype(np.float32))
+        lo, hi = env.obs_low, env.obs_high
+        self.observation_space = spaces.Box(
+            np.r_[lo, -1.0, -1.0, -1.0].astype(np.float32),
+            np.r_[hi, 1.0, 1.0, 1.0].astype(np.float32),
+        )
         self.action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
         self._a_base, self._a_grasp = np.zeros(2), -1.0
         env.shaping = self._shaped if bpnet is not None else None

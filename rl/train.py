@@ -28,8 +28,9 @@ import numpy as np
 
 from drake_mm.config import Scenario
 from drake_mm.scenes import Scene, sample_scenes
-from rl.bpnet import BpNet, CheckpointError, collect_pairs
+from rl.bpnet import BpNet, collect_pairs
 from rl.envs import PreGraspEnv
+from rl.errors import CheckpointError
 from rl.layers import ArmLayerEnv, BaseLayerEnv, GraspLayerEnv, frozen
 
 EVAL_SEED = 12345
@@ -53,8 +54,21 @@ class TrainConfig:
     eval_episodes: int = 50
     checkpoint_every: int = 5000
     bpnet_samples: int = 200_000
-    bpnet_epochs: int = 6
+    bpnet_epochs: int = 3
     noise_scale: float = 1.0
+    grasp_bias: float = -1.5
+    layer2_learning_starts: int = 0
+
+
+def _grasp_averse(model, bias: float) -> None:
+    """Starts the layer-2 actor with its grasp score's mean at tanh(bias) (about -0.9): the
+    grasp ends the episode, and an unbiased initial policy (P(grasp) ~ 24 % per step under
+    tau_grasp = 0.8) would almost never let the frozen pi_base reach the IK region during
+    exploration. The standard deviation is unchanged, so grasps are still explored."""
+    import torch
+
+    with torch.no_grad():
+        model.actor.mu.bias.fill_(bias)
 
 
 def params_hash(model) -> str:
@@ -92,8 +106,11 @@ def evaluate_layer(layer_env, policy, scenes: list[Scene], layer: int) -> dict:
         returns.append(ret)
         if info["success"] and info["manip_time"] is not None:
             manip.append(info["manip_time"])
-    return {"success": float(np.mean(successes)), "return": float(np.mean(returns)),
-            "manip_time": float(np.mean(manip)) if manip else None}
+    return {
+        "success": float(np.mean(successes)),
+        "return": float(np.mean(returns)),
+        "manip_time": float(np.mean(manip)) if manip else None,
+    }
 
 
 def _make_layer_env(layer: int, scenario: Scenario, cfg: TrainConfig, lower: dict):
@@ -119,6 +136,7 @@ def load_layer(path: Path):
     """A trained layer policy (SB3 SAC), with a clear error when missing or corrupt."""
     from stable_baselines3 import SAC
 
+    path = Path(path)
     if not path.exists():
         raise CheckpointError(f"policy checkpoint missing: {path}")
     try:
@@ -127,8 +145,15 @@ def load_layer(path: Path):
         raise CheckpointError(f"corrupt policy checkpoint {path}: {e}") from None
 
 
-def train_layer(layer: int, out: Path, scenario: Scenario, cfg: TrainConfig, lower: dict,
-                resume: bool, progress: bool = True) -> dict:
+def train_layer(
+    layer: int,
+    out: Path,
+    scenario: Scenario,
+    cfg: TrainConfig,
+    lower: dict,
+    resume: bool,
+    progress: bool = True,
+) -> dict:
     """Trains (or resumes, or skips when done) one layer; returns its result record."""
     from stable_baselines3 import SAC
     from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
@@ -150,24 +175,41 @@ def train_layer(layer: int, out: Path, scenario: Scenario, cfg: TrainConfig, low
         start_steps = ckpt[2]
         rows = [r for r in _read_curve(curve_path) if int(r["steps"]) <= start_steps]
     else:
-        model = SAC("MlpPolicy", env, learning_rate=cfg.learning_rate, gamma=cfg.gamma,
-                    batch_size=cfg.batch_size, learning_starts=cfg.learning_starts,
-                    train_freq=cfg.train_freq, gradient_steps=cfg.gradient_steps,
-                    buffer_size=cfg.buffer_size,
-                    policy_kwargs={"net_arch": list(cfg.net_arch)},
-                    tensorboard_log=str(out / "tb"), seed=cfg.seed + layer, device="cpu",
-                    verbose=0)
+        model = SAC(
+            "MlpPolicy",
+            env,
+            learning_rate=cfg.learning_rate,
+            gamma=cfg.gamma,
+            batch_size=cfg.batch_size,
+            learning_starts=cfg.layer2_learning_starts if layer == 2 else cfg.learning_starts,
+            train_freq=cfg.train_freq,
+            gradient_steps=cfg.gradient_steps,
+            buffer_size=cfg.buffer_size,
+            policy_kwargs={"net_arch": list(cfg.net_arch)},
+            tensorboard_log=str(out / "tb"),
+            seed=cfg.seed + layer,
+            device="cpu",
+            verbose=0,
+        )
         start_steps = 0
         rows = []
+        if layer == 2:
+            _grasp_averse(model, cfg.grasp_bias)
     lower_hashes = {k: params_hash(m) for k, m in lower.items() if k in (1, 2)}
 
     class Curve(BaseCallback):
         def _on_step(self) -> bool:
             if self.num_timesteps % cfg.eval_every == 0:
                 res = evaluate_layer(eval_env, frozen(self.model), scenes, layer)
-                rows.append({"steps": self.num_timesteps, "success": res["success"],
-                             "return": res["return"], "manip_time": res["manip_time"],
-                             "wall_s": time.perf_counter() - t0})
+                rows.append(
+                    {
+                        "steps": self.num_timesteps,
+                        "success": res["success"],
+                        "return": res["return"],
+                        "manip_time": res["manip_time"],
+                        "wall_s": time.perf_counter() - t0,
+                    }
+                )
                 _write_curve(curve_path, rows)
                 self.logger.record("eval/success", res["success"])
                 self.logger.record("eval/return", res["return"])
@@ -175,19 +217,37 @@ def train_layer(layer: int, out: Path, scenario: Scenario, cfg: TrainConfig, low
 
     if not rows:
         res = evaluate_layer(eval_env, frozen(model), scenes, layer)
-        rows.append({"steps": 0, "success": res["success"], "return": res["return"],
-                     "manip_time": res["manip_time"], "wall_s": 0.0})
+        rows.append(
+            {
+                "steps": 0,
+                "success": res["success"],
+                "return": res["return"],
+                "manip_time": res["manip_time"],
+                "wall_s": 0.0,
+            }
+        )
         _write_curve(curve_path, rows)
     t0 = time.perf_counter()
-    callbacks = CallbackList([
-        CheckpointCallback(cfg.checkpoint_every, str(folder / "checkpoints"), name_prefix="sac",
-                           save_replay_buffer=True),
-        Curve(),
-    ])
+    callbacks = CallbackList(
+        [
+            CheckpointCallback(
+                cfg.checkpoint_every,
+                str(folder / "checkpoints"),
+                name_prefix="sac",
+                save_replay_buffer=True,
+            ),
+            Curve(),
+        ]
+    )
     remaining = total - start_steps
     if remaining > 0:
-        model.learn(remaining, callback=callbacks, reset_num_timesteps=ckpt is None,
-                    tb_log_name=f"layer{layer}", progress_bar=progress)
+        model.learn(
+            remaining,
+            callback=callbacks,
+            reset_num_timesteps=ckpt is None,
+            tb_log_name=f"layer{layer}",
+            progress_bar=progress,
+        )
     train_s = time.perf_counter() - t0
     model.save(folder / "model.zip")
     for k, h in lower_hashes.items():
@@ -195,11 +255,17 @@ def train_layer(layer: int, out: Path, scenario: Scenario, cfg: TrainConfig, low
             raise RuntimeError(f"frozen layer {k} changed while training layer {layer}")
     final = rows[-1]["success"]
     reach = next((int(r["steps"]) for r in rows if r["success"] >= 0.9 * final), None)
-    record = {"layer": layer, "steps": total, "final_success": final,
-              "final_return": rows[-1]["return"], "steps_to_90pct_of_final": reach,
-              "train_seconds": train_s,
-              "env_steps_per_s": remaining / train_s if remaining > 0 and train_s > 0 else None,
-              "frozen_layer_hashes": lower_hashes, "params_hash": params_hash(model)}
+    record = {
+        "layer": layer,
+        "steps": total,
+        "final_success": final,
+        "final_return": rows[-1]["return"],
+        "steps_to_90pct_of_final": reach,
+        "train_seconds": train_s,
+        "env_steps_per_s": remaining / train_s if remaining > 0 and train_s > 0 else None,
+        "frozen_layer_hashes": lower_hashes,
+        "params_hash": params_hash(model),
+    }
     done.write_text(json.dumps(record, indent=2))
     return record
 
@@ -220,30 +286,50 @@ def _write_curve(path: Path, rows: list[dict]) -> None:
     tmp.replace(path)
 
 
-def train_bpnet(out: Path, scenario: Scenario, cfg: TrainConfig, lower: dict, resume: bool,
-                progress: bool = True) -> tuple[BpNet, dict]:
+def train_bpnet(
+    out: Path,
+    scenario: Scenario,
+    cfg: TrainConfig,
+    lower: dict,
+    resume: bool,
+    progress: bool = True,
+) -> tuple[BpNet, dict]:
     folder = out / "bpnet"
     if resume and (folder / "history.json").exists():
         return BpNet.load(folder), json.loads((folder / "history.json").read_text())
     env = PreGraspEnv(scenario, noise_scale=cfg.noise_scale)
     pi_base, pi_grasp = frozen(lower[1]), frozen(lower[2])
     t0 = time.perf_counter()
-    X, Y, stats = collect_pairs(env, pi_base, pi_grasp, cfg.bpnet_samples, cfg.seed + 1000,
-                                progress)
+    X, Y, stats = collect_pairs(
+        env, pi_base, pi_grasp, cfg.bpnet_samples, cfg.seed + 1000, progress
+    )
     collect_s = time.perf_counter() - t0
     net = BpNet(seed=cfg.seed)
     t0 = time.perf_counter()
     hist = net.fit(X, Y, epochs=cfg.bpnet_epochs, seed=cfg.seed, progress=progress)
     net.save(folder)
-    record = {"samples": len(X), **stats, "collect_seconds": collect_s,
-              "fit_seconds": time.perf_counter() - t0, "train_mse": hist.train_mse,
-              "val_mse": hist.val_mse, "constant_val_mse": hist.constant_val_mse}
+    record = {
+        "samples": len(X),
+        **stats,
+        "collect_seconds": collect_s,
+        "fit_seconds": time.perf_counter() - t0,
+        "train_mse": hist.train_mse,
+        "val_mse": hist.val_mse,
+        "constant_val_mse": hist.constant_val_mse,
+    }
     (folder / "history.json").write_text(json.dumps(record, indent=2))
     return net, record
 
 
-def train_pipeline(out: Path, scenario: Scenario, cfg: TrainConfig, layers=(1, 2, 3),
-                   resume: bool = False, progress: bool = True, command: str = "") -> dict:
+def train_pipeline(
+    out: Path,
+    scenario: Scenario,
+    cfg: TrainConfig,
+    layers=(1, 2, 3),
+    resume: bool = False,
+    progress: bool = True,
+    command: str = "",
+) -> dict:
     """Runs the requested layers in order (earlier layers must exist in ``out``)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -257,10 +343,10 @@ def train_pipeline(out: Path, scenario: Scenario, cfg: TrainConfig, layers=(1, 2
             if k not in lower:
                 lower[k] = load_layer(out / f"layer{k}" / "model.zip")
         if layer == 3 and "bpnet" not in lower:
-            lower["bpnet"], records["bpnet"] = train_bpnet(out, scenario, cfg, lower, resume,
-                                                           progress)
-        records[f"layer{layer}"] = train_layer(layer, out, scenario, cfg, lower, resume,
-                                               progress)
+            lower["bpnet"], records["bpnet"] = train_bpnet(
+                out, scenario, cfg, lower, resume, progress
+            )
+        records[f"layer{layer}"] = train_layer(layer, out, scenario, cfg, lower, resume, progress)
     manifest = {"command": command, "config": dc.asdict(cfg), "results": records}
     old = out / "train.json"
     if old.exists():

@@ -29,3 +29,11 @@ def planning(station, irm):
     from optimization.planners import PlanningContext
 
     return PlanningContext.create(station, irm)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _one_torch_thread():
+    """Small MLPs run fastest single-threaded, and tests share the machine's 2 cores."""
+    import torch
+
+    torch.set_num_threads(1)

@@ -1,0 +1,82 @@
+"""The composite layered policy "ours": pi_base -> pi_grasp -> pi_arm (eqs. (1), (3), (5)),
+and its episode runner for the shared evaluation harness."""
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from drake_mm.scenes import Scene
+from rl.envs import PreGraspEnv
+from rl.layers import frozen
+from rl.train import load_layer
+
+DEFAULT_POLICY = Path(__file__).resolve().parent.parent / "results" / "policy"
+
+
+class LayeredPolicy:
+    """The three trained layers acting together on the full environment observation.
+
+    Args:
+        folder: Training output folder holding ``layer{1,2,3}/model.zip``.
+
+    Raises:
+        CheckpointError: a layer is missing or corrupt.
+    """
+
+    def __init__(self, folder: str | Path = DEFAULT_POLICY):
+        self.folder = Path(folder)
+        self.pi_base = frozen(load_layer(self.folder / "layer1" / "model.zip"))
+        self.pi_grasp = frozen(load_layer(self.folder / "layer2" / "model.zip"))
+        self.pi_arm = frozen(load_layer(self.folder / "layer3" / "model.zip"))
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """Full action (6,) for the full observation (7,)."""
+        obs = np.asarray(obs, dtype=np.float32)
+        s_obj = obs[:4]
+        a_base = np.clip(self.pi_base(s_obj), -1, 1)
+        a_grasp = np.clip(self.pi_grasp(np.r_[s_obj, a_base]), -1, 1)
+        a_arm = np.clip(self.pi_arm(np.r_[obs, a_base, a_grasp]), -1, 1)
+        return np.r_[a_base, a_arm, a_grasp]
+
+
+def run_policy_episode(
+    env: PreGraspEnv, policy: LayeredPolicy, scene: Scene, method: str = "ours"
+) -> dict:
+    """One episode of the composite policy; a row in the harness's episodes.csv format."""
+    obs, _ = env.reset(options={"scene": scene})
+    compute = 0.0
+    info: dict = {}
+    while True:
+        t0 = time.perf_counter()
+        action = policy.act(obs)
+        compute += time.perf_counter() - t0
+        obs, _, term, trunc, info = env.step(action)
+        if term or trunc:
+            break
+    if info["success"]:
+        failure = ""
+    elif info["collided"]:
+        failure = "collision: " + ", ".join(info["categories"])
+    elif info["grasped"]:
+        failure = "no IK solution for the true object pose"
+    else:
+        failure = "no grasp within the horizon"
+    base = env.scene.base_pose
+    manip = info["manip_time"] if info["success"] else float("nan")
+    return {
+        "method": method,
+        "scene": scene.index,
+        "success": int(info["success"]),
+        "failure": failure,
+        "nav_time": env.scene.time,
+        "manip_time": manip,
+        "total_time": env.scene.time + manip,
+        "replans": 0,
+        "steps": env.scene.steps,
+        "plan_compute_s": compute,
+        "ik_true": info["ik_count"],
+        "final_x": base[0],
+        "final_y": base[1],
+        "final_theta": base[2],
+    }

@@ -1,0 +1,179 @@
+"""The Drake-backed gymnasium environment and its layer wrappers."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env as gym_check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+from drake_mm.config import Scenario
+from drake_mm.ik_set import IkSetSolver
+from drake_mm.scenes import Scene
+from drake_mm.timing import grasp_time
+from rl.envs import ENV_ID, LAYER_ENV_IDS, PreGraspEnv, obs_from_pose, register_envs
+
+
+def _straight(obs):  # a frozen base policy: full speed ahead, no turn
+    return np.array([1.0, 0.0])
+
+
+def _never(obs):  # a frozen grasp policy that never grasps
+    return np.array([-1.0])
+
+
+@pytest.fixture(scope="module", autouse=True)
+def registered():
+    register_envs()
+    register_envs()  # idempotent
+
+
+def test_registered_env_passes_both_checkers():
+    env = gym.make(ENV_ID)
+    gym_check_env(env.unwrapped, skip_render_check=True)
+    sb3_check_env(PreGraspEnv(), warn=True)
+
+
+@pytest.mark.parametrize(
+    "layer,kwargs",
+    [
+        (1, {}),
+        (2, {"pi_base": _straight}),
+        (3, {"pi_base": _straight, "pi_grasp": _never}),
+    ],
+)
+def test_layer_envs_pass_both_checkers(layer, kwargs):
+    env = gym.make(LAYER_ENV_IDS[layer], **kwargs)
+    gym_check_env(env.unwrapped, skip_render_check=True)
+    sb3_check_env(env.unwrapped, warn=True)
+    assert env.unwrapped.observation_space.shape == {1: (4,), 2: (6,), 3: (10,)}[layer]
+    assert env.unwrapped.action_space.shape == {1: (2,), 2: (1,), 3: (3,)}[layer]
+
+
+def test_same_seed_same_episode():
+    def rollout():
+        env = PreGraspEnv()
+        env.action_space.seed(3)
+        obs, _ = env.reset(seed=11)
+        out = [obs]
+        for _ in range(25):
+            a = env.action_space.sample()
+            a[5] = -1.0
+            obs, r, term, trunc, _ = env.step(a)
+            out.append(np.r_[obs, r])
+            if term or trunc:
+                break
+        return np.concatenate(out)
+
+    np.testing.assert_array_equal(rollout(), rollout())
+
+
+def test_horizon_is_truncation_and_nan_action_is_an_error():
+    env = PreGraspEnv()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="finite"):
+        env.step(np.array([np.nan, 0, 0, 0, 0, -1]))
+    steps = 0
+    while True:
+        # Turn in place, never grasp: no collision, so only the horizon ends the episode.
+        _, _, term, trunc, info = env.step(np.array([-1.0, 1.0, 0, 0, 0, -1.0]))
+        steps += 1
+        if term or trunc:
+            break
+    assert trunc and not term and steps == env.horizon
+    assert info["terms"]["no_grasp"] == env.rw.no_grasp_penalty
+
+
+def _env_at(base_pose, q_arm=None, noise=0.0):
+    env = PreGraspEnv(noise_scale=noise)
+    scene = Scene(0, tuple(base_pose), (0.0, 0.0, 0.4), seed=1)
+    env.reset(options={"scene": scene})
+    if q_arm is not None:
+        env.scene.reset(scene, q_arm=np.asarray(q_arm))
+    return env
+
+
+def test_base_reward_terms_match_eq_2():
+    env = _env_at((-1.3, 0.05, 0.0))
+    rw = env.rw
+    solver = IkSetSolver(env.station)
+    # Drive forward 1.5 s at v = 0.1 (a0 = 1) while turning at 0.125 rad/s (a1 = 0.5).
+    d0 = np.hypot(-1.3, 0.05)
+    _, reward, term, _, info = env.step(np.array([1.0, 0.5, 0, 0, 0, -1.0]))
+    th = 0.125 * 1.5
+    x = -1.3 + 0.1 / 0.125 * np.sin(th)
+    y = 0.05 - 0.1 / 0.125 * (np.cos(th) - 1.0)
+    d1 = np.hypot(x, y)
+    n_ik = solver.compute((x, y, th), (0.0, 0.0, 0.4), reasons=False).count
+    t = info["terms"]
+    assert t["approach"] == pytest.approx(rw.alpha1 * (d0 - d1), rel=1e-9)
+    assert t["ik"] == rw.alpha3 * n_ik and info["ik_count"] == n_ik
+    assert t["time"] == -rw.tau_time and t["collision"] == 0.0
+    assert reward == pytest.approx(rw.scale * sum(t.values()))
+    assert not term
+
+
+def test_collision_with_the_table_is_alpha2_and_terminates():
+    env = _env_at((1.0, 0.0, np.pi))
+    _, _, term, _, info = env.step(np.array([1.0, 0.0, 0, 0, 0, -1.0]))
+    assert term and info["collided"] and "base-table" in info["categories"]
+    assert info["terms"]["collision"] == env.rw.alpha2
+    assert info["terms"]["ik"] == 0.0
+
+
+def test_grasp_rewards_match_eqs_4_and_6():
+    q = np.array([2.9, -1.2, 0.6, -1.0, -1.5, -1.7])
+    env = _env_at((-0.95, 0.0, 0.0), q_arm=q)
+    sols = IkSetSolver(env.station).compute((-0.95, 0.0, 0.0), (0.0, 0.0, 0.4)).all_solutions()
+    assert len(sols) > 0
+    _, _, term, _, info = env.step(np.array([0, 0, 0, 0, 0, 1.0]))  # (1 + 1) / 2 > 0.8: grasp
+    rw = env.rw
+    gap = np.abs(sols[:, :3] - q[:3]).max(axis=1).min()
+    assert term and info["grasped"] and info["success"]
+    assert info["terms"]["grasp_ik"] == rw.alpha4 * len(sols)
+    assert info["terms"]["arm_grasp"] == pytest.approx(rw.alpha5 / (1 + gap))
+    t, _ = grasp_time(q, sols)
+    assert info["manip_time"] == pytest.approx(t)
+    # A grasp score just below tau_grasp is not a grasp.
+    env2 = _env_at((-0.95, 0.0, 0.0))
+    _, _, _term2, _, info2 = env2.step(np.array([0, 0, 0, 0, 0, 2 * 0.79 - 1]))
+    assert not info2["grasped"]
+
+
+def test_arm_self_collision_is_alpha6():
+    # Elbow folding from the upright arm ends in an arm-self collision (see test_stepped).
+    q = np.array([0.0, -np.pi / 2, 0.0, -np.pi / 2, 0.0, 0.0])
+    env = _env_at((3.0, 0.0, 0.0), q_arm=q)
+    info = {}
+    for _ in range(8):
+        _, _, term, _, info = env.step(np.array([-1.0, 0, 0, 0, 1.0, -1.0]))
+        if term:
+            break
+    assert info["collided"] and info["terms"]["arm_collision"] == env.rw.alpha6
+
+
+def test_observation_is_the_noisy_object_pose_in_the_base_frame():
+    env = _env_at((2.5, 0.0, np.pi), noise=0.0)
+    obs, *_ = env.step(np.array([-1.0, 0.0, 0, 0, 0, -1.0]))
+    np.testing.assert_allclose(obs[:4], obs_from_pose(env.object_in_base()), atol=1e-6)
+    np.testing.assert_allclose(obs[4:], env.scene.q_arm[:3], atol=1e-6)
+
+
+def test_works_under_subproc_vec_env():
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    venv = make_vec_env(
+        lambda: PreGraspEnv(Scenario()),
+        n_envs=2,
+        seed=0,
+        vec_env_cls=SubprocVecEnv,
+        vec_env_kwargs={"start_method": "spawn"},
+    )
+    try:
+        obs = venv.reset()
+        assert obs.shape == (2, 7)
+        for _ in range(3):
+            obs, rewards, _dones, infos = venv.step(np.tile([1.0, 0, 0, 0, 0, -1.0], (2, 1)))
+        assert rewards.shape == (2,) and "terms" in infos[0]
+    finally:
+        venv.close()

@@ -1,0 +1,165 @@
+"""Layered training: BP-Net, a short layer-1 run, frozen layers, resume, checkpoints."""
+
+import json
+
+import numpy as np
+import pytest
+
+from drake_mm.config import Scenario
+from rl.bpnet import BpNet, collect_pairs
+from rl.envs import PreGraspEnv
+from rl.errors import CheckpointError
+from rl.layers import BaseLayerEnv, frozen
+from rl.train import (
+    TrainConfig,
+    eval_scenes,
+    evaluate_layer,
+    load_layer,
+    params_hash,
+    train_layer,
+    train_pipeline,
+)
+
+
+def _toward_object(obs):
+    """A scripted approaching policy (layer-1 observation): turn toward the object, drive."""
+    x, y = obs[0], obs[1]
+    bearing = np.arctan2(y, x)
+    return np.array([1.0 if abs(bearing) < 0.5 else -1.0, np.clip(bearing / 0.375, -1, 1)])
+
+
+def test_bpnet_beats_a_constant_predictor_on_held_out_data():
+    env = PreGraspEnv()
+
+    def grasp_when_reachable(obs):  # a scripted (privileged) grasp decision: |IK| > 0
+        return np.array([1.0 if env.ik_count() > 0 else -1.0])
+
+    X, Y, stats = collect_pairs(
+        env, _toward_object, grasp_when_reachable, 1500, seed=0, progress=False
+    )
+    assert X.shape == Y.shape == (1500, 4) and stats["successful"] > 0
+    net = BpNet(seed=0)
+    hist = net.fit(X, Y, epochs=4, batch=128, progress=False)
+    assert hist.val_mse[-1] < 0.5 * hist.constant_val_mse
+    # The predicted grasp base pose is a pose near the table for a far start.
+    base = net.grasp_base_pose(np.array([2.8, 0.0, np.pi]), X[0])
+    assert np.hypot(*base[:2]) < 1.6
+
+
+def test_bpnet_checkpoint_roundtrip_and_corruption(tmp_path):
+    net = BpNet(seed=1)
+    net.save(tmp_path)
+    again = BpNet.load(tmp_path)
+    x = np.array([2.0, 0.1, 1.0, 0.0])
+    np.testing.assert_allclose(again.predict(x), net.predict(x))
+    (tmp_path / "bpnet.pt").write_bytes(b"not a torch file")
+    with pytest.raises(CheckpointError, match="corrupt"):
+        BpNet.load(tmp_path)
+    with pytest.raises(CheckpointError, match="missing"):
+        BpNet.load(tmp_path / "nowhere")
+
+
+def _small_cfg(**kw):
+    base = {
+        "steps_per_layer": [3000, 400, 400],
+        "eval_every": 1000,
+        "eval_episodes": 12,
+        "checkpoint_every": 500,
+        "learning_starts": 300,
+        "bpnet_samples": 400,
+        "bpnet_epochs": 1,
+    }
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+def test_short_layer1_training_improves_the_evaluation_return(tmp_path):
+    scenario = Scenario()
+    # A larger learning rate than the paper's 1e-4 keeps this run to a few thousand steps.
+    cfg = _small_cfg(learning_rate=1e-3, eval_episodes=20)
+    scenes = eval_scenes(scenario, cfg.eval_episodes)
+    env = BaseLayerEnv(PreGraspEnv(scenario))
+    from stable_baselines3 import SAC
+
+    untrained = SAC(
+        "MlpPolicy", env, seed=cfg.seed + 1, device="cpu", policy_kwargs={"net_arch": cfg.net_arch}
+    )
+    before = evaluate_layer(env, frozen(untrained), scenes, 1)
+    rec = train_layer(1, tmp_path, scenario, cfg, {}, resume=False, progress=False)
+    after = evaluate_layer(env, frozen(load_layer(tmp_path / "layer1" / "model.zip")), scenes, 1)
+    assert after["return"] > before["return"]
+    assert rec["steps"] == 3000 and (tmp_path / "layer1" / "curve.csv").exists()
+
+
+def test_frozen_layers_do_not_change_and_resume_continues(tmp_path):
+    scenario = Scenario()
+    cfg = _small_cfg(steps_per_layer=[600, 600, 400])
+    train_pipeline(tmp_path, scenario, cfg, layers=(1,), progress=False)
+    l1 = load_layer(tmp_path / "layer1" / "model.zip")
+    h1 = params_hash(l1)
+
+    # Interrupt layer 2 after 1 checkpoint (500 steps) by failing in the curve callback.
+    import rl.train as train_mod
+
+    calls = {"n": 0}
+    real = train_mod.evaluate_layer
+
+    def flaky(*a, **k):
+        calls["n"] += 1
+        if calls["n"] > 1:  # the first call is the step-0 evaluation
+            raise KeyboardInterrupt
+        return real(*a, **k)
+
+    cfg2 = _small_cfg(steps_per_layer=[600, 1200, 400], eval_every=600)
+    train_mod.evaluate_layer = flaky
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            train_pipeline(tmp_path, scenario, cfg2, layers=(2,), progress=False)
+    finally:
+        train_mod.evaluate_layer = real
+    ckpts = sorted((tmp_path / "layer2" / "checkpoints").glob("sac_*_steps.zip"))
+    assert ckpts and not (tmp_path / "layer2" / "done.json").exists()
+
+    manifest = train_pipeline(tmp_path, scenario, cfg2, layers=(2,), resume=True, progress=False)
+    rec = manifest["results"]["layer2"]
+    l2 = load_layer(tmp_path / "layer2" / "model.zip")
+    assert l2.num_timesteps == 1200
+    # The replay buffer continued from the checkpoint: it holds every step taken.
+    buf_path = sorted((tmp_path / "layer2" / "checkpoints").glob("*replay_buffer*"))[-1]
+    from stable_baselines3 import SAC
+
+    m = SAC.load(tmp_path / "layer2" / "model.zip", device="cpu")
+    m.load_replay_buffer(buf_path)
+    assert m.replay_buffer.size() >= 1000
+    # Layer 1 was frozen throughout.
+    assert params_hash(load_layer(tmp_path / "layer1" / "model.zip")) == h1
+    assert (
+        rec["frozen_layer_hashes"]["1"] == h1
+        if "1" in rec["frozen_layer_hashes"]
+        else rec["frozen_layer_hashes"][1] == h1
+    )
+    curve = (tmp_path / "layer2" / "curve.csv").read_text().splitlines()
+    steps = [int(line.split(",")[0]) for line in curve[1:]]
+    assert steps == sorted(set(steps))  # no duplicated rows after the resume
+
+
+def test_layer3_trains_with_bpnet_shaping(tmp_path):
+    scenario = Scenario()
+    cfg = _small_cfg(steps_per_layer=[400, 400, 400])
+    manifest = train_pipeline(tmp_path, scenario, cfg, layers=(1, 2, 3), progress=False)
+    assert (tmp_path / "bpnet" / "bpnet.pt").exists()
+    rec = manifest["results"]["layer3"]
+    assert set(rec["frozen_layer_hashes"]) == {"1", "2"} or set(rec["frozen_layer_hashes"]) == {
+        1,
+        2,
+    }
+    saved = json.loads((tmp_path / "train.json").read_text())
+    assert set(saved["results"]) >= {"layer1", "layer2", "layer3", "bpnet"}
+
+
+def test_missing_policy_is_a_clear_error(tmp_path):
+    with pytest.raises(CheckpointError, match="missing"):
+        load_layer(tmp_path / "layer1" / "model.zip")
+    (tmp_path / "model.zip").write_bytes(b"garbage")
+    with pytest.raises(CheckpointError, match="corrupt"):
+        load_layer(tmp_path / "model.zip")
