@@ -211,6 +211,46 @@ def bench_irm(quick: bool) -> list[tuple[str, float, str]]:
     ]
 
 
+def bench_env(quick: bool) -> list[tuple[str, float, str]]:
+    from rl.envs import PreGraspEnv
+
+    env = PreGraspEnv()
+    rng = np.random.default_rng(3)
+    actions = rng.uniform(-1, 1, (25, 6))
+    actions[:, 5] = -1.0  # no grasp: full-length episodes
+    episodes = 20 if quick else 60
+
+    def run():
+        for ep in range(episodes):
+            env.reset(seed=ep)
+            for a in actions:
+                _, _, term, trunc, _ = env.step(a)
+                if term or trunc:
+                    break
+
+    n = episodes * 25
+    rate = _best_rate(run, n, 3)
+    from drake_mm.stepped import SteppedScene
+
+    scene = SteppedScene(env.station)
+
+    def bare():
+        for ep in range(episodes):
+            scene.reset(base_pose=(2.8, 0.1 * ep / episodes, np.pi))
+            for a in actions:
+                scene.step(0.05 * (a[0] + 1), 0.25 * a[1], np.r_[0.5 * a[2:5], 0, 0, 0])
+
+    ref = _best_rate(bare, n, 3)
+    print(
+        f"\ngymnasium env step: {1e3 / rate:.3f} ms (target <= 0.5 ms) = "
+        f"{ref / rate:.2f}x the bare stepped-scene step (the env adds rewards and |IK|)"
+    )
+    return [
+        ("gymnasium PreGrasp-v0 step (random actions)", 1e3 / rate, "ms"),
+        ("bare stepped-scene step, same commands", 1e3 / ref, "ms"),
+    ]
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="smaller sizes (CI smoke run)")

@@ -84,6 +84,22 @@ def _fmt_matrix(X: np.ndarray) -> str:
     return "\n".join("    [" + ", ".join(f"{v: .6f}" for v in row) + "]" for row in X)
 
 
+def _finish_meshcat(meshcat, args) -> None:
+    """Writes the recording (``--html``) or keeps the server up until Enter (unless
+    ``--no-wait``)."""
+    from drake_mm.viz import write_html
+
+    if args.html:
+        path = write_html(meshcat, args.html)
+        print(f"wrote Meshcat recording {path} (open it in a browser; no server needed)")
+    elif not args.no_wait:
+        print(f"Meshcat at {meshcat.web_url()} - press Enter (or Ctrl-C) to quit")
+        try:
+            input()
+        except (EOFError, KeyboardInterrupt):
+            pass
+
+
 def cmd_ik(args) -> int:
     from drake_mm.ik_set import IkSetSolver
     from drake_mm.station import make_station
@@ -136,7 +152,7 @@ def cmd_fk(args) -> int:
 def cmd_show(args) -> int:
     from drake_mm.ik_set import IkSetSolver
     from drake_mm.station import make_station
-    from drake_mm.viz import animate_configurations, start_meshcat, write_html
+    from drake_mm.viz import animate_configurations, start_meshcat
 
     scenario = _scenario(args)
     meshcat = start_meshcat(args.port)
@@ -155,15 +171,7 @@ def cmd_show(args) -> int:
     )
     for g in ik.grasps:
         print(f"  {g.name}: {len(g.solutions)} solution(s)")
-    if args.html:
-        path = write_html(meshcat, args.html)
-        print(f"wrote Meshcat recording {path} (open it in a browser; no server needed)")
-    if not args.html and not args.no_wait:
-        print(f"Meshcat at {meshcat.web_url()} - press Enter (or Ctrl-C) to quit")
-        try:
-            input()
-        except (EOFError, KeyboardInterrupt):
-            pass
+    _finish_meshcat(meshcat, args)
     return 0
 
 
@@ -207,7 +215,7 @@ def cmd_evaluate(args) -> int:
 def cmd_show_plan(args) -> int:
     from drake_mm.scenes import sample_scenes
     from drake_mm.station import make_station
-    from drake_mm.viz import start_meshcat, write_html
+    from drake_mm.viz import start_meshcat
     from optimization.irm import load_or_build_irm
     from optimization.planners import PLANNERS, PlanningContext
     from optimization.show import show_episode
@@ -232,14 +240,7 @@ def cmd_show_plan(args) -> int:
             f"  plan {k}: base goal {np.round(plan.base_goal, 3).tolist()}, "
             f"|IK| {plan.expected_ik}, path {plan.path.time:.1f} s"
         )
-    if args.html:
-        print(f"wrote Meshcat recording {write_html(meshcat, args.html)}")
-    elif not args.no_wait:
-        print(f"Meshcat at {meshcat.web_url()} - press Enter (or Ctrl-C) to quit")
-        try:
-            input()
-        except (EOFError, KeyboardInterrupt):
-            pass
+    _finish_meshcat(meshcat, args)
     return 0
 
 
@@ -290,7 +291,7 @@ def cmd_show_policy(args) -> int:
     import torch
 
     from drake_mm.scenes import sample_scenes
-    from drake_mm.viz import start_meshcat, write_html
+    from drake_mm.viz import start_meshcat
     from rl.envs import PreGraspEnv
     from rl.policy import DEFAULT_POLICY, LayeredPolicy
     from rl.show import show_policy_episode
@@ -315,14 +316,7 @@ def cmd_show_policy(args) -> int:
             f"{np.round(res['bpnet_ghost'], 3).tolist()}; reached "
             f"{np.round(res['final_base_pose'], 3).tolist()}"
         )
-    if args.html:
-        print(f"wrote Meshcat recording {write_html(meshcat, args.html)}")
-    elif not args.no_wait:
-        print(f"Meshcat at {meshcat.web_url()} - press Enter (or Ctrl-C) to quit")
-        try:
-            input()
-        except (EOFError, KeyboardInterrupt):
-            pass
+    _finish_meshcat(meshcat, args)
     return 0
 
 

@@ -355,4 +355,7 @@ def train_pipeline(
         manifest["results"] = prev["results"]
     (out / "train.json.tmp").write_text(json.dumps(manifest, indent=2))
     (out / "train.json.tmp").replace(out / "train.json")
+    from rl.plots import plot_curves
+
+    plot_curves(out)
     return manifest

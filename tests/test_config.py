@@ -174,3 +174,12 @@ def test_malformed_yaml():
 def test_scenario_error_is_a_value_error():
     assert issubclass(ScenarioError, ValueError)
     assert dc.is_dataclass(Scenario)
+
+
+def test_shipped_default_yaml_spells_out_the_defaults():
+    from importlib import resources
+
+    path = resources.files("drake_mm.scenarios") / "default.yaml"
+    assert load_scenario(str(path), "default") == Scenario()
+    gt = load_scenario(str(path), "ground_truth")
+    assert gt.noise.position_per_m == 0.0 and gt.noise.yaw_per_m == 0.0

@@ -37,11 +37,47 @@ default:
     random_heading: false
     object_yaw: [-3.141592653589793, 3.141592653589793]
   ik:
-    position_tolerance: 1.0e-06
-    orientation_tolerance: 1.0e-06
+    position_tolerance: 1.0e-05
+    orientation_tolerance: 0.0001
     minimum_distance: 0.0
     influence_distance: 0.05
     duplicate_tolerance: 0.01
+  # Planning (optimization/), navigation and the learners' rewards (rl/).
+  irm:
+    position_step: 0.02
+    yaw_step_deg: 5.0
+    radius_min: 0.72
+    radius_max: 1.5
+    cache_dir: ''
+    workers: 2
+  navigation:
+    table_margin: 0.02
+    nlp_intervals: 40
+    final_approach: 0.3
+    barrier_rate: 1.0
+  planners:
+    pbp_radius: 0.9
+    pbp_count: 16
+    mni_ik_weight: 2.0
+    mnmm_manipulability_weight: 100.0
+    mnmm_pregrasp_offset: 0.1
+    mnmm_seeds: 3
+    mnmm_min_distance: 0.03
+    max_replans: 3
+    replan: true
+    max_steps: 80
+  rewards:
+    alpha1: 5000.0
+    alpha2: -100000.0
+    alpha3: 100000.0
+    alpha4: 100000.0
+    alpha5: 500000.0
+    alpha6: -50000.0
+    alpha7: 50000.0
+    tau_time: 10000.0
+    tau_grasp: 0.8
+    no_grasp_penalty: -50000.0
+    scale: 0.0001
 # A named variant: ground-truth observations (Fig. 7 of the paper).
 ground_truth:
   noise:

@@ -1,0 +1,54 @@
+"""Learning-curve plots of a training run (evaluation success and return vs steps, per layer,
+with the layer boundaries as in the paper's Fig. 5)."""
+
+import csv
+from pathlib import Path
+
+
+def plot_curves(run: str | Path, out: str | Path | None = None) -> Path:
+    """Writes ``curves.png`` of a training output folder and returns its path."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    run = Path(run)
+    fig, (ax_s, ax_r) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    offset = 0
+    colours = {1: "tab:blue", 2: "tab:orange", 3: "tab:green"}
+    names = {1: "L1 π_base", 2: "L2 π_grasp", 3: "L3 π_arm"}
+    for layer in (1, 2, 3):
+        path = run / f"layer{layer}" / "curve.csv"
+        if not path.exists():
+            continue
+        with open(path) as f:
+            rows = list(csv.DictReader(f))
+        steps = [offset + int(r["steps"]) for r in rows]
+        ax_s.plot(
+            steps,
+            [float(r["success"]) for r in rows],
+            "o-",
+            color=colours[layer],
+            label=names[layer],
+        )
+        ax_r.plot(
+            steps,
+            [float(r["return"]) for r in rows],
+            "o-",
+            color=colours[layer],
+            label=names[layer],
+        )
+        offset = steps[-1]
+        for ax in (ax_s, ax_r):
+            ax.axvline(offset, color="grey", lw=0.8, ls="--")
+    ax_s.set_ylabel("evaluation success")
+    ax_s.set_ylim(-0.02, 1.02)
+    ax_r.set_ylabel("evaluation return (scaled)")
+    ax_r.set_xlabel("environment steps (layers trained one after another)")
+    ax_s.legend(loc="lower right")
+    ax_s.set_title("Layered learning on fixed evaluation scenes (paper noise)")
+    fig.tight_layout()
+    target = Path(out) if out else run / "curves.png"
+    fig.savefig(target, dpi=110)
+    plt.close(fig)
+    return target
