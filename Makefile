@@ -14,8 +14,11 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q -e ".[dev]"
 	touch $(STAMP)
 
-demo: $(STAMP)  ## the main job: show the scene and an IK set, write a Meshcat HTML recording
-	$(VENV)/bin/drake-mm ik --base-pose -0.95 0 0
+demo: $(STAMP)  ## the main job: shipped policy vs the four baselines on paired scenes + recordings
+	$(VENV)/bin/drake-mm evaluate --methods ours,pbp,mdi,mni,mnmm --episodes 100 --seed 1 \
+		--workers 2 --out out/demo/evaluation
+	$(VENV)/bin/drake-mm show-policy --seed 1 --html out/demo/policy.html
+	$(VENV)/bin/drake-mm show-plan --method mnmm --seed 1 --html out/demo/mnmm.html
 	$(VENV)/bin/drake-mm show --base-pose -0.95 0 0 --html out/demo/scene.html
 
 test: $(STAMP)  ## the default test suite (excludes tests marked slow)

@@ -146,12 +146,47 @@ class BpNet:
         (path / "bpnet.json.tmp").write_text(json.dumps(meta))
         (path / "bpnet.json.tmp").replace(path / "bpnet.json")
 
+    def save_compact(self, path: str | Path) -> Path:
+        """Writes ``bpnet_compact.pt``: the two 512x4096 weight matrices as int8 with one
+        scale per output row, everything else float32 (4.5 MB instead of 17 MB; predictions
+        change by well under the network's own error, see the tests). Used for shipping."""
+        path = Path(path)
+        path.mkdir(parents=True, exist_ok=True)
+        packed = {}
+        for name, t in self.net.state_dict().items():
+            if t.ndim == 2 and t.numel() > 100_000:
+                scale = t.abs().amax(dim=1, keepdim=True).clamp_min(1e-12) / 127.0
+                packed[name + ".int8"] = torch.round(t / scale).to(torch.int8)
+                packed[name + ".scale"] = scale
+            else:
+                packed[name] = t
+        tmp = path / "bpnet_compact.pt.tmp"
+        torch.save(packed, tmp)
+        tmp.replace(path / "bpnet_compact.pt")
+        return path / "bpnet_compact.pt"
+
+    @staticmethod
+    def _unpack(packed: dict) -> dict:
+        state = {}
+        for name, t in packed.items():
+            if name.endswith(".int8"):
+                base = name[: -len(".int8")]
+                state[base] = t.to(torch.float32) * packed[base + ".scale"]
+            elif not name.endswith(".scale"):
+                state[name] = t
+        return state
+
     @classmethod
     def load(cls, path: str | Path) -> "BpNet":
+        """Loads ``bpnet.pt`` (or, when only that is present, ``bpnet_compact.pt``)."""
         path = Path(path)
         try:
             meta = json.loads((path / "bpnet.json").read_text())
-            state = torch.load(path / "bpnet.pt", map_location="cpu", weights_only=True)
+            if not (path / "bpnet.pt").exists() and (path / "bpnet_compact.pt").exists():
+                state = cls._unpack(torch.load(path / "bpnet_compact.pt", map_location="cpu",
+                                               weights_only=True))
+            else:
+                state = torch.load(path / "bpnet.pt", map_location="cpu", weights_only=True)
         except FileNotFoundError as e:
             raise CheckpointError(f"BP-Net checkpoint missing in {path}: {e.filename}") from None
         except Exception as e:

@@ -52,7 +52,9 @@ def show_policy_episode(
         Rgba(0.1, 0.1, 0.1, 1.0),
     )
     ghost = None
-    if bpnet_dir is not None and (Path(bpnet_dir) / "bpnet.pt").exists():
+    if bpnet_dir is not None and any(
+        (Path(bpnet_dir) / f).exists() for f in ("bpnet.pt", "bpnet_compact.pt")
+    ):
         from rl.bpnet import BpNet
 
         ghost = BpNet.load(bpnet_dir).grasp_base_pose(start, first_obs[:4])

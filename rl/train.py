@@ -72,9 +72,11 @@ def _grasp_averse(model, bias: float) -> None:
 
 
 def params_hash(model) -> str:
-    """SHA-256 of a model's policy parameters (to verify frozen layers do not change)."""
+    """SHA-256 of a model's (or a bare policy's) parameters, to verify frozen layers do not
+    change."""
+    policy = model.policy if hasattr(model, "policy") else model
     h = hashlib.sha256()
-    for name, t in sorted(model.policy.state_dict().items()):
+    for name, t in sorted(policy.state_dict().items()):
         h.update(name.encode())
         h.update(t.detach().cpu().numpy().tobytes())
     return h.hexdigest()
@@ -133,10 +135,19 @@ def _latest_checkpoint(folder: Path) -> tuple[Path, Path, int] | None:
 
 
 def load_layer(path: Path):
-    """A trained layer policy (SB3 SAC), with a clear error when missing or corrupt."""
+    """A trained layer (SB3 SAC model, or its bare policy), with a clear error when missing or
+    corrupt. ``layerK/model.zip`` is the full model (resumable); when only the small
+    ``layerK/policy.zip`` is present (the shipped files), the policy is loaded instead."""
     from stable_baselines3 import SAC
+    from stable_baselines3.sac.policies import SACPolicy
 
     path = Path(path)
+    policy_path = path.with_name("policy.zip")
+    if not path.exists() and policy_path.exists():
+        try:
+            return SACPolicy.load(str(policy_path), device="cpu")
+        except Exception as e:
+            raise CheckpointError(f"corrupt policy checkpoint {policy_path}: {e}") from None
     if not path.exists():
         raise CheckpointError(f"policy checkpoint missing: {path}")
     try:
@@ -250,6 +261,7 @@ def train_layer(
         )
     train_s = time.perf_counter() - t0
     model.save(folder / "model.zip")
+    model.policy.save(str(folder / "policy.zip"))  # the small file that ships
     for k, h in lower_hashes.items():
         if params_hash(lower[k]) != h:
             raise RuntimeError(f"frozen layer {k} changed while training layer {layer}")
@@ -308,6 +320,7 @@ def train_bpnet(
     t0 = time.perf_counter()
     hist = net.fit(X, Y, epochs=cfg.bpnet_epochs, seed=cfg.seed, progress=progress)
     net.save(folder)
+    net.save_compact(folder)
     record = {
         "samples": len(X),
         **stats,

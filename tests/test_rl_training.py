@@ -163,3 +163,17 @@ def test_missing_policy_is_a_clear_error(tmp_path):
     (tmp_path / "model.zip").write_bytes(b"garbage")
     with pytest.raises(CheckpointError, match="corrupt"):
         load_layer(tmp_path / "model.zip")
+
+
+def test_compact_bpnet_predicts_like_the_full_one(tmp_path):
+    net = BpNet(seed=2)
+    X = np.random.default_rng(0).normal(size=(200, 4))
+    net.save(tmp_path / "full")
+    net.save_compact(tmp_path / "compact")
+    (tmp_path / "compact" / "bpnet.json").write_text((tmp_path / "full" / "bpnet.json")
+                                                     .read_text())
+    compact = BpNet.load(tmp_path / "compact")
+    full = net.predict(X)
+    err = np.abs(compact.predict(X) - full).max()
+    assert err < 0.02 * max(1.0, np.abs(full).max())
+    assert (tmp_path / "compact" / "bpnet_compact.pt").stat().st_size < 6e6
