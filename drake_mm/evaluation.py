@@ -218,7 +218,9 @@ def evaluate(
     else:
         ctx = mp.get_context("spawn")
         with ctx.Pool(
-            cfg.workers, initializer=_init, initargs=(scenario, scale, cfg.replan)
+            cfg.workers,
+            initializer=_init,
+            initargs=(scenario, scale, cfg.replan, methods, cfg.policy),
         ) as pool:
             for row in pool.imap(_work, items, chunksize=4):
                 rows.append(row)

@@ -121,7 +121,7 @@ class BpNet:
                 loss = loss_fn(self.net(Xs[b]), Ys[b])
                 loss.backward()
                 opt.step()
-                total += float(loss) * len(b)
+                total += loss.item() * len(b)
             sched.step()
             self.net.eval()
             with torch.no_grad():
@@ -183,8 +183,9 @@ class BpNet:
         try:
             meta = json.loads((path / "bpnet.json").read_text())
             if not (path / "bpnet.pt").exists() and (path / "bpnet_compact.pt").exists():
-                state = cls._unpack(torch.load(path / "bpnet_compact.pt", map_location="cpu",
-                                               weights_only=True))
+                state = cls._unpack(
+                    torch.load(path / "bpnet_compact.pt", map_location="cpu", weights_only=True)
+                )
             else:
                 state = torch.load(path / "bpnet.pt", map_location="cpu", weights_only=True)
         except FileNotFoundError as e:
@@ -204,7 +205,13 @@ class BpNet:
 
 
 def collect_pairs(
-    env, pi_base, pi_grasp, n_samples: int, seed: int, progress: bool = True
+    env,
+    pi_base,
+    pi_grasp,
+    n_samples: int,
+    seed: int,
+    progress: bool = True,
+    max_episodes: int | None = None,
 ) -> tuple[np.ndarray, np.ndarray, dict]:
     """(s_obj, s_obj^grasp) pairs from episodes of the frozen layer-1 + layer-2 policies that
     ended in a successful grasp.
@@ -214,6 +221,8 @@ def collect_pairs(
         pi_base, pi_grasp: Frozen policies (layer observations -> actions).
         n_samples: Pairs to collect.
         seed: Seed of the first episode (episode k uses seed + k).
+        max_episodes: Give up after this many episodes (default 10 * n_samples); raises
+            ValueError when the policies grasp too rarely to collect the pairs.
 
     Returns:
         (X, Y, stats) with X, Y of shape (n_samples, 4).
@@ -224,7 +233,15 @@ def collect_pairs(
     Y: list[np.ndarray] = []
     episodes = successes = 0
     bar = tqdm(total=n_samples, desc="BP-Net data", unit="pair", disable=not progress)
+    limit = max_episodes if max_episodes is not None else 10 * n_samples
     while len(X) < n_samples:
+        if episodes >= limit:
+            bar.close()
+            raise ValueError(
+                f"BP-Net data: only {len(X)} of {n_samples} pairs after {episodes} "
+                f"episodes ({successes} successful grasps); train layers 1-2 "
+                "further first"
+            )
         obs, _ = env.reset(seed=seed + episodes)
         episodes += 1
         traj = []

@@ -184,7 +184,7 @@ def train_layer(
         model = SAC.load(ckpt[0], env=env, device="cpu")
         model.load_replay_buffer(ckpt[1])
         start_steps = ckpt[2]
-        rows = [r for r in _read_curve(curve_path) if int(r["steps"]) <= start_steps]
+        rows = [r for r in _read_curve(curve_path) if r["steps"] <= start_steps]
     else:
         model = SAC(
             "MlpPolicy",
@@ -283,10 +283,21 @@ def train_layer(
 
 
 def _read_curve(path: Path) -> list[dict]:
+    """Rows of a learning-curve CSV, with their numeric types restored."""
     if not path.exists():
         return []
     with open(path) as f:
-        return list(csv.DictReader(f))
+        rows = list(csv.DictReader(f))
+    return [
+        {
+            "steps": int(r["steps"]),
+            "success": float(r["success"]),
+            "return": float(r["return"]),
+            "manip_time": float(r["manip_time"]) if r["manip_time"] else None,
+            "wall_s": float(r["wall_s"]),
+        }
+        for r in rows
+    ]
 
 
 def _write_curve(path: Path, rows: list[dict]) -> None:

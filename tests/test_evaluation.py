@@ -90,3 +90,32 @@ def test_unknown_method_is_a_clear_error(capsys):
         check_methods(["pbp", "ours2"])
     rc = main(["evaluate", "--methods", "pbp,nope", "--episodes", "2", "--out", "/tmp/x"])
     assert rc == 2 and "nope" in capsys.readouterr().err
+
+
+def test_ours_runs_in_the_harness_with_workers(tmp_path):
+    cfg = EvaluationConfig(["ours", "pbp"], episodes=4, seed=2, workers=2)
+    a = evaluate(cfg, Scenario(), tmp_path / "w2", progress=False)
+    b = evaluate(
+        EvaluationConfig(["ours", "pbp"], 4, 2, workers=1), Scenario(), None, progress=False
+    )
+    assert _without_timing(a) == _without_timing(b)
+    assert a["methods"]["ours"]["episodes"] == 4
+
+
+def test_missing_policy_is_a_clear_error_before_any_work(tmp_path, capsys):
+    rc = main(
+        [
+            "evaluate",
+            "--methods",
+            "ours",
+            "--episodes",
+            "2",
+            "--policy",
+            str(tmp_path / "none"),
+            "--out",
+            str(tmp_path / "o"),
+        ]
+    )
+    err = capsys.readouterr().err
+    assert rc == 2 and "policy checkpoint missing" in err and "layer1" in err
+    assert not (tmp_path / "o").exists()

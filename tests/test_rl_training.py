@@ -125,36 +125,55 @@ def test_frozen_layers_do_not_change_and_resume_continues(tmp_path):
     l2 = load_layer(tmp_path / "layer2" / "model.zip")
     assert l2.num_timesteps == 1200
     # The replay buffer continued from the checkpoint: it holds every step taken.
-    buf_path = sorted((tmp_path / "layer2" / "checkpoints").glob("*replay_buffer*"))[-1]
+    bufs = (tmp_path / "layer2" / "checkpoints").glob("*replay_buffer*")
+    buf_path = max(bufs, key=lambda p: int(p.stem.split("_")[-2]))
     from stable_baselines3 import SAC
 
     m = SAC.load(tmp_path / "layer2" / "model.zip", device="cpu")
     m.load_replay_buffer(buf_path)
-    assert m.replay_buffer.size() >= 1000
+    # The 1000-step checkpoint was written after resuming at 500: its buffer holds both parts.
+    assert m.replay_buffer.size() == 1000
     # Layer 1 was frozen throughout.
     assert params_hash(load_layer(tmp_path / "layer1" / "model.zip")) == h1
-    assert (
-        rec["frozen_layer_hashes"]["1"] == h1
-        if "1" in rec["frozen_layer_hashes"]
-        else rec["frozen_layer_hashes"][1] == h1
-    )
+    assert list(rec["frozen_layer_hashes"].values()) == [h1]
     curve = (tmp_path / "layer2" / "curve.csv").read_text().splitlines()
     steps = [int(line.split(",")[0]) for line in curve[1:]]
     assert steps == sorted(set(steps))  # no duplicated rows after the resume
 
 
 def test_layer3_trains_with_bpnet_shaping(tmp_path):
-    scenario = Scenario()
-    cfg = _small_cfg(steps_per_layer=[400, 400, 400])
-    manifest = train_pipeline(tmp_path, scenario, cfg, layers=(1, 2, 3), progress=False)
+    # Layers 1-2 from the shipped policy (its small policy.zip files), then BP-Net and layer 3.
+    import shutil
+
+    from rl.policy import DEFAULT_POLICY
+
+    for k in (1, 2):
+        (tmp_path / f"layer{k}").mkdir()
+        shutil.copy(DEFAULT_POLICY / f"layer{k}" / "policy.zip", tmp_path / f"layer{k}")
+    h = {k: params_hash(load_layer(tmp_path / f"layer{k}" / "model.zip")) for k in (1, 2)}
+    cfg = _small_cfg(steps_per_layer=[1, 1, 400], bpnet_samples=300, bpnet_epochs=1)
+    manifest = train_pipeline(tmp_path, Scenario(), cfg, layers=(3,), progress=False)
     assert (tmp_path / "bpnet" / "bpnet.pt").exists()
+    assert (tmp_path / "bpnet" / "bpnet_compact.pt").exists()
     rec = manifest["results"]["layer3"]
-    assert set(rec["frozen_layer_hashes"]) == {"1", "2"} or set(rec["frozen_layer_hashes"]) == {
-        1,
-        2,
-    }
+    assert {str(k): v for k, v in rec["frozen_layer_hashes"].items()} == {"1": h[1], "2": h[2]}
     saved = json.loads((tmp_path / "train.json").read_text())
-    assert set(saved["results"]) >= {"layer1", "layer2", "layer3", "bpnet"}
+    assert set(saved["results"]) >= {"layer3", "bpnet"}
+    assert (tmp_path / "curves.png").exists()
+
+
+def test_bpnet_data_collection_gives_up_with_a_clear_error():
+    env = PreGraspEnv()
+    with pytest.raises(ValueError, match="pairs after 3 episodes"):
+        collect_pairs(
+            env,
+            lambda o: np.array([-1.0, 0.0]),
+            lambda o: np.array([-1.0]),
+            50,
+            seed=0,
+            progress=False,
+            max_episodes=3,
+        )
 
 
 def test_missing_policy_is_a_clear_error(tmp_path):
@@ -170,8 +189,7 @@ def test_compact_bpnet_predicts_like_the_full_one(tmp_path):
     X = np.random.default_rng(0).normal(size=(200, 4))
     net.save(tmp_path / "full")
     net.save_compact(tmp_path / "compact")
-    (tmp_path / "compact" / "bpnet.json").write_text((tmp_path / "full" / "bpnet.json")
-                                                     .read_text())
+    (tmp_path / "compact" / "bpnet.json").write_text((tmp_path / "full" / "bpnet.json").read_text())
     compact = BpNet.load(tmp_path / "compact")
     full = net.predict(X)
     err = np.abs(compact.predict(X) - full).max()
