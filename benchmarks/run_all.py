@@ -212,43 +212,43 @@ def bench_irm(quick: bool) -> list[tuple[str, float, str]]:
 
 
 def bench_env(quick: bool) -> list[tuple[str, float, str]]:
+    from drake_mm.stepped import SteppedScene
     from rl.envs import PreGraspEnv
 
     env = PreGraspEnv()
     rng = np.random.default_rng(3)
-    actions = rng.uniform(-1, 1, (25, 6))
-    actions[:, 5] = -1.0  # no grasp: full-length episodes
     episodes = 20 if quick else 60
+    # Drive toward the object with random turns and a still arm, never grasp: full-length
+    # episodes that enter the IK region, where |IK| is computed every step.
+    actions = np.column_stack([np.full(25, 1.0), rng.uniform(-0.3, 0.3, 25), np.zeros((25, 3)),
+                               -np.ones(25)])
 
-    def run():
+    def run() -> int:
+        steps = 0
         for ep in range(episodes):
             env.reset(seed=ep)
             for a in actions:
                 _, _, term, trunc, _ = env.step(a)
+                steps += 1
                 if term or trunc:
                     break
+        return steps
 
-    n = episodes * 25
+    n = run()
     rate = _best_rate(run, n, 3)
-    from drake_mm.stepped import SteppedScene
-
     scene = SteppedScene(env.station)
 
     def bare():
         for ep in range(episodes):
             scene.reset(base_pose=(2.8, 0.1 * ep / episodes, np.pi))
-            for a in actions:
-                scene.step(0.05 * (a[0] + 1), 0.25 * a[1], np.r_[0.5 * a[2:5], 0, 0, 0])
+            for a in actions[: n // episodes]:
+                scene.step(0.1, 0.25 * a[1])
 
-    ref = _best_rate(bare, n, 3)
-    print(
-        f"\ngymnasium env step: {1e3 / rate:.3f} ms (target <= 0.5 ms) = "
-        f"{ref / rate:.2f}x the bare stepped-scene step (the env adds rewards and |IK|)"
-    )
-    return [
-        ("gymnasium PreGrasp-v0 step (random actions)", 1e3 / rate, "ms"),
-        ("bare stepped-scene step, same commands", 1e3 / ref, "ms"),
-    ]
+    ref = _best_rate(bare, (n // episodes) * episodes, 3)
+    print(f"\ngymnasium env step: {1e3 / rate:.3f} ms (target <= 0.5 ms) = "
+          f"{ref / rate:.2f}x the bare stepped-scene step (the env adds rewards and |IK|)")
+    return [("gymnasium PreGrasp-v0 step (driving in, |IK| every step)", 1e3 / rate, "ms"),
+            ("bare stepped-scene step, same commands", 1e3 / ref, "ms")]
 
 
 def main() -> None:
@@ -263,6 +263,7 @@ def main() -> None:
         bench_ik(args.quick)
         + bench_ik_set(args.quick)
         + bench_step(args.quick)
+        + bench_env(args.quick)
         + bench_irm(args.quick)
     )
     print("\n| benchmark | value | unit |\n|---|---:|---|")
