@@ -220,8 +220,9 @@ def bench_env(quick: bool) -> list[tuple[str, float, str]]:
     episodes = 20 if quick else 60
     # Drive toward the object with random turns and a still arm, never grasp: full-length
     # episodes that enter the IK region, where |IK| is computed every step.
-    actions = np.column_stack([np.full(25, 1.0), rng.uniform(-0.3, 0.3, 25), np.zeros((25, 3)),
-                               -np.ones(25)])
+    actions = np.column_stack(
+        [np.full(25, 1.0), rng.uniform(-0.3, 0.3, 25), np.zeros((25, 3)), -np.ones(25)]
+    )
 
     def run() -> int:
         steps = 0
@@ -245,10 +246,14 @@ def bench_env(quick: bool) -> list[tuple[str, float, str]]:
                 scene.step(0.1, 0.25 * a[1])
 
     ref = _best_rate(bare, (n // episodes) * episodes, 3)
-    print(f"\ngymnasium env step: {1e3 / rate:.3f} ms (target <= 0.5 ms) = "
-          f"{ref / rate:.2f}x the bare stepped-scene step (the env adds rewards and |IK|)")
-    return [("gymnasium PreGrasp-v0 step (driving in, |IK| every step)", 1e3 / rate, "ms"),
-            ("bare stepped-scene step, same commands", 1e3 / ref, "ms")]
+    print(
+        f"\ngymnasium env step: {1e3 / rate:.3f} ms (target <= 0.5 ms) = "
+        f"{ref / rate:.2f}x the bare stepped-scene step (the env adds rewards and |IK|)"
+    )
+    return [
+        ("gymnasium PreGrasp-v0 step (driving in, |IK| every step)", 1e3 / rate, "ms"),
+        ("bare stepped-scene step, same commands", 1e3 / ref, "ms"),
+    ]
 
 
 def main() -> None:

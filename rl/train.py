@@ -167,7 +167,7 @@ def train_layer(
 ) -> dict:
     """Trains (or resumes, or skips when done) one layer; returns its result record."""
     from stable_baselines3 import SAC
-    from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
+    from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
     folder = out / f"layer{layer}"
     done = folder / "done.json"
@@ -239,17 +239,31 @@ def train_layer(
         )
         _write_curve(curve_path, rows)
     t0 = time.perf_counter()
-    callbacks = CallbackList(
-        [
-            CheckpointCallback(
-                cfg.checkpoint_every,
-                str(folder / "checkpoints"),
-                name_prefix="sac",
-                save_replay_buffer=True,
-            ),
-            Curve(),
-        ]
-    )
+
+    class Checkpoint(BaseCallback):
+        """Model + replay buffer every ``checkpoint_every`` steps, taken at the end of the
+        rollout, i.e. after that step's transition is in the buffer (SB3's CheckpointCallback
+        saves one transition short), so a resumed run has every transition taken."""
+
+        def __init__(self):
+            super().__init__()
+            self.next = (start_steps // cfg.checkpoint_every + 1) * cfg.checkpoint_every
+
+        def _on_step(self) -> bool:
+            return True
+
+        def _on_rollout_end(self) -> None:
+            if self.num_timesteps >= self.next:
+                d = folder / "checkpoints"
+                d.mkdir(parents=True, exist_ok=True)
+                n = self.num_timesteps
+                self.model.save_replay_buffer(  # type: ignore[attr-defined]
+                    d / f"sac_replay_buffer_{n}_steps.pkl"
+                )
+                self.model.save(d / f"sac_{n}_steps.zip")  # written last: marks it complete
+                self.next += cfg.checkpoint_every
+
+    callbacks = CallbackList([Checkpoint(), Curve()])
     remaining = total - start_steps
     if remaining > 0:
         model.learn(

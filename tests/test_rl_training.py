@@ -131,10 +131,9 @@ def test_frozen_layers_do_not_change_and_resume_continues(tmp_path):
 
     m = SAC.load(tmp_path / "layer2" / "model.zip", device="cpu")
     m.load_replay_buffer(buf_path)
-    # The 1000-step checkpoint was written after resuming at 500: its buffer holds both parts.
-    # SB3's CheckpointCallback runs just before the step's own transition is stored, so each
-    # checkpoint holds one transition fewer than its step count (500 -> 499, then +499).
-    assert m.replay_buffer.size() == 998
+    # The 1000-step checkpoint was written after resuming at 500: its buffer holds every
+    # transition of both parts.
+    assert m.replay_buffer.size() == 1000
     # Layer 1 was frozen throughout.
     assert params_hash(load_layer(tmp_path / "layer1" / "model.zip")) == h1
     assert list(rec["frozen_layer_hashes"].values()) == [h1]
