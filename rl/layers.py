@@ -51,8 +51,8 @@ class _Layer(gym.Env):
         self._obs, info = self.env.reset(seed=seed, options=options)
         return self._layer_obs(), info
 
-    def _layer_obs(self) -> np.ndarray:
-        raise NotImplementedError
+    def _layer_obs(self) -> np.ndarray:  # each layer defines its own observation
+        raise NotImplementedError(f"{type(self).__name__} must define _layer_obs")
 
 
 class BaseLayerEnv(_Layer):

@@ -37,3 +37,17 @@ def _one_torch_thread():
     import torch
 
     torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="session")
+def kin(station):
+    from drake_mm.kinematics import Kinematics
+
+    return Kinematics(station)
+
+
+@pytest.fixture(scope="session")
+def checker(station):
+    from drake_mm.collision import CollisionChecker
+
+    return CollisionChecker(station)

@@ -19,29 +19,12 @@ import math
 import numpy as np
 import pytest
 
-from drake_mm.collision import CATEGORIES, CollisionChecker
+from drake_mm.collision import CATEGORIES
 from drake_mm.config import Scenario
-from drake_mm.kinematics import Kinematics
-from drake_mm.station import make_station
 
 D1, A2, A3, D4, D5, D6 = 0.1625, -0.425, -0.3922, 0.1333, 0.0997, 0.0996
 FAR = (3.0, 0.0, 0.0)  # arm base at x = 3.3: even the 1.5 m of arm + gripper cannot reach 0.425
 UP = [0.0, -math.pi / 2, 0.0, -math.pi / 2, 0.0, 0.0]
-
-
-@pytest.fixture(scope="module")
-def station():
-    return make_station(Scenario())
-
-
-@pytest.fixture(scope="module")
-def checker(station):
-    return CollisionChecker(station)
-
-
-@pytest.fixture(scope="module")
-def kin(station):
-    return Kinematics(station)
 
 
 def contacts_at(station, checker, base_pose, q):

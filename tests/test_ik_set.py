@@ -6,11 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from drake_mm.collision import CollisionChecker
-from drake_mm.config import Scenario
 from drake_mm.ik_set import IkSetSolver, drake_program_ik_set
-from drake_mm.kinematics import Kinematics
-from drake_mm.station import make_station
 
 TABLE_HEIGHT = 0.72
 TCP_OFFSET = 0.15  # gripper.urdf: TCP 0.15 m beyond the flange along z_F
@@ -18,23 +14,8 @@ N_POSES = 100
 
 
 @pytest.fixture(scope="module")
-def station():
-    return make_station(Scenario())
-
-
-@pytest.fixture(scope="module")
 def solver(station):
     return IkSetSolver(station)
-
-
-@pytest.fixture(scope="module")
-def kin(station):
-    return Kinematics(station)
-
-
-@pytest.fixture(scope="module")
-def checker(station):
-    return CollisionChecker(station)
 
 
 def near_table_poses(n=N_POSES, seed=7):

@@ -5,10 +5,6 @@ import pytest
 from pydrake.multibody.tree import JacobianWrtVariable
 from scipy.spatial.transform import Rotation
 
-from drake_mm.config import Scenario
-from drake_mm.kinematics import Kinematics
-from drake_mm.station import make_station
-
 # Official UR5e DH table (typed in again here, independent of drake_mm.ur_kinematics).
 D = [0.1625, 0.0, 0.0, 0.1333, 0.0997, 0.0996]
 A = [0.0, -0.425, -0.3922, 0.0, 0.0, 0.0]
@@ -51,16 +47,6 @@ def closed_form(q):
     s3, s5 = np.sin(q[2]), np.sin(q[4])
     c2, c23, s234 = np.cos(q[1]), np.cos(q[1] + q[2]), np.sin(q[1] + q[2] + q[3])
     return abs(a2 * a3 * s3 * s5 * (a2 * c2 + a3 * c23 + d5 * s234))
-
-
-@pytest.fixture(scope="module")
-def station():
-    return make_station(Scenario())
-
-
-@pytest.fixture(scope="module")
-def kin(station):
-    return Kinematics(station)
 
 
 @pytest.fixture(scope="module")
