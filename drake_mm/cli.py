@@ -10,11 +10,14 @@ import json
 import math
 import sys
 from collections.abc import Sequence
-from pathlib import Path
+from importlib.metadata import entry_points
 
 import numpy as np
 
 from drake_mm.config import Scenario, ScenarioError, load_scenario
+from drake_mm.errors import DrakeMmError
+
+COMMAND_GROUP = "drake_mm.commands"  # entry points: callables adding subcommands
 
 
 class CliError(Exception):
@@ -33,6 +36,16 @@ def _finite_float(text: str) -> float:
         raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
     if not math.isfinite(value):
         raise argparse.ArgumentTypeError(f"not a finite number: {text!r}")
+    return value
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
     return value
 
 
@@ -175,148 +188,49 @@ def cmd_show(args) -> int:
     return 0
 
 
-def cmd_irm(args) -> int:
-    from optimization.irm import cache_path, load_or_build_irm
-
-    scenario = _scenario(args)
-    irm = load_or_build_irm(scenario, rebuild=args.rebuild)
-    counts = irm.total_counts
-    print(f"IRM {cache_path(scenario)}")
-    print(f"  grid: {irm.grid}; {irm.cells_total} cells evaluated, {len(irm)} with |IK| > 0")
-    print(
-        f"  |IK| histogram (1..): {np.bincount(counts)[1:].tolist()}; "
-        f"per grasp: {dict(zip(irm.grasp_names, (irm.counts > 0).sum(axis=0).tolist()))}"
-    )
-    print(f"  build time {irm.build_seconds:.1f} s")
-    return 0
+def _policy_flags(values: list[str]) -> dict[str, str]:
+    """``--policy [NAME=]DIR`` flags as {method: folder}; a bare DIR is for ``ours``."""
+    out: dict[str, str] = {}
+    for v in values:
+        name, sep, folder = v.partition("=")
+        name, folder = (name.strip().lower(), folder) if sep else ("ours", v)
+        if not folder:
+            raise CliError(f"drake-mm evaluate: --policy {v!r} names no folder")
+        if name in out:
+            raise CliError(f"drake-mm evaluate: --policy given twice for {name!r}")
+        out[name] = folder
+    return out
 
 
 def cmd_evaluate(args) -> int:
     from drake_mm.evaluation import EvaluationConfig, evaluate
+    from drake_mm.methods import get_bound, registered_methods
 
+    if args.list_methods:
+        for name, spec in registered_methods().items():
+            print(f"{name:<10} {spec.summary}")
+        bound = get_bound()
+        if bound is not None:
+            print(f"{bound.name:<10} (always written) {bound.summary}")
+        return 0
+    if not args.out:
+        raise CliError("drake-mm evaluate: the following arguments are required: --out")
     scenario = _scenario(args)
+    methods = args.methods.split(",") if args.methods else list(registered_methods())
     cfg = EvaluationConfig(
-        methods=args.methods.split(","),
+        methods=methods,
         episodes=args.episodes,
         seed=args.seed,
         noise=args.noise,
         replan=not args.no_replan,
         workers=args.workers,
-        policy=args.policy,
+        policies=_policy_flags(args.policy),
     )
     summary = evaluate(cfg, scenario, args.out, progress=not args.quiet)
     from drake_mm.evaluation import table_markdown
 
     print(table_markdown(summary), end="")
     print(f"wrote {args.out}/summary.json, episodes.csv, table.md")
-    return 0
-
-
-def cmd_show_plan(args) -> int:
-    from drake_mm.scenes import sample_scenes
-    from drake_mm.station import make_station
-    from drake_mm.viz import start_meshcat
-    from optimization.irm import load_or_build_irm
-    from optimization.planners import PLANNERS, PlanningContext
-    from optimization.show import show_episode
-
-    if args.method.lower() not in PLANNERS:
-        raise CliError(f"unknown method {args.method!r}; known: {', '.join(PLANNERS)}")
-    scenario = _scenario(args)
-    irm = load_or_build_irm(scenario)
-    meshcat = start_meshcat(args.port)
-    station = make_station(scenario, meshcat)
-    ctx = PlanningContext.create(station, irm)
-    scene = sample_scenes(scenario.sampler, args.scene + 1, args.seed)[args.scene]
-    ep = show_episode(ctx, args.method.lower(), scene, replan=not args.no_replan)
-    print(
-        f"{args.method.upper()} on scene {args.scene} of seed {args.seed}: "
-        f"{'success' if ep.success else 'failure (' + ep.failure + ')'}, "
-        f"navigation {ep.nav_time:.1f} s, manipulation {ep.manip_time:.1f} s, "
-        f"{ep.replans} re-plan(s)"
-    )
-    for k, plan in enumerate(ep.plans):
-        print(
-            f"  plan {k}: base goal {np.round(plan.base_goal, 3).tolist()}, "
-            f"|IK| {plan.expected_ik}, path {plan.path.time:.1f} s"
-        )
-    _finish_meshcat(meshcat, args)
-    return 0
-
-
-def cmd_train(args) -> int:
-    import shlex
-
-    import torch
-
-    from rl.train import TrainConfig, train_pipeline
-
-    torch.set_num_threads(1)
-    scenario = _scenario(args)
-    try:
-        layers = tuple(int(x) for x in args.layers.split(","))
-    except ValueError:
-        raise CliError(
-            f"--layers must be a comma-separated subset of 1,2,3, got {args.layers!r}"
-        ) from None
-    cfg = TrainConfig(seed=args.seed)
-    if args.steps_per_layer:
-        try:
-            steps = [int(x) for x in args.steps_per_layer.split(",")]
-        except ValueError:
-            raise CliError(
-                f"--steps-per-layer must be N or N1,N2,N3, got {args.steps_per_layer!r}"
-            ) from None
-        cfg.steps_per_layer = steps * 3 if len(steps) == 1 else steps
-        if len(cfg.steps_per_layer) != 3 or min(cfg.steps_per_layer) < 1:
-            raise CliError("--steps-per-layer must be one or three positive integers")
-    if args.bpnet_samples is not None:
-        cfg.bpnet_samples = args.bpnet_samples
-    command = "drake-mm " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-    manifest = train_pipeline(
-        Path(args.out), scenario, cfg, layers, resume=args.resume, command=command
-    )
-    for name, rec in manifest["results"].items():
-        if name.startswith("layer"):
-            print(
-                f"{name}: final evaluation success {rec['final_success']:.2f}, "
-                f"90 % of it after {rec['steps_to_90pct_of_final']} steps, "
-                f"{rec['env_steps_per_s'] or 0:.0f} env steps/s"
-            )
-    print(f"wrote {args.out}/train.json")
-    return 0
-
-
-def cmd_show_policy(args) -> int:
-    import torch
-
-    from drake_mm.scenes import sample_scenes
-    from drake_mm.viz import start_meshcat
-    from rl.envs import PreGraspEnv
-    from rl.policy import DEFAULT_POLICY, LayeredPolicy
-    from rl.show import show_policy_episode
-
-    torch.set_num_threads(1)
-    scenario = _scenario(args)
-    folder = Path(args.policy) if args.policy else DEFAULT_POLICY
-    policy = LayeredPolicy(folder)
-    meshcat = start_meshcat(args.port)
-    env = PreGraspEnv(scenario, noise_scale=0.0 if args.noise == "none" else 1.0)
-    scene = sample_scenes(scenario.sampler, args.scene + 1, args.seed)[args.scene]
-    res = show_policy_episode(env, policy, scene, meshcat, folder / "bpnet")
-    status = "success" if res["success"] else "failure"
-    manip = "-" if res["manip_time"] is None else f"{res['manip_time']:.1f} s"
-    print(
-        f"ours on scene {args.scene} of seed {args.seed}: {status}, navigation "
-        f"{res['nav_time']:.1f} s ({res['steps']} steps), manipulation {manip}"
-    )
-    if res["bpnet_ghost"] is not None:
-        print(
-            f"  BP-Net predicted grasp base pose (ghost): "
-            f"{np.round(res['bpnet_ghost'], 3).tolist()}; reached "
-            f"{np.round(res['final_base_pose'], 3).tolist()}"
-        )
-    _finish_meshcat(meshcat, args)
     return 0
 
 
@@ -355,74 +269,50 @@ def build_parser() -> argparse.ArgumentParser:
     _add_scenario_flags(show)
     show.set_defaults(func=cmd_show)
 
-    irm = sub.add_parser("irm", help="build (or load from the cache) the inverse reachability map")
-    irm.add_argument("--rebuild", action="store_true", help="ignore the cache")
-    _add_scenario_flags(irm)
-    irm.set_defaults(func=cmd_irm)
-
     ev = sub.add_parser("evaluate", help="paired evaluation of methods on the same scenes")
     ev.add_argument(
         "--methods",
-        default="pbp,mdi,mni,mnmm",
-        help="comma-separated method names (default: pbp,mdi,mni,mnmm)",
+        help="comma-separated registered method names (default: all; see --list-methods)",
     )
-    ev.add_argument("--episodes", type=int, default=2000)
+    ev.add_argument(
+        "--list-methods", action="store_true", help="print the registered methods and exit"
+    )
+    ev.add_argument("--episodes", type=_positive_int, default=2000)
     ev.add_argument("--seed", type=int, default=0)
-    ev.add_argument("--noise", choices=["paper", "none"], default="paper")
+    ev.add_argument(
+        "--noise",
+        default="paper",
+        help="paper (default), none, or a number: the scale of the paper's noise",
+    )
     ev.add_argument("--no-replan", action="store_true", help="switch re-planning off")
-    ev.add_argument("--workers", type=int, default=1, help="processes (use the cores)")
-    ev.add_argument("--out", required=True, help="output folder")
-    ev.add_argument("--quiet", action="store_true", help="no progress bar")
-    ev.add_argument("--policy", help="layered policy folder for 'ours' (default: the shipped one)")
+    ev.add_argument("--workers", type=_positive_int, default=1, help="processes (use the cores)")
+    ev.add_argument("--out", help="output folder (required unless --list-methods)")
+    ev.add_argument("--quiet", action="store_true", help="no progress bars")
+    ev.add_argument(
+        "--policy",
+        action="append",
+        default=[],
+        metavar="[NAME=]DIR",
+        help="policy folder of a learned method (repeatable); a bare DIR is for 'ours'",
+    )
     _add_scenario_flags(ev)
     ev.set_defaults(func=cmd_evaluate)
 
-    sp = sub.add_parser("show-plan", help="animate one planning episode in Meshcat")
-    sp.add_argument("--method", required=True)
-    sp.add_argument("--seed", type=int, default=0)
-    sp.add_argument("--scene", type=int, default=0, help="index of the scene in the seed's list")
-    sp.add_argument("--no-replan", action="store_true")
-    sp.add_argument("--html")
-    sp.add_argument("--port", type=int)
-    sp.add_argument("--no-wait", action="store_true")
-    _add_scenario_flags(sp)
-    sp.set_defaults(func=cmd_show_plan)
-
-    tr = sub.add_parser("train", help="layered training: pi_base, pi_grasp, BP-Net, pi_arm")
-    tr.add_argument("--layers", default="1,2,3")
-    tr.add_argument("--steps-per-layer", help="N for every layer, or N1,N2,N3")
-    tr.add_argument("--bpnet-samples", type=int, help="BP-Net training pairs (default 200000)")
-    tr.add_argument("--seed", type=int, default=0)
-    tr.add_argument("--out", default="runs/train")
-    tr.add_argument(
-        "--resume",
-        action="store_true",
-        help="continue an interrupted run from its last checkpoints",
-    )
-    _add_scenario_flags(tr)
-    tr.set_defaults(func=cmd_train)
-
-    spo = sub.add_parser("show-policy", help="animate one episode of the layered policy")
-    spo.add_argument("--seed", type=int, default=0)
-    spo.add_argument("--scene", type=int, default=0)
-    spo.add_argument("--policy", help="training output folder (default: the shipped policy)")
-    spo.add_argument("--noise", choices=["paper", "none"], default="paper")
-    spo.add_argument("--html")
-    spo.add_argument("--port", type=int)
-    spo.add_argument("--no-wait", action="store_true")
-    _add_scenario_flags(spo)
-    spo.set_defaults(func=cmd_show_policy)
+    for ep in entry_points(group=COMMAND_GROUP):
+        ep.load()(sub)
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     from drake_mm.viz import MeshcatPortError
-    from rl.errors import CheckpointError
 
     try:
         args = build_parser().parse_args(argv)
         return int(args.func(args) or 0)
-    except (CliError, ScenarioError, MeshcatPortError, ValueError, OSError, CheckpointError) as e:
+    except KeyboardInterrupt:
+        print("drake-mm: interrupted", file=sys.stderr)
+        return 130
+    except (CliError, ScenarioError, MeshcatPortError, ValueError, OSError, DrakeMmError) as e:
         msg = " ".join(str(e).split())
         print(msg if msg.startswith("drake-mm") else f"drake-mm: error: {msg}", file=sys.stderr)
         return 2

@@ -9,6 +9,8 @@ import dataclasses as dc
 import math
 from pathlib import Path
 
+import numpy as np
+
 from pydrake.common.yaml import yaml_load_typed
 
 
@@ -55,15 +57,34 @@ class BaseConfig:
 class ArmConfig:
     """UR5e manipulation limits (paper) and the tucked transport configuration (rad, DH).
 
+    ``velocity_max`` (rad/s) and ``acceleration_max`` (rad/s^2) are one number for every joint
+    or six numbers, shoulder pan first (the named scenario ``authors-limits`` doubles both for
+    the three wrist joints). Read them as vectors with :meth:`velocity_limits` and
+    :meth:`acceleration_limits`.
+
     The default tuck folds the arm back over the base: every link and the TCP stay inside the
     footprint, 4.9 cm from the nearest collision (found by a grid search over the model).
     """
 
-    velocity_max: float = 0.5
-    acceleration_max: float = 0.25
+    # A list first: Drake's YAML loader tries the alternatives of a union in order.
+    velocity_max: list[float] | float | int = 0.5
+    acceleration_max: list[float] | float | int = 0.25
     tucked: list[float] = dc.field(
         default_factory=lambda: [math.pi, -2.2, -2.6, 0.0, -math.pi / 2, 0.0]
     )
+
+    def velocity_limits(self) -> "np.ndarray":
+        """Joint speed limits (rad/s), shape (6,)."""
+        return _per_joint(self.velocity_max)
+
+    def acceleration_limits(self) -> "np.ndarray":
+        """Joint acceleration limits (rad/s^2), shape (6,)."""
+        return _per_joint(self.acceleration_max)
+
+
+def _per_joint(value) -> "np.ndarray":
+    v = np.asarray(value, dtype=float)
+    return np.full(6, float(v)) if v.ndim == 0 else v.copy()
 
 
 @dc.dataclass
@@ -240,11 +261,15 @@ def _validate(s: Scenario) -> Scenario:
         f"scenario: base.v_max and base.omega_max must be positive, got {s.base.v_max}, "
         f"{s.base.omega_max}",
     )
-    need(
-        s.arm.velocity_max > 0 and s.arm.acceleration_max > 0,
-        f"scenario: arm.velocity_max and arm.acceleration_max must be positive, got "
-        f"{s.arm.velocity_max}, {s.arm.acceleration_max}",
-    )
+    for key in ("velocity_max", "acceleration_max"):
+        value = getattr(s.arm, key)
+        vals = value if isinstance(value, list) else [value]
+        need(
+            len(vals) in (1, 6) and all(math.isfinite(x) and x > 0 for x in vals),
+            f"scenario: arm.{key} must be one positive number or six, got {value}",
+        )
+        if isinstance(value, list) and len(value) == 1:
+            setattr(s.arm, key, float(value[0]))
     need(len(s.arm.tucked) == 6, "scenario: arm.tucked must have 6 joint angles")
     need(s.control.dt > 0, "scenario: control.dt must be positive")
     need(s.control.horizon >= 1, "scenario: control.horizon must be >= 1")
@@ -293,7 +318,9 @@ def load_scenario(
     """
     scenario = Scenario()
     if scenario_name is not None and scenario_file is None:
-        raise ScenarioError("--scenario-name needs --scenario-file")
+        scenario_file = DEFAULT_SCENARIO_FILE  # the packaged variants (default.yaml)
+    if scenario_file is not None and scenario_name is not None:
+        _check_child(Path(scenario_file), scenario_name)
     try:
         if scenario_file is not None:
             path = Path(scenario_file)
@@ -312,6 +339,24 @@ def load_scenario(
         prefix = f"invalid scenario value at '{where}'" if where else "invalid scenario"
         raise ScenarioError(f"{prefix}: {msg}") from None
     return _validate(scenario)
+
+
+DEFAULT_SCENARIO_FILE = Path(__file__).resolve().parent / "scenarios" / "default.yaml"
+
+
+def _check_child(path: Path, name: str) -> None:
+    """Raises ScenarioError naming the known children when ``name`` is not one of them."""
+    import yaml
+
+    if not path.is_file():
+        raise ScenarioError(f"scenario file not found: {path}")
+    try:
+        doc = yaml.safe_load(path.read_text())
+    except Exception as e:
+        raise ScenarioError(f"scenario file {path} is not valid YAML: {e}") from None
+    if not isinstance(doc, dict) or name not in doc:
+        known = ", ".join(doc) if isinstance(doc, dict) else "none"
+        raise ScenarioError(f"unknown scenario name {name!r} in {path}; known: {known}")
 
 
 def _locate_bad_key(scenario_file, scenario_name, scenario_text) -> str:

@@ -21,16 +21,31 @@ from pathlib import Path
 import numpy as np
 
 from drake_mm.config import Scenario
+from drake_mm.methods import (
+    ROW_FIELDS,
+    MethodContext,
+    MethodSpec,
+    get_bound,
+    get_method,
+    registered_methods,
+)
 from drake_mm.scenes import Scene, sample_scenes
 
-PLANNING_METHODS = ("pbp", "mdi", "mni", "mnmm")
-LEARNED_METHODS = ("ours",)
 NOISE_LEVELS = {"paper": 1.0, "none": 0.0}
+BOUND_FIELDS = ("bound_nav_time", "bound_manip_time", "bound_total_time")
 
 
 @dc.dataclass
 class EvaluationConfig:
-    """Arguments of one evaluation run."""
+    """Arguments of one evaluation run.
+
+    Attributes:
+        methods: Registered method names (see :func:`drake_mm.methods.registered_methods`).
+        episodes: Scenes, sampled once from ``seed`` and shared by every method.
+        noise: ``paper``, ``none`` or a number: the scale of the paper's noise.
+        policies: Policy folder per method name (methods that take one); others use their
+            shipped policy.
+    """
 
     methods: list[str]
     episodes: int
@@ -38,77 +53,72 @@ class EvaluationConfig:
     noise: str = "paper"
     replan: bool = True
     workers: int = 1
-    policy: str | None = None  # folder of the layered policy ("ours"); None: the shipped one
+    policies: dict[str, str] = dc.field(default_factory=dict)
 
 
 def known_methods() -> list[str]:
-    return list(PLANNING_METHODS) + list(LEARNED_METHODS)
+    return list(registered_methods())
 
 
 def check_methods(methods: Sequence[str]) -> list[str]:
-    """Normalised method names; raises ValueError naming unknown ones and the known ones."""
+    """Normalised method names; raises ValueError naming unknown or repeated ones."""
     names = [m.strip().lower() for m in methods if m.strip()]
-    unknown = [m for m in names if m not in known_methods()]
-    if unknown or not names:
-        raise ValueError(
-            f"unknown method(s) {unknown or methods}; known: {', '.join(known_methods())}"
-        )
+    if not names:
+        raise ValueError(f"no method given; registered: {', '.join(known_methods())}")
+    for n in names:
+        get_method(n)  # raises, listing the registered methods
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise ValueError(f"method(s) given more than once: {', '.join(dup)}")
     return names
 
 
+def noise_scale(noise: str | float) -> float:
+    """The noise scale of ``paper`` (1), ``none`` (0) or a non-negative number."""
+    if isinstance(noise, str) and noise in NOISE_LEVELS:
+        return NOISE_LEVELS[noise]
+    try:
+        value = float(noise)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"unknown noise level {noise!r}; use paper, none or a scale >= 0 of the paper's"
+        ) from None
+    if not math.isfinite(value) or value < 0:
+        raise ValueError(f"noise scale must be a finite number >= 0, got {noise!r}")
+    return value
+
+
 class _Runner:
-    """Everything one process needs to run episodes of any method."""
+    """The methods of one process, built from their specs."""
 
     def __init__(
         self,
         scenario: Scenario,
-        noise_scale: float,
+        scale: float,
         replan: bool,
-        methods: Sequence[str] = PLANNING_METHODS,
-        policy: str | None = None,
+        specs: Sequence[MethodSpec],
+        policies: dict[str, str],
     ):
-        from drake_mm.noise import PoseNoiseModel
-        from drake_mm.station import make_station
-        from drake_mm.stepped import SteppedScene
-        from optimization.executor import Executor
-        from optimization.irm import load_or_build_irm
-        from optimization.planners import PlanningContext, make_planner
-
-        station = make_station(scenario)
-        irm = load_or_build_irm(scenario, progress=False)
-        self.ctx = PlanningContext.create(station, irm)
-        noise = PoseNoiseModel.from_config(scenario.noise, noise_scale)
-        self.executor = Executor(self.ctx, SteppedScene(station, noise), replan=replan)
-        self.planners = {m: make_planner(m, self.ctx) for m in PLANNING_METHODS}
-        self.policy = None
-        if "ours" in methods:
-            from rl.envs import PreGraspEnv
-            from rl.policy import DEFAULT_POLICY, LayeredPolicy
-
-            self.policy = LayeredPolicy(policy or DEFAULT_POLICY)
-            self.env = PreGraspEnv(scenario, noise_scale=noise_scale)
+        cache: dict = {}
+        self.methods = {}
+        for spec in specs:
+            mc = MethodContext(scenario, scale, replan, policies.get(spec.name), cache)
+            self.methods[spec.name] = spec.build(mc)
 
     def run(self, method: str, scene: Scene) -> dict:
-        if method == "ours":
-            from rl.policy import run_policy_episode
-
-            assert self.policy is not None, "the runner was built without 'ours'"
-            return run_policy_episode(self.env, self.policy, scene)
-        return self.executor.run(self.planners[method], scene).row()
+        row = self.methods[method].run(scene)
+        missing = [k for k in ROW_FIELDS if k not in row]
+        if missing:
+            raise RuntimeError(f"method {method!r} returned a row without {missing}")
+        return {k: row[k] for k in ROW_FIELDS}
 
 
 _RUNNER: _Runner | None = None
 
 
-def _init(
-    scenario: Scenario,
-    noise_scale: float,
-    replan: bool,
-    methods: Sequence[str] = PLANNING_METHODS,
-    policy: str | None = None,
-) -> None:
+def _init(scenario, scale, replan, specs, policies) -> None:
     global _RUNNER
-    _RUNNER = _Runner(scenario, noise_scale, replan, methods, policy)
+    _RUNNER = _Runner(scenario, scale, replan, specs, policies)
 
 
 def _work(item: tuple[str, Scene]) -> dict:
@@ -124,7 +134,11 @@ def _stats(values: list[float]) -> dict:
 
 
 def summarise(rows: list[dict], methods: list[str]) -> dict:
-    """Per-method statistics; times over successful episodes, success rate over all."""
+    """Per-method statistics; times over successful episodes, success rate over all.
+
+    When the rows carry ``bound_total_time``, ``ratio_to_bound`` is the mean over successful
+    episodes of total_time / bound_total_time.
+    """
     out = {}
     for m in methods:
         rs = [r for r in rows if r["method"] == m]
@@ -146,40 +160,97 @@ def summarise(rows: list[dict], methods: list[str]) -> dict:
                 for f in sorted({r["failure"] for r in rs if r["failure"]})
             },
         }
+        if rs and "bound_total_time" in rs[0]:
+            ratios = [r["total_time"] / r["bound_total_time"] for r in ok]
+            out[m]["ratio_to_bound"] = _stats(ratios)
     return out
 
 
+def summarise_bound(bounds: list[dict]) -> dict:
+    """The bound's statistics over every scene, in a method's layout (success is 1 by
+    definition: every scene sampled has a valid base pose)."""
+    return {
+        "episodes": len(bounds),
+        "nav_time": _stats([b["bound_nav_time"] for b in bounds]),
+        "manip_time": _stats([b["bound_manip_time"] for b in bounds]),
+        "total_time": _stats([b["bound_total_time"] for b in bounds]),
+        "ratio_to_bound": {"mean": 1.0, "std": 0.0},
+    }
+
+
 def table_markdown(summary: dict) -> str:
-    """Table I layout: navigation, manipulation, total time (s) and success rate (%)."""
-    lines = [
+    """Table I layout: navigation, manipulation, total time (s), success rate (%) and, with a
+    bound, the mean ratio of each method's total time to its scene's bound."""
+    has_bound = summary.get("bound") is not None
+    head = (
         "| Method | Navigation time (s) | Manipulation time (s) | Total time (s) | "
-        "Success rate (%) |",
-        "|---|---|---|---|---|",
-    ]
-    for m, s in summary["methods"].items():
+        "Success rate (%) |"
+    )
+    rule = "|---|---|---|---|---|"
+    if has_bound:
+        head += " Total / bound |"
+        rule += "---|"
+    lines = [head, rule]
 
-        def pm(d):
-            return "–" if d["mean"] is None else f"{d['mean']:.2f} ± {d['std']:.2f}"
+    def pm(d):
+        return "–" if d["mean"] is None else f"{d['mean']:.2f} ± {d['std']:.2f}"
 
+    def row(name: str, s: dict, success: str) -> str:
         total = "–" if s["total_time"]["mean"] is None else f"{s['total_time']['mean']:.2f}"
-        lines.append(
-            f"| {m.upper()} | {pm(s['nav_time'])} | {pm(s['manip_time'])} | {total} | "
-            f"{100 * s['success_rate']:.2f} |"
-        )
+        line = f"| {name} | {pm(s['nav_time'])} | {pm(s['manip_time'])} | {total} | {success} |"
+        if has_bound:
+            r = s.get("ratio_to_bound", {}).get("mean")
+            line += " – |" if r is None else f" {r:.3f} |"
+        return line
+
+    for m, s in summary["methods"].items():
+        lines.append(row(m.upper(), s, f"{100 * s['success_rate']:.2f}"))
+    if has_bound:
+        lines.append(row("BOUND", summary["bound"], "–"))
     c = summary["config"]
     lines.append("")
     lines.append(
         f"{c['episodes']} paired scenes (seed {c['seed']}), noise: {c['noise']}, "
         f"re-planning: {'on' if c['replan'] else 'off'}. Times are means ± std over "
-        "successful episodes."
+        "successful episodes"
+        + (
+            "; BOUND is the per-scene lower bound (over all scenes) and Total / bound the "
+            "mean ratio of a method's total time to its scene's bound."
+            if has_bound
+            else "."
+        )
     )
     return "\n".join(lines) + "\n"
 
 
 def _write_atomic(path: Path, text: str) -> None:
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
+    try:
+        tmp.write_text(text)
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def check_out_dir(out: Path) -> Path:
+    """Checks, before any episode runs, that ``out`` is (or can be created as) a writable
+    folder; creates nothing.
+
+    Raises:
+        OSError: naming the path, when it or its nearest existing parent is a file or cannot
+            be written.
+    """
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise NotADirectoryError(f"--out {out} exists and is not a folder")
+    parent = out
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise NotADirectoryError(f"--out {out}: {parent} is not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise PermissionError(f"--out {out} cannot be written ({parent} is not writable)")
+    return out
 
 
 def evaluate(
@@ -193,54 +264,83 @@ def evaluate(
     from tqdm import tqdm
 
     methods = check_methods(cfg.methods)
-    if cfg.noise not in NOISE_LEVELS:
-        raise ValueError(f"unknown noise level {cfg.noise!r}; known: {', '.join(NOISE_LEVELS)}")
+    specs = [get_method(m) for m in methods]
+    scale = noise_scale(cfg.noise)
     if cfg.episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {cfg.episodes}")
-    scale = NOISE_LEVELS[cfg.noise]
-    # Build (or load) the IRM once here so the workers only read the cache.
-    from optimization.irm import load_or_build_irm
-
-    load_or_build_irm(scenario, progress=progress)
-    if "ours" in methods:  # fail early, with the checkpoint's name, before any work
-        from rl.policy import DEFAULT_POLICY, LayeredPolicy
-
-        LayeredPolicy(cfg.policy or DEFAULT_POLICY)
+    if cfg.workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {cfg.workers}")
+    for name in cfg.policies:
+        spec = get_method(name)
+        if name not in methods:
+            raise ValueError(f"--policy given for {name!r}, which is not among --methods")
+        if not spec.takes_policy:
+            raise ValueError(f"method {name!r} takes no policy folder")
+    if out is not None:
+        out = check_out_dir(out)
+    # Fail early (a missing policy, ...) and build shared caches (the IRM) in this process.
+    for spec in specs:
+        if spec.check is not None:
+            spec.check(MethodContext(scenario, scale, cfg.replan, cfg.policies.get(spec.name)))
     scenes = sample_scenes(scenario.sampler, cfg.episodes, cfg.seed)
+    bound_spec = get_bound()
+    bounds = None
+    if bound_spec is not None:
+        bound_of = bound_spec.build(scenario)
+        bounds = [bound_of(sc) for sc in tqdm(scenes, desc="bound", disable=not progress)]
     items = [(m, s) for s in scenes for m in methods]
-    bar = tqdm(total=len(items), desc="evaluate", unit="episode", disable=not progress)
+    bars = {
+        m: tqdm(
+            total=len(scenes),
+            desc=f"{m:>8}",
+            unit="episode",
+            disable=not progress,
+            position=i,
+            leave=True,
+        )
+        for i, m in enumerate(methods)
+    }
     rows: list[dict] = []
-    if cfg.workers <= 1:
-        _init(scenario, scale, cfg.replan, methods, cfg.policy)
-        for it in items:
-            rows.append(_work(it))
-            bar.update()
-    else:
-        ctx = mp.get_context("spawn")
-        with ctx.Pool(
-            cfg.workers,
-            initializer=_init,
-            initargs=(scenario, scale, cfg.replan, methods, cfg.policy),
-        ) as pool:
-            for row in pool.imap(_work, items, chunksize=4):
+    init = (scenario, scale, cfg.replan, specs, dict(cfg.policies))
+    try:
+        if cfg.workers == 1:
+            _init(*init)
+            results = map(_work, items)
+            for row in results:
                 rows.append(row)
-                bar.update()
-    bar.close()
+                bars[row["method"]].update()
+        else:
+            ctx = mp.get_context("spawn")
+            with ctx.Pool(cfg.workers, initializer=_init, initargs=init) as pool:
+                for row in pool.imap(_work, items, chunksize=4):
+                    rows.append(row)
+                    bars[row["method"]].update()
+    finally:
+        for b in bars.values():
+            b.close()
+    if bounds is not None:
+        by_scene = {sc.index: b for sc, b in zip(scenes, bounds)}
+        for r in rows:
+            r.update(by_scene[r["scene"]])
     summary = {
         "methods": summarise(rows, methods),
+        "bound": summarise_bound(bounds) if bounds is not None else None,
         "config": {
             "methods": methods,
             "episodes": cfg.episodes,
             "seed": cfg.seed,
             "noise": cfg.noise,
+            "noise_scale": scale,
             "replan": cfg.replan,
             "max_replans": scenario.planners.max_replans,
             "dt": scenario.control.dt,
             "horizon": scenario.control.horizon,
+            "arm_velocity_max": scenario.arm.velocity_limits().tolist(),
+            "arm_acceleration_max": scenario.arm.acceleration_limits().tolist(),
+            "policies": dict(cfg.policies),
         },
     }
     if out is not None:
-        out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
         _write_atomic(out / "summary.json", json.dumps(summary, indent=2) + "\n")
         buf = io.StringIO()

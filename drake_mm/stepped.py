@@ -86,7 +86,7 @@ class SteppedScene:
         self.dt = sc.control.dt
         self.substeps = sc.control.collision_substeps
         self.v_max, self.omega_max = sc.base.v_max, sc.base.omega_max
-        self.qdot_max = sc.arm.velocity_max
+        self.qdot_max = sc.arm.velocity_limits()  # (6,)
         self.checker = CollisionChecker(station)
         self.context = self.checker.context
         self._rng = np.random.default_rng(0)
@@ -176,7 +176,7 @@ class SteppedScene:
     def clamp(self, command: np.ndarray) -> tuple[np.ndarray, bool]:
         """Command (v, omega, qdot_1..6) clamped to the limits, and whether anything changed."""
         c = np.asarray(command, dtype=float)
-        lim = np.r_[self.v_max, self.omega_max, np.full(6, self.qdot_max)]
+        lim = np.r_[self.v_max, self.omega_max, self.qdot_max]
         out = np.clip(c, -lim, lim)
         return out, bool(np.any(out != c))
 

@@ -1,13 +1,38 @@
 """Time models: synchronised minimum-time joint motion and base navigation time.
 
-Joint motion: every joint follows a trapezoidal (or triangular) velocity profile under the same
-|qdot| <= v_max and |qddot| <= a_max; the motion is synchronised, so its duration is that of the
-joint with the largest travel. Checked against Drake's Toppra in the tests.
+Joint motion: the arm moves along the straight line in joint space from q to the target, every
+joint under its own |qdot_j| <= v_j and |qddot_j| <= a_j (limits are scalars or six values),
+synchronised so that all joints start and stop together. Along the line q(s) = q + s d the
+limits become ds/dt <= min_j v_j / |d_j| and d2s/dt2 <= min_j a_j / |d_j|, and the duration is
+that of a trapezoidal (or triangular) profile of s over [0, 1] — exactly what Drake's Toppra
+computes for the same path (checked in the tests). With one v/a ratio on every joint this is
+the time of the joint with the largest travel (relative to its limits).
+
+Grasp targets: IK solutions are reported wrapped to (-pi, pi], but the UR5e joints turn +-2 pi,
+so the same physical configuration is also reached at q_j + 2 pi k. The manipulation time to a
+solution is taken to its nearest 2 pi-equivalent within the joint limits, joint by joint
+(:func:`nearest_equivalent`; the collision status of equivalents is identical).
 """
+
+import dataclasses as dc
 
 import numpy as np
 
 from drake_mm.se2 import wrap_angle
+
+TWO_PI = 2.0 * np.pi
+UR_LIMIT = TWO_PI  # UR5e joint range +-2 pi
+
+
+def joint_limits(value, name: str = "limit", n: int = 6) -> np.ndarray:
+    """A per-joint limit vector (n,) from a scalar or n values; raises ValueError unless every
+    entry is finite and positive."""
+    v = np.asarray(value, dtype=float)
+    if v.ndim == 0:
+        v = np.full(n, float(v))
+    if v.shape != (n,) or not np.all(np.isfinite(v)) or np.any(v <= 0):
+        raise ValueError(f"{name} must be one positive number or {n}, got {np.asarray(value).tolist()}")
+    return v
 
 
 def single_joint_time(distance: np.ndarray, v_max: float, a_max: float) -> np.ndarray:
@@ -20,44 +45,112 @@ def single_joint_time(distance: np.ndarray, v_max: float, a_max: float) -> np.nd
     return np.where(D >= v_max**2 / a_max, D / v_max + v_max / a_max, 2.0 * np.sqrt(D / a_max))
 
 
-def joint_motion_time(
-    q_from: np.ndarray, q_to: np.ndarray, v_max: float = 0.5, a_max: float = 0.25
-) -> np.ndarray:
+def joint_motion_time(q_from: np.ndarray, q_to: np.ndarray, v_max=0.5, a_max=0.25) -> np.ndarray:
     """Synchronised minimum-time duration (s) of a joint-space straight-line motion.
 
     Args:
         q_from: Start configuration(s), shape (..., n).
         q_to: Goal configuration(s), broadcastable to q_from.
-        v_max: Joint speed limit (rad/s), the same for every joint.
-        a_max: Joint acceleration limit (rad/s^2).
+        v_max: Joint speed limit(s) (rad/s): a scalar or one per joint, shape (n,).
+        a_max: Joint acceleration limit(s) (rad/s^2): a scalar or one per joint, shape (n,).
 
     Returns:
         Durations, shape (...).
     """
-    if v_max <= 0 or a_max <= 0:
-        raise ValueError(f"limits must be positive, got v_max={v_max}, a_max={a_max}")
-    d = np.asarray(q_to, dtype=float) - np.asarray(q_from, dtype=float)
-    return single_joint_time(np.abs(d).max(axis=-1), v_max, a_max)
+    d = np.abs(np.asarray(q_to, dtype=float) - np.asarray(q_from, dtype=float))
+    n = d.shape[-1]
+    v = joint_limits(v_max, "v_max", n)
+    a = joint_limits(a_max, "a_max", n)
+    # Path-parameter limits: ds/dt <= 1 / tv and d2s/dt2 <= 1 / ta over s in [0, 1].
+    tv = (d / v).max(axis=-1)  # (...) time at full speed of the limiting joint
+    ta = (d / a).max(axis=-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        trapezoid = tv + np.where(tv > 0, ta / np.where(tv > 0, tv, 1.0), 0.0)
+    return np.where(ta <= tv**2, trapezoid, 2.0 * np.sqrt(ta))
+
+
+def nearest_equivalent(
+    q_from: np.ndarray, q_to: np.ndarray, lower=-UR_LIMIT, upper=UR_LIMIT
+) -> np.ndarray:
+    """The 2 pi-equivalent of ``q_to`` nearest to ``q_from``, joint by joint, within limits.
+
+    Args:
+        q_from: Reference configuration(s), shape (..., n).
+        q_to: Target configuration(s) (e.g. wrapped IK solutions), broadcastable, within limits.
+        lower, upper: Joint limits (rad), scalars or shape (n,).
+
+    Returns:
+        Targets, shape of the broadcast; every joint is q_to + 2 pi k for the integer k that
+        brings it nearest to q_from while staying inside [lower, upper].
+    """
+    q0 = np.asarray(q_from, dtype=float)
+    q1 = np.asarray(q_to, dtype=float)
+    q0, q1 = np.broadcast_arrays(q0, q1)
+    ks = np.arange(-2, 3, dtype=float)  # |q| <= 2 pi limits allow at most two equivalents
+    cand = q1[..., None] + TWO_PI * ks  # (..., n, 5)
+    lo = np.asarray(lower, dtype=float)[..., None] - 1e-9
+    hi = np.asarray(upper, dtype=float)[..., None] + 1e-9
+    ok = (cand >= lo) & (cand <= hi)
+    ok |= ks == 0  # the given value itself is always allowed
+    dist = np.where(ok, np.abs(cand - q0[..., None]), np.inf)
+    k = np.argmin(dist, axis=-1)
+    return np.take_along_axis(cand, k[..., None], axis=-1)[..., 0]
+
+
+@dc.dataclass(frozen=True)
+class GraspChoice:
+    """The fastest grasp motion: its duration (s), the index of the IK solution and the joint
+    target actually driven to (the solution's nearest 2 pi-equivalent, shape (6,))."""
+
+    time: float
+    index: int
+    target: np.ndarray
 
 
 def grasp_time(
-    q_from: np.ndarray, solutions: np.ndarray, v_max: float = 0.5, a_max: float = 0.25
-) -> tuple[float, int]:
-    """Manipulation time to the fastest IK solution and its index.
+    q_from: np.ndarray,
+    solutions: np.ndarray,
+    v_max=0.5,
+    a_max=0.25,
+    lower=-UR_LIMIT,
+    upper=UR_LIMIT,
+) -> GraspChoice:
+    """Manipulation time to the fastest IK solution, over the solutions' 2 pi-equivalents.
 
     Args:
         q_from: Arm configuration at the grasp decision, shape (6,).
         solutions: IK solutions, shape (K, 6), K >= 1.
+        v_max, a_max: Joint limits (scalars or (6,)), as in :func:`joint_motion_time`.
+        lower, upper: Joint position limits (rad).
 
     Returns:
-        (time in s, index of the chosen solution).
+        The :class:`GraspChoice`.
     """
     sols = np.asarray(solutions, dtype=float).reshape(-1, 6)
     if len(sols) == 0:
         raise ValueError("grasp_time needs at least one IK solution")
-    t = joint_motion_time(q_from, sols, v_max, a_max)
+    targets = nearest_equivalent(q_from, sols, lower, upper)  # (K, 6)
+    t = joint_motion_time(q_from, targets, v_max, a_max)
     k = int(np.argmin(t))
-    return float(t[k]), k
+    return GraspChoice(float(t[k]), k, targets[k])
+
+
+def grasp_time_or_inf(q_from, solutions, v_max=0.5, a_max=0.25, lower=-UR_LIMIT, upper=UR_LIMIT):
+    """Like :func:`grasp_time` but returns +inf (and no choice) without solutions."""
+    if len(solutions) == 0:
+        return float("inf")
+    return grasp_time(q_from, solutions, v_max, a_max, lower, upper).time
+
+
+def gap_to_solutions(q: np.ndarray, solutions: np.ndarray, joints, lower=-UR_LIMIT, upper=UR_LIMIT):
+    """min over solutions of the infinity-norm joint gap |e - q| on ``joints`` (eqs. (6), (7)),
+    over the solutions' 2 pi-equivalents; +inf without solutions."""
+    sols = np.asarray(solutions, dtype=float).reshape(-1, 6)
+    if len(sols) == 0:
+        return float("inf")
+    targets = nearest_equivalent(q, sols, lower, upper)
+    j = list(joints)
+    return float(np.abs(targets[:, j] - np.asarray(q, float)[j]).max(axis=1).min())
 
 
 def rotate_translate_rotate_time(
@@ -84,8 +177,8 @@ def rotate_translate_rotate_time(
 def toppra_joint_motion_time(
     q_from: np.ndarray,
     q_to: np.ndarray,
-    v_max: float = 0.5,
-    a_max: float = 0.25,
+    v_max=0.5,
+    a_max=0.25,
     gridpoints: int = 400,
 ) -> float:
     """Duration (s) of the same straight-line joint motion time-parametrised by Drake's Toppra.
@@ -94,6 +187,7 @@ def toppra_joint_motion_time(
 
     Args:
         q_from, q_to: Start and goal arm configurations, shape (6,).
+        v_max, a_max: Joint limits, scalars or one per joint (6,).
         gridpoints: Toppra discretisation of the path.
     """
     from pydrake.multibody.optimization import Toppra
@@ -113,8 +207,9 @@ def toppra_joint_motion_time(
     path = PiecewisePolynomial.FirstOrderHold([0.0, 1.0], np.column_stack([q0, q1]))
     toppra = Toppra(path, plant, np.linspace(0.0, 1.0, gridpoints))
     n = plant.num_velocities()
-    toppra.AddJointVelocityLimit(-v_max * np.ones(n), v_max * np.ones(n))
-    toppra.AddJointAccelerationLimit(-a_max * np.ones(n), a_max * np.ones(n))
+    v, a = joint_limits(v_max, "v_max", n), joint_limits(a_max, "a_max", n)
+    toppra.AddJointVelocityLimit(-v, v)
+    toppra.AddJointAccelerationLimit(-a, a)
     s_traj = toppra.SolvePathParameterization()
     if s_traj is None:
         raise RuntimeError("Toppra failed to parametrise the path")

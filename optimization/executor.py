@@ -17,6 +17,7 @@ from drake_mm.collision import CollisionChecker
 from drake_mm.scenes import Scene
 from drake_mm.se2 import compose
 from drake_mm.stepped import SteppedScene
+from drake_mm.timing import nearest_equivalent
 from optimization.arm_motion import plan_arm_motion
 from optimization.navigation import SafetyFilter
 from optimization.planners.base import Plan, Planner, PlanningContext, grasp_time_from
@@ -91,10 +92,10 @@ class Executor:
         if not waypoints:
             return np.zeros(6)
         target = waypoints[0]
-        vmax = self.ctx.station.scenario.arm.velocity_max
+        vmax = self.ctx.station.scenario.arm.velocity_limits()
         # Straight line in joint space, synchronised so that all joints arrive together.
         delta = target - q
-        steps_needed = np.ceil(np.abs(delta).max() / (vmax * self.scene.dt) - 1e-9)
+        steps_needed = np.ceil((np.abs(delta) / vmax).max() / self.scene.dt - 1e-9)
         if steps_needed <= 0:
             return np.zeros(6)
         return delta / (steps_needed * self.scene.dt)
@@ -119,7 +120,12 @@ class Executor:
             waypoints = (
                 []
                 if plan.q_pregrasp is None
-                else plan_arm_motion(st, sim.q_arm, plan.q_pregrasp, self._checker)
+                else plan_arm_motion(
+                    st,
+                    sim.q_arm,
+                    nearest_equivalent(sim.q_arm, plan.q_pregrasp, st.arm_lower, st.arm_upper),
+                    self._checker,
+                )
             )
             for cmd in plan.path.commands(
                 st.scenario.base.v_max, st.scenario.base.omega_max, sim.dt
@@ -158,14 +164,11 @@ class Executor:
             plan = planner.plan(sim.base_pose.copy(), estimate)
 
         true_ik = self.ctx.solver.compute(sim.base_pose, sim.object_pose, reasons=False)
-        sc = st.scenario
         success = not failure and true_ik.count > 0
         if not failure and true_ik.count == 0:
             failure = "no IK solution for the true object pose"
         manip = (
-            grasp_time_from(
-                sim.q_arm, true_ik.all_solutions(), sc.arm.velocity_max, sc.arm.acceleration_max
-            )
+            grasp_time_from(st, sim.q_arm, true_ik.all_solutions())
             if success
             else float("nan")
         )

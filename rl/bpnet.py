@@ -250,7 +250,8 @@ def collect_pairs(
             a_base = np.clip(pi_base(s_obj), -1, 1)
             a_grasp = float(np.clip(pi_grasp(np.r_[s_obj, a_base]), -1, 1)[0])
             traj.append(s_obj.astype(float))
-            obs, _, term, trunc, info = env.step(np.r_[a_base, 0.0, 0.0, 0.0, a_grasp])
+            arm_still = np.zeros(len(env.arm_joints))
+            obs, _, term, trunc, info = env.step(np.r_[a_base, arm_still, a_grasp])
             if term or trunc:
                 break
         if info["success"]:

@@ -1,12 +1,16 @@
 """The Drake-backed gymnasium environment of pre-grasp approaching (paper Sections III-IV).
 
 ``PreGraspEnv`` steps the foundation's :class:`~drake_mm.stepped.SteppedScene` (the same Drake
-Diagram the planners drive). Observation: s_obj, the noisy object pose in the base frame fed as
-(x, y, cos psi, sin psi), and s_arm, the shoulder-pan, shoulder-lift and elbow angles. Action
-(Box(6) in [-1, 1]): a_base = (v, omega) with v in [0, v_max] (forward only, as the authors'
-code) and omega in [-omega_max, omega_max]; a_arm = three joint-velocity commands scaled to
-+-arm.velocity_max; a_grasp = grasp when the relaxed grasp score (a + 1) / 2 exceeds
-``rewards.tau_grasp``. The horizon is ``control.horizon`` steps (``truncated``); a collision or
+Diagram the planners drive). ``arm_joints`` selects the pre-active arm: 6 (default, the shipped
+``ours``) commands and observes all six joints; 3 (the paper, ``ours-3j``) only shoulder pan,
+shoulder lift and elbow. With n arm joints:
+
+* observation (4 + n): s_obj, the noisy object pose in the base frame fed as
+  (x, y, cos psi, sin psi), and s_arm, the n joint angles;
+* action (Box(3 + n) in [-1, 1]): a_base = (v, omega) with v in [0, v_max] (forward only, as
+  the authors' code) and omega in [-omega_max, omega_max]; a_arm = n joint-velocity commands
+  scaled to each joint's ``arm.velocity_max``; a_grasp (last) = grasp when the relaxed grasp
+  score (a + 1) / 2 exceeds ``rewards.tau_grasp``. The horizon is ``control.horizon`` steps (``truncated``); a collision or
 a grasp ends the episode (``terminated``).
 
 Every raw reward term of eqs. (2), (4), (6), (7) is returned in ``info["terms"]`` (unscaled);
@@ -27,10 +31,22 @@ from drake_mm.scenes import sample_scene
 from drake_mm.se2 import compose, relative
 from drake_mm.station import make_station
 from drake_mm.stepped import SteppedScene
-from drake_mm.timing import grasp_time
+from drake_mm.timing import gap_to_solutions, grasp_time
 
 ENV_ID = "drake_mm/PreGrasp-v0"
-ARM_JOINTS = (0, 1, 2)  # shoulder pan, shoulder lift, elbow
+ARM_JOINT_SETS = {
+    3: (0, 1, 2),  # shoulder pan, shoulder lift, elbow (the paper)
+    6: (0, 1, 2, 3, 4, 5),  # all six (the shipped ``ours``)
+}
+
+
+def arm_joint_indices(n: int) -> tuple[int, ...]:
+    """Indices of the pre-actively moved joints for ``arm_joints = n`` (3 or 6)."""
+    try:
+        return ARM_JOINT_SETS[int(n)]
+    except (KeyError, ValueError, TypeError):
+        raise ValueError(f"arm_joints must be 3 or 6, got {n!r}") from None
+
 TERMS = (
     "approach",
     "collision",
@@ -80,12 +96,21 @@ class PreGraspEnv(gym.Env):
         noise_scale: Multiplies the scenario's pose noise (0 = ground truth).
         shaping: Optional callable ``(env) -> float`` giving the raw shaped term r_arm^s of
             eq. (7) for the current state (set by the layer-3 wrapper; 0 when None).
+        arm_joints: 6 or 3 pre-actively moved arm joints (see the module docstring).
     """
 
     metadata = {"render_modes": []}  # noqa: RUF012 (gymnasium's convention)
 
-    def __init__(self, scenario: Scenario | None = None, noise_scale: float = 1.0, shaping=None):
+    def __init__(
+        self,
+        scenario: Scenario | None = None,
+        noise_scale: float = 1.0,
+        shaping=None,
+        arm_joints: int = 6,
+    ):
         super().__init__()
+        self.arm_joints = arm_joint_indices(arm_joints)
+        n = len(self.arm_joints)
         self.scenario = scenario or load_scenario()
         self.station = make_station(self.scenario)
         noise = PoseNoiseModel.from_config(self.scenario.noise, noise_scale)
@@ -94,10 +119,12 @@ class PreGraspEnv(gym.Env):
         self.rw = self.scenario.rewards
         self.shaping = shaping
         self.horizon = self.scenario.control.horizon
-        hi = np.array([10.0, 10.0, 1.0, 1.0, 2 * np.pi, 2 * np.pi, 2 * np.pi], dtype=np.float32)
+        hi = np.r_[10.0, 10.0, 1.0, 1.0, np.full(n, 2 * np.pi)].astype(np.float32)
         self.obs_low, self.obs_high = -hi, hi
         self.observation_space = spaces.Box(-hi, hi, dtype=np.float32)
-        self.action_space = spaces.Box(-1.0, 1.0, shape=(6,), dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(3 + n,), dtype=np.float32)
+        arm = self.scenario.arm
+        self.v_arm, self.a_arm = arm.velocity_limits(), arm.acceleration_limits()
         self._obs_pose = np.zeros(3)
         self.last_info: StepInfo | None = None
 
@@ -122,7 +149,7 @@ class PreGraspEnv(gym.Env):
         return compose(self.scene.base_pose, self._obs_pose)
 
     def _obs(self) -> np.ndarray:
-        o = np.r_[obs_from_pose(self._obs_pose), self.scene.q_arm[list(ARM_JOINTS)]]
+        o = np.r_[obs_from_pose(self._obs_pose), self.scene.q_arm[list(self.arm_joints)]]
         return np.clip(o, self.obs_low, self.obs_high).astype(np.float32)
 
     # -- gymnasium API ----------------------------------------------------------------------
@@ -138,18 +165,29 @@ class PreGraspEnv(gym.Env):
         return self._obs(), {"scene": scene}
 
     def decode(self, action: np.ndarray) -> tuple[float, float, np.ndarray, bool]:
-        """(v, omega, qdot (6,), grasp) of a normalised action (6,)."""
+        """(v, omega, qdot (6,), grasp) of a normalised action (3 + n,)."""
         a = np.asarray(action, dtype=float)
-        if a.shape != (6,) or not np.all(np.isfinite(a)):
-            raise ValueError(f"action must be 6 finite numbers in [-1, 1], got {a.tolist()}")
+        n_act = self.action_space.shape[0]
+        if a.shape != (n_act,) or not np.all(np.isfinite(a)):
+            raise ValueError(
+                f"action must be {n_act} finite numbers in [-1, 1], got {a.ravel().tolist()}"
+            )
         a = np.clip(a, -1.0, 1.0)
         sc = self.scenario
         v = (a[0] + 1.0) / 2.0 * sc.base.v_max
         omega = a[1] * sc.base.omega_max
+        j = list(self.arm_joints)
         qdot = np.zeros(6)
-        qdot[list(ARM_JOINTS)] = a[2:5] * sc.arm.velocity_max
-        grasp = (a[5] + 1.0) / 2.0 > self.rw.tau_grasp
+        qdot[j] = a[2:-1] * self.v_arm[j]
+        grasp = (a[-1] + 1.0) / 2.0 > self.rw.tau_grasp
         return v, omega, qdot, bool(grasp)
+
+    def arm_gap(self, solutions: np.ndarray, q: np.ndarray | None = None) -> float:
+        """Infinity-norm gap of eqs. (6), (7) between s_arm and the nearest IK solution (over
+        its 2 pi-equivalents), on the pre-actively moved joints; +inf without solutions."""
+        st = self.station
+        q = self.scene.q_arm if q is None else q
+        return gap_to_solutions(q, solutions, self.arm_joints, st.arm_lower, st.arm_upper)
 
     def step(self, action):
         v, omega, qdot, grasp = self.decode(action)
@@ -164,16 +202,12 @@ class PreGraspEnv(gym.Env):
             n_ik = len(sols)
             terms["grasp_ik"] = rw.alpha4 * n_ik
             if n_ik:
-                manip_time, _ = grasp_time(
-                    sim.q_arm,
-                    sols,
-                    self.scenario.arm.velocity_max,
-                    self.scenario.arm.acceleration_max,
-                )
-                # Eq. (6): the solution closest to the current shoulder/elbow angles.
-                gaps = np.abs(sols[:, list(ARM_JOINTS)] - sim.q_arm[list(ARM_JOINTS)]).max(1)
-                gap = float(gaps.min())
-                terms["arm_grasp"] = rw.alpha5 / (1.0 + gap)
+                st = self.station
+                manip_time = grasp_time(
+                    sim.q_arm, sols, self.v_arm, self.a_arm, st.arm_lower, st.arm_upper
+                ).time
+                # Eq. (6): the solution closest to the current s_arm.
+                terms["arm_grasp"] = rw.alpha5 / (1.0 + self.arm_gap(sols))
                 success = True
             collided, cats = False, []
             self._obs_pose = sim.observe()
@@ -204,41 +238,3 @@ class PreGraspEnv(gym.Env):
     # -- convenience ------------------------------------------------------------------------
     def object_in_base(self) -> np.ndarray:
         return relative(self.scene.base_pose, self.scene.object_pose)
-
-
-LAYER_ENV_IDS = {
-    1: "drake_mm/PreGraspBase-v0",
-    2: "drake_mm/PreGraspGrasp-v0",
-    3: "drake_mm/PreGraspArm-v0",
-}
-
-
-def make_layer_env(
-    layer: int,
-    pi_base=None,
-    pi_grasp=None,
-    bpnet=None,
-    scenario: Scenario | None = None,
-    noise_scale: float = 1.0,
-):
-    """A layer environment (see :mod:`rl.layers`); the gymnasium entry point of the layers."""
-    from rl.layers import ArmLayerEnv, BaseLayerEnv, GraspLayerEnv
-
-    env = PreGraspEnv(scenario, noise_scale)
-    if layer == 1:
-        return BaseLayerEnv(env)
-    if pi_base is None or (layer == 3 and pi_grasp is None):
-        raise ValueError(f"layer {layer} needs its frozen lower-layer policies")
-    if layer == 2:
-        return GraspLayerEnv(env, pi_base)
-    return ArmLayerEnv(env, pi_base, pi_grasp, bpnet)
-
-
-def register_envs() -> None:
-    """Registers ``drake_mm/PreGrasp-v0`` and the three layer environments with gymnasium
-    (idempotent; call it explicitly, importing this module registers nothing)."""
-    if ENV_ID not in gym.registry:
-        gym.register(id=ENV_ID, entry_point="rl.envs:PreGraspEnv", max_episode_steps=None)
-    for layer, env_id in LAYER_ENV_IDS.items():
-        if env_id not in gym.registry:
-            gym.register(id=env_id, entry_point="rl.envs:make_layer_env", kwargs={"layer": layer})

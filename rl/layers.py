@@ -7,8 +7,8 @@ own terms (scaled by ``rewards.scale``):
 * Layer 1, ``BaseLayerEnv``: obs s_obj (4); action a_base (2); reward eq. (2).
 * Layer 2, ``GraspLayerEnv``: obs (s_obj, a_base) (6); action a grasp score in [-1, 1], a grasp
   when (a + 1) / 2 > tau_grasp (hybrid head); reward eq. (4) plus the authors' no-grasp penalty.
-* Layer 3, ``ArmLayerEnv``: obs (s_obj, s_arm, a_base, a_grasp) (10); action a_arm (3); reward
-  eq. (6) plus the BP-Net shaped reward eq. (7).
+* Layer 3, ``ArmLayerEnv``: obs (s_obj, s_arm, a_base, a_grasp) (7 + n); action a_arm (n, the
+  env's ``arm_joints``); reward eq. (6) plus the BP-Net shaped reward eq. (7).
 
 Frozen policies are callables ``obs -> action`` (deterministic); see :func:`frozen`.
 """
@@ -19,7 +19,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from rl.envs import ARM_JOINTS, PreGraspEnv, pose_from_obs
+from rl.envs import PreGraspEnv, pose_from_obs
 
 Policy = Callable[[np.ndarray], np.ndarray]
 
@@ -41,7 +41,8 @@ class _Layer(gym.Env):
     def __init__(self, env: PreGraspEnv):
         super().__init__()
         self.env = env
-        self._obs = np.zeros(7, np.float32)
+        self.n_arm = len(env.arm_joints)
+        self._obs = np.zeros(4 + self.n_arm, np.float32)
 
     def _reward(self, info: dict) -> float:
         return self.env.rw.scale * float(sum(info["terms"][t] for t in self.terms))
@@ -70,18 +71,25 @@ class BaseLayerEnv(_Layer):
 
     def step(self, action):
         a = np.asarray(action, dtype=float)
-        full = np.r_[a, 0.0, 0.0, 0.0, -1.0]
+        full = np.r_[a, np.zeros(self.n_arm), -1.0]
         self._obs, _, terminated, truncated, info = self.env.step(full)
         return self._layer_obs(), self._reward(info), terminated, truncated, info
 
 
 class GraspLayerEnv(_Layer):
-    """Layer 2: grasp decision, with the frozen approaching policy driving the base."""
+    """Layer 2: grasp decision, with the frozen approaching policy driving the base.
+
+    Args:
+        time_penalty: Also reward eq. (2)'s per-step time penalty (the shipped ``ours``); the
+            paper's eq. (4) alone when False.
+    """
 
     terms = ("grasp_ik", "no_grasp")
 
-    def __init__(self, env: PreGraspEnv, pi_base: Policy):
+    def __init__(self, env: PreGraspEnv, pi_base: Policy, time_penalty: bool = False):
         super().__init__(env)
+        if time_penalty:
+            self.terms = (*self.terms, "time")
         self.pi_base = pi_base
         lo, hi = env.obs_low[:4], env.obs_high[:4]
         self.observation_space = spaces.Box(
@@ -96,7 +104,7 @@ class GraspLayerEnv(_Layer):
 
     def step(self, action):
         g = float(np.asarray(action, dtype=float).ravel()[0])
-        full = np.r_[self._a_base, 0.0, 0.0, 0.0, g]
+        full = np.r_[self._a_base, np.zeros(self.n_arm), g]
         self._obs, _, terminated, truncated, info = self.env.step(full)
         return self._layer_obs(), self._reward(info), terminated, truncated, info
 
@@ -115,7 +123,7 @@ class ArmLayerEnv(_Layer):
             np.r_[lo, -1.0, -1.0, -1.0].astype(np.float32),
             np.r_[hi, 1.0, 1.0, 1.0].astype(np.float32),
         )
-        self.action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(self.n_arm,), dtype=np.float32)
         self._a_base, self._a_grasp = np.zeros(2), -1.0
         env.shaping = self._shaped if bpnet is not None else None
 
@@ -137,9 +145,7 @@ class ArmLayerEnv(_Layer):
         sols = env.ik_solutions(base, env.object_estimate_world())
         if len(sols) == 0:
             return 0.0
-        q = env.scene.q_arm[list(ARM_JOINTS)]
-        gap = np.abs(sols[:, list(ARM_JOINTS)] - q).max(axis=1).min()
-        return env.rw.alpha7 / (1.0 + float(gap))
+        return env.rw.alpha7 / (1.0 + env.arm_gap(sols))
 
     def step(self, action):
         a = np.asarray(action, dtype=float)

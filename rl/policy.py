@@ -9,16 +9,22 @@ import numpy as np
 from drake_mm.scenes import Scene
 from rl.envs import PreGraspEnv
 from rl.layers import frozen
+from rl.errors import CheckpointError
 from rl.train import load_layer
 
-DEFAULT_POLICY = Path(__file__).resolve().parent.parent / "results" / "policy"
+RESULTS = Path(__file__).resolve().parent.parent / "results"
+DEFAULT_POLICY = RESULTS / "policy"  # the shipped six-joint ``ours``
+DEFAULT_POLICY_3J = RESULTS / "policy-3j"  # the paper-faithful ``ours-3j``
 
 
 class LayeredPolicy:
     """The three trained layers acting together on the full environment observation.
 
     Args:
-        folder: Training output folder holding ``layer{1,2,3}/model.zip``.
+        folder: Training output folder holding ``layer{1,2,3}/model.zip`` (or ``policy.zip``).
+
+    Attributes:
+        arm_joints: Number of arm joints pi_arm commands (3 or 6), read off its action space.
 
     Raises:
         CheckpointError: a layer is missing or corrupt.
@@ -26,12 +32,20 @@ class LayeredPolicy:
 
     def __init__(self, folder: str | Path = DEFAULT_POLICY):
         self.folder = Path(folder)
+        if not self.folder.is_dir():
+            raise CheckpointError(f"policy folder not found: {self.folder}")
         self.pi_base = frozen(load_layer(self.folder / "layer1" / "model.zip"))
         self.pi_grasp = frozen(load_layer(self.folder / "layer2" / "model.zip"))
-        self.pi_arm = frozen(load_layer(self.folder / "layer3" / "model.zip"))
+        arm = load_layer(self.folder / "layer3" / "model.zip")
+        self.pi_arm = frozen(arm)
+        self.arm_joints = int(arm.action_space.shape[0])
+        if self.arm_joints not in (3, 6):
+            raise CheckpointError(
+                f"{self.folder}/layer3 commands {self.arm_joints} arm joints; expected 3 or 6"
+            )
 
     def act(self, obs: np.ndarray) -> np.ndarray:
-        """Full action (6,) for the full observation (7,)."""
+        """Full action (3 + n,) for the full observation (4 + n,), n = ``arm_joints``."""
         obs = np.asarray(obs, dtype=np.float32)
         s_obj = obs[:4]
         a_base = np.clip(self.pi_base(s_obj), -1, 1)

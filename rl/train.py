@@ -3,8 +3,11 @@
 Output folder layout (``--out DIR``)::
 
     DIR/train.json                 command, configuration, per-layer results (written last)
-    DIR/layer{1,2,3}/model.zip     the trained layer policy (SB3 SAC)
-    DIR/layer{k}/curve.csv         evaluation success and return vs environment steps
+    DIR/layer{1,2,3}/model.zip     the selected layer policy (SB3 SAC): the checkpoint with the
+                                   best validation result (``select_best``), else the last
+    DIR/layer{k}/policy.zip        its policy alone (the small file that ships)
+    DIR/layer{k}/final.zip         the last model of the run (resumable)
+    DIR/layer{k}/curve.csv         validation success, return, grasp time vs environment steps
     DIR/layer{k}/checkpoints/      model + replay buffer every ``checkpoint_every`` steps
     DIR/layer{k}/done.json         written when the layer finished (resume skips it)
     DIR/bpnet/                     BP-Net weights, standardisation and training history
@@ -15,6 +18,19 @@ Layer 2 uses a *hybrid head*: SAC outputs a grasp score a in [-1, 1] and the rob
 tau_grasp threshold, keeps the off-policy sample efficiency of SAC and the same machinery as the
 other layers; a DQN head would ignore tau_grasp and explore the episode-ending action with
 epsilon-greedy coin flips.
+
+Beyond the paper (the shipped six-joint ``ours``; each a ``TrainConfig`` field):
+
+* ``arm_joints = 6``: pi_arm commands and observes all six joints (3: the paper's ``ours-3j``).
+* ``layer2_time_penalty``: layer 2 also pays the per-step time penalty tau_time of eq. (2). The
+  paper has pi_grasp maximise r_base^e + r_grasp^e; without the time term (the landed
+  behaviour) it waited ~2.4 control steps after the IK set became non-empty, since |IK| stays
+  constant there and only the discount made waiting costly.
+* ``select_best``: each layer keeps the checkpoint with the best validation result (success,
+  then return; for layer 3 success, then the grasp time) on the fixed validation scenes
+  (seed ``EVAL_SEED``, never an evaluation seed) instead of the last one: layer 2's success
+  swings late in its budget.
+* ``shaping = False`` trains pi_arm without the BP-Net reward (Fig. 6 of the paper).
 """
 
 import csv
@@ -40,8 +56,12 @@ EVAL_SEED = 12345
 class TrainConfig:
     """Budget and hyper-parameters of the layered training (see the module docstring)."""
 
-    steps_per_layer: list[int] = dc.field(default_factory=lambda: [20_000, 10_000, 15_000])
+    steps_per_layer: list[int] = dc.field(default_factory=lambda: [20_000, 10_000, 25_000])
     seed: int = 0
+    arm_joints: int = 6
+    shaping: bool = True
+    layer2_time_penalty: bool = True
+    select_best: bool = True
     learning_rate: float = 1e-4
     gamma: float = 0.95
     net_arch: list[int] = dc.field(default_factory=lambda: [128, 128, 128])
@@ -88,12 +108,13 @@ def eval_scenes(scenario: Scenario, n: int) -> list[Scene]:
 
 
 def evaluate_layer(layer_env, policy, scenes: list[Scene], layer: int) -> dict:
-    """Success rate and mean return of ``policy`` on fixed scenes (deterministic actions).
+    """Success rate, mean return and mean grasp time of ``policy`` on fixed scenes
+    (deterministic actions).
 
     Success: layer 1 reaches a base pose with |IK| > 0 without collision; layers 2 and 3 grasp
     with |IK| > 0 for the true object pose.
     """
-    returns, successes, manip = [], [], []
+    returns, successes, manip, total = [], [], [], []
     for scene in scenes:
         obs, _ = layer_env.reset(options={"scene": scene})
         ret, reached = 0.0, False
@@ -108,20 +129,32 @@ def evaluate_layer(layer_env, policy, scenes: list[Scene], layer: int) -> dict:
         returns.append(ret)
         if info["success"] and info["manip_time"] is not None:
             manip.append(info["manip_time"])
+            total.append(info["manip_time"] + info["nav_time"])
     return {
         "success": float(np.mean(successes)),
         "return": float(np.mean(returns)),
         "manip_time": float(np.mean(manip)) if manip else None,
+        "total_time": float(np.mean(total)) if total else None,
     }
 
 
+def selection_key(layer: int, row: dict) -> tuple[float, float]:
+    """Validation ranking of a checkpoint (larger is better): success first, then the return
+    (layers 1, 2) or the negated mean grasp time (layer 3)."""
+    if layer == 3:
+        manip = row.get("manip_time")
+        return (row["success"], -manip if manip is not None else -np.inf)
+    return (row["success"], row["return"])
+
+
 def _make_layer_env(layer: int, scenario: Scenario, cfg: TrainConfig, lower: dict):
-    env = PreGraspEnv(scenario, noise_scale=cfg.noise_scale)
+    env = PreGraspEnv(scenario, noise_scale=cfg.noise_scale, arm_joints=cfg.arm_joints)
     if layer == 1:
         return BaseLayerEnv(env)
     if layer == 2:
-        return GraspLayerEnv(env, frozen(lower[1]))
-    return ArmLayerEnv(env, frozen(lower[1]), frozen(lower[2]), lower.get("bpnet"))
+        return GraspLayerEnv(env, frozen(lower[1]), time_penalty=cfg.layer2_time_penalty)
+    bpnet = lower.get("bpnet") if cfg.shaping else None
+    return ArmLayerEnv(env, frozen(lower[1]), frozen(lower[2]), bpnet)
 
 
 def _latest_checkpoint(folder: Path) -> tuple[Path, Path, int] | None:
@@ -207,37 +240,32 @@ def train_layer(
         if layer == 2:
             _grasp_averse(model, cfg.grasp_bias)
     lower_hashes = {k: params_hash(m) for k, m in lower.items() if k in (1, 2)}
+    best = _Best(folder, layer, start_steps if ckpt is not None else None)
+
+    def validate(m, steps: int, wall_s: float) -> dict:
+        res = evaluate_layer(eval_env, frozen(m), scenes, layer)
+        row = {
+            "steps": steps,
+            "success": res["success"],
+            "return": res["return"],
+            "manip_time": res["manip_time"],
+            "wall_s": wall_s,
+        }
+        rows.append(row)
+        _write_curve(curve_path, rows)
+        best.offer(m, row)
+        return row
 
     class Curve(BaseCallback):
         def _on_step(self) -> bool:
             if self.num_timesteps % cfg.eval_every == 0:
-                res = evaluate_layer(eval_env, frozen(self.model), scenes, layer)
-                rows.append(
-                    {
-                        "steps": self.num_timesteps,
-                        "success": res["success"],
-                        "return": res["return"],
-                        "manip_time": res["manip_time"],
-                        "wall_s": time.perf_counter() - t0,
-                    }
-                )
-                _write_curve(curve_path, rows)
-                self.logger.record("eval/success", res["success"])
-                self.logger.record("eval/return", res["return"])
+                row = validate(self.model, self.num_timesteps, time.perf_counter() - t0)
+                self.logger.record("eval/success", row["success"])
+                self.logger.record("eval/return", row["return"])
             return True
 
     if not rows:
-        res = evaluate_layer(eval_env, frozen(model), scenes, layer)
-        rows.append(
-            {
-                "steps": 0,
-                "success": res["success"],
-                "return": res["return"],
-                "manip_time": res["manip_time"],
-                "wall_s": 0.0,
-            }
-        )
-        _write_curve(curve_path, rows)
+        validate(model, 0, 0.0)
     t0 = time.perf_counter()
 
     class Checkpoint(BaseCallback):
@@ -257,10 +285,12 @@ def train_layer(
                 d = folder / "checkpoints"
                 d.mkdir(parents=True, exist_ok=True)
                 n = self.num_timesteps
-                self.model.save_replay_buffer(  # type: ignore[attr-defined]
-                    d / f"sac_replay_buffer_{n}_steps.pkl"
-                )
-                self.model.save(d / f"sac_{n}_steps.zip")  # written last: marks it complete
+                buf = d / f"sac_replay_buffer_{n}_steps.pkl"
+                tmp = d / f".sac_replay_buffer_{n}_steps.tmp.pkl"
+                self.model.save_replay_buffer(tmp)  # type: ignore[attr-defined]
+                tmp.replace(buf)
+                # Written last, through a temporary file: its presence marks a complete pair.
+                _save_atomic(self.model, d / f"sac_{n}_steps.zip")
                 self.next += cfg.checkpoint_every
 
     callbacks = CallbackList([Checkpoint(), Curve()])
@@ -274,11 +304,18 @@ def train_layer(
             progress_bar=progress,
         )
     train_s = time.perf_counter() - t0
-    model.save(folder / "model.zip")
-    model.policy.save(str(folder / "policy.zip"))  # the small file that ships
+    if rows[-1]["steps"] != model.num_timesteps:  # the last model is always a candidate
+        validate(model, model.num_timesteps, train_s)
+    _save_atomic(model, folder / "final.zip")
     for k, h in lower_hashes.items():
         if params_hash(lower[k]) != h:
             raise RuntimeError(f"frozen layer {k} changed while training layer {layer}")
+    selected = rows[-1]
+    if cfg.select_best and best.row is not None:
+        selected = best.row
+        model = SAC.load(best.path, device="cpu")
+    _save_atomic(model, folder / "model.zip")
+    _save_atomic(model.policy, folder / "policy.zip")  # the small file that ships
     final = rows[-1]["success"]
     reach = next((int(r["steps"]) for r in rows if r["success"] >= 0.9 * final), None)
     record = {
@@ -286,6 +323,10 @@ def train_layer(
         "steps": total,
         "final_success": final,
         "final_return": rows[-1]["return"],
+        "selected_step": int(selected["steps"]),
+        "selected_success": selected["success"],
+        "selected_return": selected["return"],
+        "selected_manip_time": selected["manip_time"],
         "steps_to_90pct_of_final": reach,
         "train_seconds": train_s,
         "env_steps_per_s": remaining / train_s if remaining > 0 and train_s > 0 else None,
@@ -294,6 +335,50 @@ def train_layer(
     }
     done.write_text(json.dumps(record, indent=2))
     return record
+
+
+def _save_atomic(obj, path: Path) -> None:
+    """``obj.save`` (an SB3 model or policy) to a temporary file, then renamed onto ``path``."""
+    tmp = path.with_name(f".{path.stem}.tmp.zip")
+    obj.save(str(tmp))
+    tmp.replace(path)
+
+
+class _Best:
+    """The best validated model of a layer so far (``best_model.zip`` + ``best.json``).
+
+    Args:
+        folder: The layer's folder.
+        layer: Layer number (selects the ranking, :func:`selection_key`).
+        resume_step: When resuming from a checkpoint at this step, a best model recorded
+            after it is discarded (its run was lost); None starts afresh.
+    """
+
+    def __init__(self, folder: Path, layer: int, resume_step: int | None):
+        self.path = folder / "best_model.zip"
+        self.meta = folder / "best.json"
+        self.layer = layer
+        self.row: dict | None = None
+        if resume_step is not None and self.meta.exists() and self.path.exists():
+            try:
+                row = json.loads(self.meta.read_text())
+            except (OSError, ValueError):
+                row = None
+            if row is not None and row.get("steps", resume_step + 1) <= resume_step:
+                self.row = row
+        if self.row is None:
+            self.meta.unlink(missing_ok=True)
+
+    def offer(self, model, row: dict) -> None:
+        if self.row is not None and selection_key(self.layer, row) <= selection_key(
+            self.layer, self.row
+        ):
+            return
+        _save_atomic(model, self.path)
+        tmp = self.meta.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(row, indent=2))
+        tmp.replace(self.meta)
+        self.row = dict(row)
 
 
 def _read_curve(path: Path) -> list[dict]:
@@ -367,25 +452,41 @@ def train_pipeline(
     resume: bool = False,
     progress: bool = True,
     command: str = "",
+    lower_from: Path | None = None,
 ) -> dict:
-    """Runs the requested layers in order (earlier layers must exist in ``out``)."""
+    """Runs the requested layers in order.
+
+    Args:
+        lower_from: Training folder whose layers (and BP-Net) below the first requested layer
+            are loaded frozen; default ``out`` itself. E.g. layer 3 without shaping on top of
+            another run's layers 1-2.
+    """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    src = Path(lower_from) if lower_from is not None else out
     lower: dict = {}
     records: dict = {}
     for layer in sorted(set(layers)):
         if layer not in (1, 2, 3):
             raise ValueError(f"unknown layer {layer}; layers are 1, 2, 3")
-        # Layers below the one being trained are loaded frozen from this folder.
+        # Layers below the one being trained are loaded frozen (trained here, or from src).
         for k in range(1, layer):
             if k not in lower:
-                lower[k] = load_layer(out / f"layer{k}" / "model.zip")
-        if layer == 3 and "bpnet" not in lower:
-            lower["bpnet"], records["bpnet"] = train_bpnet(
-                out, scenario, cfg, lower, resume, progress
-            )
+                lower[k] = load_layer((out if k in layers else src) / f"layer{k}" / "model.zip")
+        if layer == 3 and cfg.shaping and "bpnet" not in lower:
+            if src != out and 2 not in layers and (src / "bpnet").exists():
+                lower["bpnet"] = BpNet.load(src / "bpnet")
+            else:
+                lower["bpnet"], records["bpnet"] = train_bpnet(
+                    out, scenario, cfg, lower, resume, progress
+                )
         records[f"layer{layer}"] = train_layer(layer, out, scenario, cfg, lower, resume, progress)
-    manifest = {"command": command, "config": dc.asdict(cfg), "results": records}
+    manifest = {
+        "command": command,
+        "config": dc.asdict(cfg),
+        "lower_from": str(src) if src != out else None,
+        "results": records,
+    }
     old = out / "train.json"
     if old.exists():
         prev = json.loads(old.read_text())

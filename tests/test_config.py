@@ -3,6 +3,7 @@
 import dataclasses as dc
 import math
 
+import numpy as np
 import pytest
 
 from drake_mm.config import Scenario, ScenarioError, load_scenario
@@ -161,9 +162,25 @@ def test_missing_child(tmp_path):
     _raises_naming("not_there", scenario_file=f, scenario_name="not_there")
 
 
-def test_name_without_file():
-    with pytest.raises(ScenarioError):
-        load_scenario(scenario_name="x")
+def test_name_without_file_reads_the_packaged_variants():
+    _raises_naming("authors-limits", scenario_name="x")  # the message lists the known names
+    assert load_scenario(scenario_name="default") == Scenario()
+
+
+def test_per_joint_limits_scalar_or_six():
+    s = load_scenario(scenario_text="arm: {velocity_max: 1, acceleration_max: [1, 2, 3, 4, 5, 6]}")
+    np.testing.assert_array_equal(s.arm.velocity_limits(), np.ones(6))
+    np.testing.assert_array_equal(s.arm.acceleration_limits(), [1, 2, 3, 4, 5, 6])
+    np.testing.assert_array_equal(Scenario().arm.velocity_limits(), np.full(6, 0.5))
+    for bad in ("[1, 2]", "[1, 1, 1, 1, 1, -1]", "[1, 1, 1, 1, 1, .nan]"):
+        _raises_naming("velocity_max", scenario_text=f"arm: {{velocity_max: {bad}}}")
+
+
+def test_authors_limits_double_the_wrists_only():
+    s = load_scenario(scenario_name="authors-limits")
+    np.testing.assert_array_equal(s.arm.velocity_limits(), [0.5, 0.5, 0.5, 1.0, 1.0, 1.0])
+    np.testing.assert_array_equal(s.arm.acceleration_limits(), [0.25] * 3 + [0.5] * 3)
+    assert dc.replace(s, arm=Scenario().arm) == Scenario()  # nothing else differs
 
 
 def test_malformed_yaml():

@@ -7,7 +7,8 @@ import pytest
 
 from drake_mm.cli import main
 from drake_mm.config import Scenario
-from drake_mm.evaluation import EvaluationConfig, check_methods, evaluate
+from drake_mm.evaluation import EvaluationConfig, check_methods, evaluate, known_methods
+from drake_mm.methods import MethodContext, MethodSpec, register_method, unregister_method
 
 
 def _without_timing(summary: dict) -> dict:
@@ -86,10 +87,84 @@ def test_summary_schema_and_paired_rows(tmp_path, irm):
 
 
 def test_unknown_method_is_a_clear_error(capsys):
-    with pytest.raises(ValueError, match="known: pbp, mdi, mni, mnmm"):
+    with pytest.raises(ValueError, match="registered: ours, ours-3j, pbp, mdi, mni, mnmm"):
         check_methods(["pbp", "ours2"])
     rc = main(["evaluate", "--methods", "pbp,nope", "--episodes", "2", "--out", "/tmp/x"])
     assert rc == 2 and "nope" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="more than once: pbp"):
+        check_methods(["pbp", "mdi", "PBP"])
+
+
+def test_list_methods_prints_every_registered_method(capsys):
+    assert main(["evaluate", "--list-methods"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    names = [ln.split()[0] for ln in lines]
+    assert names == ["ours", "ours-3j", "pbp", "mdi", "mni", "mnmm", "BOUND"]
+    assert all(len(ln.split()) > 2 for ln in lines)  # a description on every line
+
+
+class _StandStill:
+    """A method that grasps where it starts (it never succeeds: the start is 2.5-3 m away)."""
+
+    def __init__(self, mc: MethodContext):
+        self.scenario = mc.scenario
+
+    def run(self, scene) -> dict:
+        x, y, th = scene.base_pose
+        return {
+            "method": "stand-still",
+            "scene": scene.index,
+            "success": 0,
+            "failure": "no IK solution for the true object pose",
+            "nav_time": 0.0,
+            "manip_time": float("nan"),
+            "total_time": float("nan"),
+            "replans": 0,
+            "steps": 0,
+            "plan_compute_s": 0.0,
+            "ik_true": 0,
+            "final_x": x,
+            "final_y": y,
+            "final_theta": th,
+        }
+
+
+def test_a_method_registered_here_runs_through_the_harness_unchanged(tmp_path, capsys):
+    spec = register_method(MethodSpec("stand-still", "grasps at the start pose", _StandStill))
+    try:
+        assert "stand-still" in known_methods()
+        assert main(["evaluate", "--list-methods"]) == 0
+        assert "stand-still" in capsys.readouterr().out
+        s = evaluate(
+            EvaluationConfig(["stand-still", "pbp"], 3, 1), Scenario(), tmp_path, progress=False
+        )
+        assert s["methods"]["stand-still"]["episodes"] == 3
+        assert s["methods"]["stand-still"]["success_rate"] == 0.0
+        assert "| STAND-STILL |" in (tmp_path / "table.md").read_text()
+        with pytest.raises(ValueError, match="takes no policy"):
+            evaluate(
+                EvaluationConfig(["stand-still"], 1, 1, policies={"stand-still": "x"}),
+                Scenario(),
+            )
+    finally:
+        unregister_method(spec.name)
+    assert "stand-still" not in known_methods()
+
+
+def test_policy_flags_name_their_method(tmp_path, capsys):
+    from drake_mm.cli import _policy_flags
+
+    assert _policy_flags(["a/b", "ours-3j=c"]) == {"ours": "a/b", "ours-3j": "c"}
+    rc = main(
+        ["evaluate", "--methods", "pbp", "--episodes", "1", "--policy", "ours-3j=x", "--out",
+         str(tmp_path / "o")]
+    )
+    assert rc == 2 and "not among --methods" in capsys.readouterr().err
+    rc = main(
+        ["evaluate", "--methods", "ours-3j", "--episodes", "1", "--policy", "ours-3j=results/policy",
+         "--out", str(tmp_path / "o")]
+    )
+    assert rc == 2 and "needs a 3-joint policy" in capsys.readouterr().err
 
 
 def test_ours_runs_in_the_harness_with_workers(tmp_path):
@@ -117,5 +192,5 @@ def test_missing_policy_is_a_clear_error_before_any_work(tmp_path, capsys):
         ]
     )
     err = capsys.readouterr().err
-    assert rc == 2 and "policy checkpoint missing" in err and "layer1" in err
+    assert rc == 2 and "policy folder not found" in err and "none" in err
     assert not (tmp_path / "o").exists()

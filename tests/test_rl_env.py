@@ -9,8 +9,18 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 from drake_mm.config import Scenario
 from drake_mm.ik_set import IkSetSolver
 from drake_mm.scenes import Scene
-from drake_mm.timing import grasp_time
-from rl.envs import ENV_ID, LAYER_ENV_IDS, PreGraspEnv, obs_from_pose, register_envs
+from drake_mm.timing import grasp_time, toppra_joint_motion_time
+from rl.envs import ENV_ID, PreGraspEnv, obs_from_pose
+from rl.registration import LAYER_ENV_IDS, register_envs
+
+
+def _a(env, v=0.0, w=0.0, arm=None, grasp=-1.0):
+    """A normalised full action of ``env`` (its n arm joints): base, arm, grasp score."""
+    n = len(env.unwrapped.arm_joints)
+    a = np.zeros(n)
+    if arm is not None:
+        a[: len(arm)] = arm
+    return np.r_[v, w, a, grasp]
 
 
 def _straight(obs):  # a frozen base policy: full speed ahead, no turn
@@ -27,12 +37,21 @@ def registered():
     register_envs()  # idempotent
 
 
-def test_registered_env_passes_both_checkers():
-    env = gym.make(ENV_ID)
+@pytest.mark.parametrize("n", [6, 3])
+def test_registered_env_passes_both_checkers(n):
+    env = gym.make(ENV_ID, arm_joints=n)
     gym_check_env(env.unwrapped, skip_render_check=True)
-    sb3_check_env(PreGraspEnv(), warn=True)
+    sb3_check_env(PreGraspEnv(arm_joints=n), warn=True)
+    assert env.unwrapped.observation_space.shape == (4 + n,)
+    assert env.unwrapped.action_space.shape == (3 + n,)
 
 
+def test_arm_joints_must_be_3_or_6():
+    with pytest.raises(ValueError, match="arm_joints must be 3 or 6"):
+        PreGraspEnv(arm_joints=4)
+
+
+@pytest.mark.parametrize("n", [6, 3])
 @pytest.mark.parametrize(
     "layer,kwargs",
     [
@@ -41,12 +60,12 @@ def test_registered_env_passes_both_checkers():
         (3, {"pi_base": _straight, "pi_grasp": _never}),
     ],
 )
-def test_layer_envs_pass_both_checkers(layer, kwargs):
-    env = gym.make(LAYER_ENV_IDS[layer], **kwargs)
+def test_layer_envs_pass_both_checkers(layer, kwargs, n):
+    env = gym.make(LAYER_ENV_IDS[layer], arm_joints=n, **kwargs)
     gym_check_env(env.unwrapped, skip_render_check=True)
     sb3_check_env(env.unwrapped, warn=True)
-    assert env.unwrapped.observation_space.shape == {1: (4,), 2: (6,), 3: (10,)}[layer]
-    assert env.unwrapped.action_space.shape == {1: (2,), 2: (1,), 3: (3,)}[layer]
+    assert env.unwrapped.observation_space.shape == {1: (4,), 2: (6,), 3: (7 + n,)}[layer]
+    assert env.unwrapped.action_space.shape == {1: (2,), 2: (1,), 3: (n,)}[layer]
 
 
 def test_same_seed_same_episode():
@@ -57,7 +76,7 @@ def test_same_seed_same_episode():
         out = [obs]
         for _ in range(25):
             a = env.action_space.sample()
-            a[5] = -1.0
+            a[-1] = -1.0
             obs, r, term, trunc, _ = env.step(a)
             out.append(np.r_[obs, r])
             if term or trunc:
@@ -71,11 +90,13 @@ def test_horizon_is_truncation_and_nan_action_is_an_error():
     env = PreGraspEnv()
     env.reset(seed=0)
     with pytest.raises(ValueError, match="finite"):
-        env.step(np.array([np.nan, 0, 0, 0, 0, -1]))
+        env.step(_a(env, np.nan))
+    with pytest.raises(ValueError, match="9 finite numbers"):
+        env.step(np.zeros(6))
     steps = 0
     while True:
         # Turn in place, never grasp: no collision, so only the horizon ends the episode.
-        _, _, term, trunc, info = env.step(np.array([-1.0, 1.0, 0, 0, 0, -1.0]))
+        _, _, term, trunc, info = env.step(_a(env, -1.0, 1.0))
         steps += 1
         if term or trunc:
             break
@@ -83,8 +104,8 @@ def test_horizon_is_truncation_and_nan_action_is_an_error():
     assert info["terms"]["no_grasp"] == env.rw.no_grasp_penalty
 
 
-def _env_at(base_pose, q_arm=None, noise=0.0):
-    env = PreGraspEnv(noise_scale=noise)
+def _env_at(base_pose, q_arm=None, noise=0.0, n=6):
+    env = PreGraspEnv(noise_scale=noise, arm_joints=n)
     scene = Scene(0, tuple(base_pose), (0.0, 0.0, 0.4), seed=1)
     env.reset(options={"scene": scene})
     if q_arm is not None:
@@ -98,7 +119,7 @@ def test_base_reward_terms_match_eq_2():
     solver = IkSetSolver(env.station)
     # Drive forward 1.5 s at v = 0.1 (a0 = 1) while turning at 0.125 rad/s (a1 = 0.5).
     d0 = np.hypot(-1.3, 0.05)
-    _, reward, term, _, info = env.step(np.array([1.0, 0.5, 0, 0, 0, -1.0]))
+    _, reward, term, _, info = env.step(_a(env, 1.0, 0.5))
     th = 0.125 * 1.5
     x = -1.3 + 0.1 / 0.125 * np.sin(th)
     y = 0.05 - 0.1 / 0.125 * (np.cos(th) - 1.0)
@@ -114,29 +135,60 @@ def test_base_reward_terms_match_eq_2():
 
 def test_collision_with_the_table_is_alpha2_and_terminates():
     env = _env_at((1.0, 0.0, np.pi))
-    _, _, term, _, info = env.step(np.array([1.0, 0.0, 0, 0, 0, -1.0]))
+    _, _, term, _, info = env.step(_a(env, 1.0))
     assert term and info["collided"] and "base-table" in info["categories"]
     assert info["terms"]["collision"] == env.rw.alpha2
     assert info["terms"]["ik"] == 0.0
 
 
-def test_grasp_rewards_match_eqs_4_and_6():
+def _brute_force_gap(q, sols, joints):
+    """Eq. (6)'s gap over every 2 pi-shift of every solution joint within +-2 pi."""
+    best = np.inf
+    for s in sols:
+        worst = 0.0
+        for j in joints:
+            shifts = [s[j] + 2 * np.pi * k for k in (-1, 0, 1) if abs(s[j] + 2 * np.pi * k) <= 2 * np.pi]
+            worst = max(worst, min(abs(x - q[j]) for x in shifts))
+        best = min(best, worst)
+    return best
+
+
+@pytest.mark.parametrize("n", [6, 3])
+def test_grasp_rewards_match_eqs_4_and_6(n):
     q = np.array([2.9, -1.2, 0.6, -1.0, -1.5, -1.7])
-    env = _env_at((-0.95, 0.0, 0.0), q_arm=q)
+    env = _env_at((-0.95, 0.0, 0.0), q_arm=q, n=n)
     sols = IkSetSolver(env.station).compute((-0.95, 0.0, 0.0), (0.0, 0.0, 0.4)).all_solutions()
     assert len(sols) > 0
-    _, _, term, _, info = env.step(np.array([0, 0, 0, 0, 0, 1.0]))  # (1 + 1) / 2 > 0.8: grasp
+    _, _, term, _, info = env.step(_a(env, grasp=1.0))  # (1 + 1) / 2 > 0.8: grasp
     rw = env.rw
-    gap = np.abs(sols[:, :3] - q[:3]).max(axis=1).min()
+    gap = _brute_force_gap(q, sols, range(n))
     assert term and info["grasped"] and info["success"]
     assert info["terms"]["grasp_ik"] == rw.alpha4 * len(sols)
     assert info["terms"]["arm_grasp"] == pytest.approx(rw.alpha5 / (1 + gap))
-    t, _ = grasp_time(q, sols)
-    assert info["manip_time"] == pytest.approx(t)
+    # The grasp time is taken to the nearest 2 pi-equivalent, which Toppra confirms.
+    g = grasp_time(q, sols)
+    assert info["manip_time"] == pytest.approx(g.time)
+    assert g.time == pytest.approx(toppra_joint_motion_time(q, g.target), rel=0.01)
     # A grasp score just below tau_grasp is not a grasp.
-    env2 = _env_at((-0.95, 0.0, 0.0))
-    _, _, _term2, _, info2 = env2.step(np.array([0, 0, 0, 0, 0, 2 * 0.79 - 1]))
+    env2 = _env_at((-0.95, 0.0, 0.0), n=n)
+    _, _, _term2, _, info2 = env2.step(_a(env2, grasp=2 * 0.79 - 1))
     assert not info2["grasped"]
+
+
+def test_six_joint_action_moves_the_wrists_at_their_own_limits():
+    sc = Scenario()
+    from drake_mm.config import load_scenario
+
+    authors = load_scenario(scenario_name="authors-limits")
+    for scenario, wrist_speed in ((sc, 0.5), (authors, 1.0)):
+        env = PreGraspEnv(scenario, noise_scale=0.0)
+        env.reset(options={"scene": Scene(0, (3.0, 0.0, 0.0), (0.0, 0.0, 0.4), seed=1)})
+        q0 = env.scene.q_arm.copy()
+        # Full speed on wrist 3 only (the tucked arm rotates its flange in place).
+        env.step(_a(env, -1.0, 0.0, arm=[0, 0, 0, 0, 0, 1.0]))
+        dq = env.scene.q_arm - q0
+        assert dq[5] == pytest.approx(wrist_speed * sc.control.dt)
+        np.testing.assert_allclose(dq[:5], 0.0)
 
 
 def test_arm_self_collision_is_alpha6():
@@ -145,7 +197,7 @@ def test_arm_self_collision_is_alpha6():
     env = _env_at((3.0, 0.0, 0.0), q_arm=q)
     info = {}
     for _ in range(8):
-        _, _, term, _, info = env.step(np.array([-1.0, 0, 0, 0, 1.0, -1.0]))
+        _, _, term, _, info = env.step(_a(env, -1.0, 0.0, arm=[0, 0, 1.0]))
         if term:
             break
     assert info["collided"] and info["terms"]["arm_collision"] == env.rw.alpha6
@@ -153,9 +205,9 @@ def test_arm_self_collision_is_alpha6():
 
 def test_observation_is_the_noisy_object_pose_in_the_base_frame():
     env = _env_at((2.5, 0.0, np.pi), noise=0.0)
-    obs, *_ = env.step(np.array([-1.0, 0.0, 0, 0, 0, -1.0]))
+    obs, *_ = env.step(_a(env, -1.0))
     np.testing.assert_allclose(obs[:4], obs_from_pose(env.object_in_base()), atol=1e-6)
-    np.testing.assert_allclose(obs[4:], env.scene.q_arm[:3], atol=1e-6)
+    np.testing.assert_allclose(obs[4:], env.scene.q_arm, atol=1e-6)
 
 
 def test_works_under_subproc_vec_env():
@@ -171,9 +223,9 @@ def test_works_under_subproc_vec_env():
     )
     try:
         obs = venv.reset()
-        assert obs.shape == (2, 7)
+        assert obs.shape == (2, 10)
         for _ in range(3):
-            obs, rewards, _dones, infos = venv.step(np.tile([1.0, 0, 0, 0, 0, -1.0], (2, 1)))
+            obs, rewards, _dones, infos = venv.step(np.tile([1.0, 0] + [0] * 6 + [-1.0], (2, 1)))
         assert rewards.shape == (2,) and "terms" in infos[0]
     finally:
         venv.close()

@@ -83,3 +83,9 @@ ground_truth:
   noise:
     position_per_m: 0.0
     yaw_per_m: 0.0
+# A named variant: the authors' public robot model gives the three wrist joints twice the
+# shoulder/elbow speed; here both limits are doubled for the wrists (issue 7, DESIGN.md).
+authors-limits:
+  arm:
+    velocity_max: [0.5, 0.5, 0.5, 1.0, 1.0, 1.0]
+    acceleration_max: [0.25, 0.25, 0.25, 0.5, 0.5, 0.5]

@@ -8,7 +8,7 @@ import numpy as np
 
 from drake_mm.ik_set import IkSetSolver
 from drake_mm.station import Station
-from drake_mm.timing import joint_motion_time
+from drake_mm.timing import grasp_time_or_inf
 from optimization.irm import Irm
 from optimization.navigation import Path, plan_path
 
@@ -103,8 +103,15 @@ class Timer:
         self.seconds = time.perf_counter() - self.t0
 
 
-def grasp_time_from(q_from: np.ndarray, solutions: np.ndarray, v_max: float, a_max: float) -> float:
-    """Manipulation time to the fastest solution (s), +inf without solutions."""
-    if len(solutions) == 0:
-        return float("inf")
-    return float(np.min(joint_motion_time(q_from, solutions, v_max, a_max)))
+def grasp_time_from(station: Station, q_from: np.ndarray, solutions: np.ndarray) -> float:
+    """Manipulation time (s) to the fastest solution over its 2 pi-equivalents, under the
+    scenario's joint limits; +inf without solutions."""
+    arm = station.scenario.arm
+    return grasp_time_or_inf(
+        q_from,
+        solutions,
+        arm.velocity_limits(),
+        arm.acceleration_limits(),
+        station.arm_lower,
+        station.arm_upper,
+    )

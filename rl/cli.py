@@ -1,0 +1,139 @@
+"""``drake-mm`` subcommands of the learning side: ``train`` and ``show-policy`` (registered with
+the foundation's CLI through the ``drake_mm.commands`` entry point)."""
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from drake_mm.cli import CliError, _add_scenario_flags, _finish_meshcat, _scenario
+
+
+def cmd_train(args) -> int:
+    import shlex
+
+    import torch
+
+    from rl.train import TrainConfig, train_pipeline
+
+    torch.set_num_threads(1)
+    scenario = _scenario(args)
+    try:
+        layers = tuple(int(x) for x in args.layers.split(","))
+    except ValueError:
+        raise CliError(
+            f"--layers must be a comma-separated subset of 1,2,3, got {args.layers!r}"
+        ) from None
+    cfg = TrainConfig(seed=args.seed, arm_joints=args.arm_joints, shaping=not args.no_shaping)
+    if args.steps_per_layer:
+        try:
+            steps = [int(x) for x in args.steps_per_layer.split(",")]
+        except ValueError:
+            raise CliError(
+                f"--steps-per-layer must be N or N1,N2,N3, got {args.steps_per_layer!r}"
+            ) from None
+        cfg.steps_per_layer = steps * 3 if len(steps) == 1 else steps
+        if len(cfg.steps_per_layer) != 3 or min(cfg.steps_per_layer) < 1:
+            raise CliError("--steps-per-layer must be one or three positive integers")
+    if args.bpnet_samples is not None:
+        cfg.bpnet_samples = args.bpnet_samples
+    command = "drake-mm " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    manifest = train_pipeline(
+        Path(args.out),
+        scenario,
+        cfg,
+        layers,
+        resume=args.resume,
+        command=command,
+        lower_from=Path(args.lower_from) if args.lower_from else None,
+    )
+    for name, rec in manifest["results"].items():
+        if name.startswith("layer"):
+            print(
+                f"{name}: final validation success {rec['final_success']:.2f}, "
+                f"selected step {rec.get('selected_step')} "
+                f"(success {rec.get('selected_success', rec['final_success']):.2f}), "
+                f"90 % of final after {rec['steps_to_90pct_of_final']} steps, "
+                f"{rec['env_steps_per_s'] or 0:.0f} env steps/s"
+            )
+    print(f"wrote {args.out}/train.json")
+    return 0
+
+
+def cmd_show_policy(args) -> int:
+    import torch
+
+    from drake_mm.scenes import sample_scenes
+    from drake_mm.viz import start_meshcat
+    from rl.envs import PreGraspEnv
+    from rl.policy import DEFAULT_POLICY, LayeredPolicy
+    from rl.show import show_policy_episode
+
+    torch.set_num_threads(1)
+    scenario = _scenario(args)
+    folder = Path(args.policy) if args.policy else DEFAULT_POLICY
+    policy = LayeredPolicy(folder)
+    meshcat = start_meshcat(args.port)
+    env = PreGraspEnv(
+        scenario, noise_scale=0.0 if args.noise == "none" else 1.0, arm_joints=policy.arm_joints
+    )
+    scene = sample_scenes(scenario.sampler, args.scene + 1, args.seed)[args.scene]
+    res = show_policy_episode(env, policy, scene, meshcat, folder / "bpnet")
+    status = "success" if res["success"] else "failure"
+    manip = "-" if res["manip_time"] is None else f"{res['manip_time']:.1f} s"
+    print(
+        f"ours on scene {args.scene} of seed {args.seed}: {status}, navigation "
+        f"{res['nav_time']:.1f} s ({res['steps']} steps), manipulation {manip}"
+    )
+    if res["bpnet_ghost"] is not None:
+        print(
+            f"  BP-Net predicted grasp base pose (ghost): "
+            f"{np.round(res['bpnet_ghost'], 3).tolist()}; reached "
+            f"{np.round(res['final_base_pose'], 3).tolist()}"
+        )
+    _finish_meshcat(meshcat, args)
+    return 0
+
+
+def add_commands(sub: argparse._SubParsersAction) -> None:
+    """Adds ``train`` and ``show-policy`` to the ``drake-mm`` subcommands."""
+    tr = sub.add_parser("train", help="layered training: pi_base, pi_grasp, BP-Net, pi_arm")
+    tr.add_argument("--layers", default="1,2,3")
+    tr.add_argument("--steps-per-layer", help="N for every layer, or N1,N2,N3")
+    tr.add_argument("--bpnet-samples", type=int, help="BP-Net training pairs (default 200000)")
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument(
+        "--arm-joints",
+        type=int,
+        choices=[3, 6],
+        default=6,
+        help="joints pi_arm moves while driving: 6 (default, 'ours') or 3 (the paper, 'ours-3j')",
+    )
+    tr.add_argument(
+        "--no-shaping", action="store_true", help="train pi_arm without the BP-Net reward (7)"
+    )
+    tr.add_argument(
+        "--lower-from",
+        metavar="DIR",
+        help="load the frozen lower layers (and BP-Net) from another training folder",
+    )
+    tr.add_argument("--out", default="runs/train")
+    tr.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue an interrupted run from its last checkpoints",
+    )
+    _add_scenario_flags(tr)
+    tr.set_defaults(func=cmd_train)
+
+    spo = sub.add_parser("show-policy", help="animate one episode of the layered policy")
+    spo.add_argument("--seed", type=int, default=0)
+    spo.add_argument("--scene", type=int, default=0)
+    spo.add_argument("--policy", help="training output folder (default: the shipped policy)")
+    spo.add_argument("--noise", choices=["paper", "none"], default="paper")
+    spo.add_argument("--html")
+    spo.add_argument("--port", type=int)
+    spo.add_argument("--no-wait", action="store_true")
+    _add_scenario_flags(spo)
+    spo.set_defaults(func=cmd_show_policy)
