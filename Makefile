@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)  ## the main job: shipped policy vs the four baselines on paired scenes + recordings
-	$(VENV)/bin/drake-mm evaluate --methods ours,pbp,mdi,mni,mnmm --episodes 100 --seed 1 \
+	$(VENV)/bin/drake-mm evaluate --methods ours,ours-3j,pbp,mdi,mni,mnmm --episodes 100 --seed 1 \
 		--workers 2 --out out/demo/evaluation
 	$(VENV)/bin/drake-mm show-policy --seed 1 --html out/demo/policy.html
 	$(VENV)/bin/drake-mm show-plan --method mnmm --seed 1 --html out/demo/mnmm.html

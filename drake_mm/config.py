@@ -10,7 +10,6 @@ import math
 from pathlib import Path
 
 import numpy as np
-
 from pydrake.common.yaml import yaml_load_typed
 
 

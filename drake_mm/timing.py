@@ -31,7 +31,9 @@ def joint_limits(value, name: str = "limit", n: int = 6) -> np.ndarray:
     if v.ndim == 0:
         v = np.full(n, float(v))
     if v.shape != (n,) or not np.all(np.isfinite(v)) or np.any(v <= 0):
-        raise ValueError(f"{name} must be one positive number or {n}, got {np.asarray(value).tolist()}")
+        raise ValueError(
+            f"{name} must be one positive number or {n}, got {np.asarray(value).tolist()}"
+        )
     return v
 
 

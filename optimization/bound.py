@@ -111,7 +111,7 @@ class LowerBound:
 
     def __call__(self, scene: Scene) -> dict:
         """The bound's columns of a scene's episode rows."""
-        b = self.scene_bound(scene.base_pose, scene.object_pose)
+        b = self.scene_bound(np.asarray(scene.base_pose), np.asarray(scene.object_pose))
         return {
             "bound_nav_time": b.nav_time,
             "bound_manip_time": b.manip_time,

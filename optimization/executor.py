@@ -18,7 +18,7 @@ from drake_mm.scenes import Scene
 from drake_mm.se2 import compose
 from drake_mm.stepped import SteppedScene
 from drake_mm.timing import nearest_equivalent
-from optimization.arm_motion import plan_arm_motion
+from optimization.arm_motion import plan_arm_motion, segment_collision_free
 from optimization.navigation import SafetyFilter
 from optimization.planners.base import Plan, Planner, PlanningContext, grasp_time_from
 
@@ -100,6 +100,16 @@ class Executor:
             return np.zeros(6)
         return delta / (steps_needed * self.scene.dt)
 
+    def _pregrasp_motion(self, q: np.ndarray, q_pregrasp: np.ndarray) -> list[np.ndarray]:
+        """Waypoints to the pre-grasp configuration: straight to its nearest 2 pi-equivalent
+        when that segment is free of self/base collisions (an elbow turned the other way round
+        folds the forearm into the upper arm), else to the wrapped configuration as planned."""
+        st = self.ctx.station
+        near = nearest_equivalent(q, q_pregrasp, st.arm_lower, st.arm_upper)
+        if np.any(near != q_pregrasp) and segment_collision_free(self._checker, st, q, near):
+            return [near]
+        return plan_arm_motion(st, q, np.asarray(q_pregrasp, float), self._checker)
+
     def run(self, planner: Planner, scene: Scene) -> Episode:
         """One episode of ``planner`` on ``scene``."""
         st = self.ctx.station
@@ -118,14 +128,7 @@ class Executor:
             plans.append(plan)
             compute += plan.compute_s
             waypoints = (
-                []
-                if plan.q_pregrasp is None
-                else plan_arm_motion(
-                    st,
-                    sim.q_arm,
-                    nearest_equivalent(sim.q_arm, plan.q_pregrasp, st.arm_lower, st.arm_upper),
-                    self._checker,
-                )
+                [] if plan.q_pregrasp is None else self._pregrasp_motion(sim.q_arm, plan.q_pregrasp)
             )
             for cmd in plan.path.commands(
                 st.scenario.base.v_max, st.scenario.base.omega_max, sim.dt
@@ -167,11 +170,7 @@ class Executor:
         success = not failure and true_ik.count > 0
         if not failure and true_ik.count == 0:
             failure = "no IK solution for the true object pose"
-        manip = (
-            grasp_time_from(st, sim.q_arm, true_ik.all_solutions())
-            if success
-            else float("nan")
-        )
+        manip = grasp_time_from(st, sim.q_arm, true_ik.all_solutions()) if success else float("nan")
         return Episode(
             planner.name,
             scene.index,

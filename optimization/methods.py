@@ -68,8 +68,12 @@ def build_mnmm(mc: MethodContext) -> PlannerMethod:
     return PlannerMethod("mnmm", mc)
 
 
-PBP = MethodSpec("pbp", "predefined base poses on a ring; ignores the object pose", build_pbp, _check, rank=10)
-MDI = MethodSpec("mdi", "IRM base pose with a non-empty IK set closest to the start", build_mdi, _check, rank=11)
+PBP = MethodSpec(
+    "pbp", "predefined base poses on a ring; ignores the object pose", build_pbp, _check, rank=10
+)
+MDI = MethodSpec(
+    "mdi", "IRM base pose with a non-empty IK set closest to the start", build_mdi, _check, rank=11
+)
 MNI = MethodSpec(
     "mni",
     "IRM base pose trading navigation time against |IK| (weighted)",

@@ -71,8 +71,11 @@ def show_episode(
     frames = [st.full_q(p, q, obj) for p, q in zip(episode.path, episode.arm_path)]
     if episode.success:
         sols = ctx.solver.compute(episode.final_base_pose, obj, reasons=False).all_solutions()
-        _, k = grasp_time(episode.arm_path[-1], sols)
-        q0, q1 = episode.arm_path[-1], sols[k]
+        arm = st.scenario.arm
+        q0 = episode.arm_path[-1]
+        q1 = grasp_time(
+            q0, sols, arm.velocity_limits(), arm.acceleration_limits(), st.arm_lower, st.arm_upper
+        ).target
         for s in np.linspace(0.0, 1.0, 6)[1:]:
             frames.append(st.full_q(episode.final_base_pose, q0 + s * (q1 - q0), obj))
     animate_configurations(st, frames, seconds_per_frame=seconds_per_step)

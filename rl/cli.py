@@ -96,8 +96,66 @@ def cmd_show_policy(args) -> int:
     return 0
 
 
+def cmd_fig6(args) -> int:
+    import torch
+
+    from rl.fig6 import fig6
+    from rl.policy import RESULTS
+
+    torch.set_num_threads(1)
+    scenario = _scenario(args)
+    policies = {
+        "without r_arm^s": Path(args.no_shaping_policy or RESULTS / "policy-noshaping"),
+        "with r_arm^s": Path(args.policy or RESULTS / "policy"),
+    }
+    rec = fig6(policies, scenario, Path(args.out), args.episodes, args.seed)
+    for label, s in rec["policies"].items():
+        print(
+            f"{label}: {s['used']} of {s['episodes']} episodes; TCP to target (m) at "
+            f"T_M-5..T_M: {list(reversed(s['tcp_to_target_m']))}; grasp time left (s): "
+            f"{list(reversed(s['grasp_time_s']))}"
+        )
+    print(f"wrote {args.out}/fig6.png and fig6.json")
+    return 0
+
+
+def cmd_export_policy(args) -> int:
+    from rl.policy_io import save_policy
+    from rl.train import load_layer
+
+    folder = Path(args.folder)
+    for k in (1, 2, 3):
+        layer = folder / f"layer{k}"
+        # SB3's pickle-based loader (model.zip, else policy.zip): only for folders you trust.
+        model = load_layer(layer / "model.zip")
+        policy = model.policy if hasattr(model, "policy") else model
+        print(f"wrote {save_policy(policy, layer / 'policy')}")
+    return 0
+
+
 def add_commands(sub: argparse._SubParsersAction) -> None:
-    """Adds ``train`` and ``show-policy`` to the ``drake-mm`` subcommands."""
+    """Adds ``train``, ``show-policy``, ``fig6`` and ``export-policy`` to the ``drake-mm``
+    subcommands."""
+    ex = sub.add_parser(
+        "export-policy",
+        help="convert a trusted policy folder's SB3 .zip layers to policy.pt + policy.json",
+    )
+    ex.add_argument("folder", help="policy folder with layer1..3 (SB3 model.zip or policy.zip)")
+    ex.set_defaults(func=cmd_export_policy)
+    f6 = sub.add_parser(
+        "fig6", help="Fig. 6: end-effector poses at T_M - x with and without the shaped reward"
+    )
+    f6.add_argument("--policy", help="policy trained with r_arm^s (default: results/policy)")
+    f6.add_argument(
+        "--no-shaping-policy",
+        help="policy whose pi_arm was trained without r_arm^s (default: results/policy-noshaping)",
+    )
+    f6.add_argument("--episodes", type=int, default=500)
+    f6.add_argument("--seed", type=int, default=2, help="scene seed (not an evaluation seed)")
+    f6.add_argument("--out", required=True)
+    _add_scenario_flags(f6)
+    f6.set_defaults(func=cmd_fig6)
+
     tr = sub.add_parser("train", help="layered training: pi_base, pi_grasp, BP-Net, pi_arm")
     tr.add_argument("--layers", default="1,2,3")
     tr.add_argument("--steps-per-layer", help="N for every layer, or N1,N2,N3")

@@ -10,10 +10,14 @@ shoulder lift and elbow. With n arm joints:
 * action (Box(3 + n) in [-1, 1]): a_base = (v, omega) with v in [0, v_max] (forward only, as
   the authors' code) and omega in [-omega_max, omega_max]; a_arm = n joint-velocity commands
   scaled to each joint's ``arm.velocity_max``; a_grasp (last) = grasp when the relaxed grasp
-  score (a + 1) / 2 exceeds ``rewards.tau_grasp``. The horizon is ``control.horizon`` steps (``truncated``); a collision or
-a grasp ends the episode (``terminated``).
+  score (a + 1) / 2 exceeds ``rewards.tau_grasp``.
 
-Every raw reward term of eqs. (2), (4), (6), (7) is returned in ``info["terms"]`` (unscaled);
+The horizon is ``control.horizon`` steps (``truncated``); a collision or a grasp ends the
+episode (``terminated``).
+
+Every raw reward term of eqs. (2), (4), (6), (7) is returned in ``info["terms"]`` (unscaled),
+plus ``wait``: the time penalty -tau_time of a step that drives on although the IK set of the
+true object pose was already non-empty where the robot stood (the shipped layer 2 pays it);
 the reward is their sum times ``rewards.scale``. The layer wrappers in :mod:`rl.layers`
 re-weight the terms per layer.
 """
@@ -47,6 +51,7 @@ def arm_joint_indices(n: int) -> tuple[int, ...]:
     except (KeyError, ValueError, TypeError):
         raise ValueError(f"arm_joints must be 3 or 6, got {n!r}") from None
 
+
 TERMS = (
     "approach",
     "collision",
@@ -57,6 +62,7 @@ TERMS = (
     "arm_grasp",
     "arm_collision",
     "arm_shaped",
+    "wait",
 )
 
 _REACH = 1.45  # base-centre distance to the object beyond which |IK| = 0 (IRM radius_max)
@@ -126,6 +132,7 @@ class PreGraspEnv(gym.Env):
         arm = self.scenario.arm
         self.v_arm, self.a_arm = arm.velocity_limits(), arm.acceleration_limits()
         self._obs_pose = np.zeros(3)
+        self._ik_here = 0  # |IK| for the true object at the current base pose
         self.last_info: StepInfo | None = None
 
     # -- helpers ----------------------------------------------------------------------------
@@ -161,13 +168,14 @@ class PreGraspEnv(gym.Env):
             scene = options["scene"]
             noise_rng = scene.rng()
         self._obs_pose = self.scene.reset(scene, rng=noise_rng)
+        self._ik_here = self.ik_count()
         self.last_info = None
         return self._obs(), {"scene": scene}
 
     def decode(self, action: np.ndarray) -> tuple[float, float, np.ndarray, bool]:
         """(v, omega, qdot (6,), grasp) of a normalised action (3 + n,)."""
         a = np.asarray(action, dtype=float)
-        n_act = self.action_space.shape[0]
+        n_act = 3 + len(self.arm_joints)
         if a.shape != (n_act,) or not np.all(np.isfinite(a)):
             raise ValueError(
                 f"action must be {n_act} finite numbers in [-1, 1], got {a.ravel().tolist()}"
@@ -220,6 +228,9 @@ class PreGraspEnv(gym.Env):
             terms["approach"] = rw.alpha1 * (d_before - d_after)
             terms["ik"] = rw.alpha3 * n_ik
             terms["time"] = -rw.tau_time
+            if self._ik_here > 0:  # it could have grasped where it stood
+                terms["wait"] = -rw.tau_time
+            self._ik_here = n_ik
             if {"base-table", "arm-table"} & set(cats):
                 terms["collision"] = rw.alpha2
             if {"arm-self", "arm-base"} & set(cats):

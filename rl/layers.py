@@ -38,7 +38,7 @@ class _Layer(gym.Env):
     metadata = {"render_modes": []}  # noqa: RUF012 (gymnasium's convention)
     terms: tuple[str, ...] = ()
 
-    def __init__(self, env: PreGraspEnv):
+    def __init__(self, env: PreGraspEnv) -> None:
         super().__init__()
         self.env = env
         self.n_arm = len(env.arm_joints)
@@ -80,16 +80,17 @@ class GraspLayerEnv(_Layer):
     """Layer 2: grasp decision, with the frozen approaching policy driving the base.
 
     Args:
-        time_penalty: Also reward eq. (2)'s per-step time penalty (the shipped ``ours``); the
-            paper's eq. (4) alone when False.
+        wait_penalty: Also pay eq. (2)'s time penalty tau_time for every step driven on from a
+            base pose where the grasp would have succeeded (the shipped ``ours``); the paper's
+            eq. (4) alone when False.
     """
 
-    terms = ("grasp_ik", "no_grasp")
+    terms: tuple[str, ...] = ("grasp_ik", "no_grasp")
 
-    def __init__(self, env: PreGraspEnv, pi_base: Policy, time_penalty: bool = False):
+    def __init__(self, env: PreGraspEnv, pi_base: Policy, wait_penalty: bool = False):
         super().__init__(env)
-        if time_penalty:
-            self.terms = (*self.terms, "time")
+        if wait_penalty:
+            self.terms = (*self.terms, "wait")
         self.pi_base = pi_base
         lo, hi = env.obs_low[:4], env.obs_high[:4]
         self.observation_space = spaces.Box(

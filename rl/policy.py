@@ -8,9 +8,9 @@ import numpy as np
 
 from drake_mm.scenes import Scene
 from rl.envs import PreGraspEnv
-from rl.layers import frozen
 from rl.errors import CheckpointError
-from rl.train import load_layer
+from rl.layers import frozen
+from rl.train import load_layer_policy
 
 RESULTS = Path(__file__).resolve().parent.parent / "results"
 DEFAULT_POLICY = RESULTS / "policy"  # the shipped six-joint ``ours``
@@ -34,9 +34,9 @@ class LayeredPolicy:
         self.folder = Path(folder)
         if not self.folder.is_dir():
             raise CheckpointError(f"policy folder not found: {self.folder}")
-        self.pi_base = frozen(load_layer(self.folder / "layer1" / "model.zip"))
-        self.pi_grasp = frozen(load_layer(self.folder / "layer2" / "model.zip"))
-        arm = load_layer(self.folder / "layer3" / "model.zip")
+        self.pi_base = frozen(load_layer_policy(self.folder / "layer1"))
+        self.pi_grasp = frozen(load_layer_policy(self.folder / "layer2"))
+        arm = load_layer_policy(self.folder / "layer3")
         self.pi_arm = frozen(arm)
         self.arm_joints = int(arm.action_space.shape[0])
         if self.arm_joints not in (3, 6):

@@ -43,4 +43,6 @@ def register_envs() -> None:
         gym.register(id=ENV_ID, entry_point="rl.envs:PreGraspEnv", max_episode_steps=None)
     for layer, env_id in LAYER_ENV_IDS.items():
         if env_id not in gym.registry:
-            gym.register(id=env_id, entry_point="rl.registration:make_layer_env", kwargs={"layer": layer})
+            gym.register(
+                id=env_id, entry_point="rl.registration:make_layer_env", kwargs={"layer": layer}
+            )

@@ -40,9 +40,11 @@ def show_policy_episode(
     frames = [station.full_q(p, q, obj) for p, q in zip(poses, arms)]
     if info["success"]:
         sols = env.ik_solutions(poses[-1], obj)
-        _, k = grasp_time(arms[-1], sols)
+        target = grasp_time(
+            arms[-1], sols, env.v_arm, env.a_arm, station.arm_lower, station.arm_upper
+        ).target
         for s in np.linspace(0.0, 1.0, 6)[1:]:
-            frames.append(station.full_q(poses[-1], arms[-1] + s * (sols[k] - arms[-1]), obj))
+            frames.append(station.full_q(poses[-1], arms[-1] + s * (target - arms[-1]), obj))
     meshcat.Delete("/drake_mm")
     P = np.array(poses)
     meshcat.SetLine(

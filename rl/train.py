@@ -5,7 +5,8 @@ Output folder layout (``--out DIR``)::
     DIR/train.json                 command, configuration, per-layer results (written last)
     DIR/layer{1,2,3}/model.zip     the selected layer policy (SB3 SAC): the checkpoint with the
                                    best validation result (``select_best``), else the last
-    DIR/layer{k}/policy.zip        its policy alone (the small file that ships)
+    DIR/layer{k}/policy.{pt,json}  its policy alone, tensors + spec (the files that ship; loading
+                                   them runs no code, see rl/policy_io.py)
     DIR/layer{k}/final.zip         the last model of the run (resumable)
     DIR/layer{k}/curve.csv         validation success, return, grasp time vs environment steps
     DIR/layer{k}/checkpoints/      model + replay buffer every ``checkpoint_every`` steps
@@ -22,10 +23,14 @@ epsilon-greedy coin flips.
 Beyond the paper (the shipped six-joint ``ours``; each a ``TrainConfig`` field):
 
 * ``arm_joints = 6``: pi_arm commands and observes all six joints (3: the paper's ``ours-3j``).
-* ``layer2_time_penalty``: layer 2 also pays the per-step time penalty tau_time of eq. (2). The
-  paper has pi_grasp maximise r_base^e + r_grasp^e; without the time term (the landed
-  behaviour) it waited ~2.4 control steps after the IK set became non-empty, since |IK| stays
-  constant there and only the discount made waiting costly.
+* ``layer2_wait_penalty``: layer 2 also pays eq. (2)'s time penalty tau_time for every step it
+  drives on from a base pose where the grasp would have succeeded (the env's ``wait`` term).
+  Without it (the landed behaviour) pi_grasp waited ~2.4 control steps after the IK set became
+  non-empty, since |IK| stays constant there and only the discount made waiting costly. The
+  plain time penalty on every step does not work: with gamma = 0.95 the discounted penalty of
+  the ~11-step approach nearly cancels the discounted grasp reward, so grasping at once (and
+  failing) looks almost as good, and layer 2 stayed below 30 % success in a trial run; the
+  time before the IK region is reached is pi_base's, not pi_grasp's, decision.
 * ``select_best``: each layer keeps the checkpoint with the best validation result (success,
   then return; for layer 3 success, then the grasp time) on the fixed validation scenes
   (seed ``EVAL_SEED``, never an evaluation seed) instead of the last one: layer 2's success
@@ -48,6 +53,7 @@ from rl.bpnet import BpNet, collect_pairs
 from rl.envs import PreGraspEnv
 from rl.errors import CheckpointError
 from rl.layers import ArmLayerEnv, BaseLayerEnv, GraspLayerEnv, frozen
+from rl.policy_io import save_policy
 
 EVAL_SEED = 12345
 
@@ -56,11 +62,11 @@ EVAL_SEED = 12345
 class TrainConfig:
     """Budget and hyper-parameters of the layered training (see the module docstring)."""
 
-    steps_per_layer: list[int] = dc.field(default_factory=lambda: [20_000, 10_000, 25_000])
+    steps_per_layer: list[int] = dc.field(default_factory=lambda: [20_000, 20_000, 25_000])
     seed: int = 0
     arm_joints: int = 6
     shaping: bool = True
-    layer2_time_penalty: bool = True
+    layer2_wait_penalty: bool = True
     select_best: bool = True
     learning_rate: float = 1e-4
     gamma: float = 0.95
@@ -152,7 +158,7 @@ def _make_layer_env(layer: int, scenario: Scenario, cfg: TrainConfig, lower: dic
     if layer == 1:
         return BaseLayerEnv(env)
     if layer == 2:
-        return GraspLayerEnv(env, frozen(lower[1]), time_penalty=cfg.layer2_time_penalty)
+        return GraspLayerEnv(env, frozen(lower[1]), wait_penalty=cfg.layer2_wait_penalty)
     bpnet = lower.get("bpnet") if cfg.shaping else None
     return ArmLayerEnv(env, frozen(lower[1]), frozen(lower[2]), bpnet)
 
@@ -165,6 +171,18 @@ def _latest_checkpoint(folder: Path) -> tuple[Path, Path, int] | None:
         if buf.exists() and (best is None or steps > best[2]):
             best = (zip_path, buf, steps)
     return best
+
+
+def load_layer_policy(folder: Path):
+    """A layer folder's policy for acting: ``policy.json`` + ``policy.pt`` (no code runs on
+    load; see :mod:`rl.policy_io`) when present, else SB3's ``model.zip`` / ``policy.zip``
+    (pickle: only for folders of your own making, e.g. an older training run)."""
+    from rl.policy_io import load_policy
+
+    folder = Path(folder)
+    if (folder / "policy.json").exists():
+        return load_policy(folder / "policy.json")
+    return load_layer(folder / "model.zip")
 
 
 def load_layer(path: Path):
@@ -315,7 +333,7 @@ def train_layer(
         selected = best.row
         model = SAC.load(best.path, device="cpu")
     _save_atomic(model, folder / "model.zip")
-    _save_atomic(model.policy, folder / "policy.zip")  # the small file that ships
+    save_policy(model.policy, folder / "policy")  # policy.pt + policy.json: the files that ship
     final = rows[-1]["success"]
     reach = next((int(r["steps"]) for r in rows if r["success"] >= 0.9 * final), None)
     record = {
@@ -472,7 +490,10 @@ def train_pipeline(
         # Layers below the one being trained are loaded frozen (trained here, or from src).
         for k in range(1, layer):
             if k not in lower:
-                lower[k] = load_layer((out if k in layers else src) / f"layer{k}" / "model.zip")
+                lower[k] = load_layer_policy((out if k in layers else src) / f"layer{k}")
+                if src != out and k not in layers:  # make ``out`` a complete policy folder
+                    pol = lower[k].policy if hasattr(lower[k], "policy") else lower[k]
+                    save_policy(pol, out / f"layer{k}" / "policy")
         if layer == 3 and cfg.shaping and "bpnet" not in lower:
             if src != out and 2 not in layers and (src / "bpnet").exists():
                 lower["bpnet"] = BpNet.load(src / "bpnet")

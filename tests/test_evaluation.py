@@ -156,13 +156,31 @@ def test_policy_flags_name_their_method(tmp_path, capsys):
 
     assert _policy_flags(["a/b", "ours-3j=c"]) == {"ours": "a/b", "ours-3j": "c"}
     rc = main(
-        ["evaluate", "--methods", "pbp", "--episodes", "1", "--policy", "ours-3j=x", "--out",
-         str(tmp_path / "o")]
+        [
+            "evaluate",
+            "--methods",
+            "pbp",
+            "--episodes",
+            "1",
+            "--policy",
+            "ours-3j=x",
+            "--out",
+            str(tmp_path / "o"),
+        ]
     )
     assert rc == 2 and "not among --methods" in capsys.readouterr().err
     rc = main(
-        ["evaluate", "--methods", "ours-3j", "--episodes", "1", "--policy", "ours-3j=results/policy",
-         "--out", str(tmp_path / "o")]
+        [
+            "evaluate",
+            "--methods",
+            "ours-3j",
+            "--episodes",
+            "1",
+            "--policy",
+            "ours-3j=results/policy",
+            "--out",
+            str(tmp_path / "o"),
+        ]
     )
     assert rc == 2 and "needs a 3-joint policy" in capsys.readouterr().err
 

@@ -147,7 +147,9 @@ def _brute_force_gap(q, sols, joints):
     for s in sols:
         worst = 0.0
         for j in joints:
-            shifts = [s[j] + 2 * np.pi * k for k in (-1, 0, 1) if abs(s[j] + 2 * np.pi * k) <= 2 * np.pi]
+            shifts = [
+                s[j] + 2 * np.pi * k for k in (-1, 0, 1) if abs(s[j] + 2 * np.pi * k) <= 2 * np.pi
+            ]
             worst = max(worst, min(abs(x - q[j]) for x in shifts))
         best = min(best, worst)
     return best
@@ -229,3 +231,20 @@ def test_works_under_subproc_vec_env():
         assert rewards.shape == (2,) and "terms" in infos[0]
     finally:
         venv.close()
+
+
+def test_wait_term_only_where_the_grasp_would_have_succeeded():
+    # At a valid base pose (|IK| > 0 for the true object), driving on costs tau_time in "wait".
+    env = _env_at((-0.95, 0.0, 0.0))
+    assert env.ik_count() > 0
+    _, _, _, _, info = env.step(_a(env, -1.0))  # v = 0: stay, do not grasp
+    assert info["terms"]["wait"] == -env.rw.tau_time
+    # Far from the table nothing could have been grasped: no wait term, only the time term.
+    env = _env_at((2.8, 0.0, np.pi))
+    _, _, _, _, info = env.step(_a(env, 1.0))
+    assert info["terms"]["wait"] == 0.0 and info["terms"]["time"] == -env.rw.tau_time
+    # Layer 2 of the shipped policy includes it, the paper's layer 2 does not.
+    from rl.layers import GraspLayerEnv
+
+    assert "wait" in GraspLayerEnv(env, _straight, wait_penalty=True).terms
+    assert "wait" not in GraspLayerEnv(env, _straight).terms

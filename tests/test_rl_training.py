@@ -12,6 +12,7 @@ from rl.errors import CheckpointError
 from rl.layers import BaseLayerEnv, frozen
 from rl.train import (
     TrainConfig,
+    _read_curve,
     eval_scenes,
     evaluate_layer,
     load_layer,
@@ -196,3 +197,44 @@ def test_compact_bpnet_predicts_like_the_full_one(tmp_path):
     err = np.abs(compact.predict(X) - full).max()
     assert err < 0.02 * max(1.0, np.abs(full).max())
     assert (tmp_path / "compact" / "bpnet_compact.pt").stat().st_size < 6e6
+
+
+def test_selected_model_is_the_best_validated_checkpoint(tmp_path):
+    from rl.train import selection_key
+
+    cfg = _small_cfg(steps_per_layer=[1500, 1, 1], eval_every=500, learning_rate=1e-3)
+    rec = train_layer(1, tmp_path, Scenario(), cfg, {}, resume=False, progress=False)
+    rows = [r for r in _read_curve(tmp_path / "layer1" / "curve.csv")]
+    best = max(rows, key=lambda r: selection_key(1, r))  # first of equals, as training keeps
+    assert rec["selected_step"] == best["steps"]
+    assert rec["selected_success"] == best["success"]
+    chosen = load_layer(tmp_path / "layer1" / "model.zip")
+    assert params_hash(chosen) == params_hash(load_layer(tmp_path / "layer1" / "best_model.zip"))
+    last = load_layer(tmp_path / "layer1" / "final.zip")
+    assert last.num_timesteps == 1500
+    # Re-validating the chosen model reproduces its recorded row (deterministic actions).
+    env = BaseLayerEnv(PreGraspEnv(Scenario()))
+    again = evaluate_layer(env, frozen(chosen), eval_scenes(Scenario(), cfg.eval_episodes), 1)
+    assert again["success"] == best["success"]
+    assert again["return"] == pytest.approx(best["return"])
+
+
+def test_layer3_without_shaping_on_another_runs_lower_layers(tmp_path):
+    import shutil
+
+    from rl.policy import DEFAULT_POLICY_3J, LayeredPolicy
+
+    src = tmp_path / "src"
+    for k in (1, 2):
+        (src / f"layer{k}").mkdir(parents=True)
+        shutil.copy(DEFAULT_POLICY_3J / f"layer{k}" / "policy.zip", src / f"layer{k}")
+    cfg = _small_cfg(steps_per_layer=[1, 1, 300], shaping=False, arm_joints=3)
+    out = tmp_path / "out"
+    manifest = train_pipeline(out, Scenario(), cfg, layers=(3,), progress=False, lower_from=src)
+    assert manifest["lower_from"] == str(src) and "bpnet" not in manifest["results"]
+    assert not (out / "bpnet").exists()
+    policy = LayeredPolicy(out)  # a complete policy folder: the lower layers were copied
+    assert policy.arm_joints == 3
+    assert params_hash(load_layer(out / "layer1" / "model.zip")) == params_hash(
+        load_layer(src / "layer1" / "model.zip")
+    )

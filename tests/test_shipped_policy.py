@@ -1,35 +1,62 @@
-"""The shipped layered policy (results/policy) on fresh scenes with the paper's noise."""
+"""The shipped layered policies (results/policy: ``ours``, results/policy-3j: ``ours-3j``) on
+fresh scenes with the paper's noise: neither the training, validation nor evaluation seeds."""
 
 import numpy as np
 import pytest
 
 from drake_mm.config import Scenario
+from drake_mm.evaluation import EvaluationConfig, evaluate
 from drake_mm.scenes import sample_scenes
 from rl.envs import PreGraspEnv
-from rl.policy import DEFAULT_POLICY, LayeredPolicy, run_policy_episode
+from rl.policy import DEFAULT_POLICY, DEFAULT_POLICY_3J, LayeredPolicy, run_policy_episode
 from rl.train import EVAL_SEED
 
-
-@pytest.fixture(scope="module")
-def policy():
-    return LayeredPolicy(DEFAULT_POLICY)
+FRESH_SEED = EVAL_SEED + 777
 
 
-def test_shipped_policy_reaches_90_percent_on_fresh_scenes(policy):
+@pytest.fixture(scope="module", params=[(DEFAULT_POLICY, 6), (DEFAULT_POLICY_3J, 3)])
+def shipped(request):
+    folder, n = request.param
+    return LayeredPolicy(folder), n
+
+
+def test_shipped_policies_succeed_on_fresh_scenes(shipped):
+    policy, n = shipped
+    assert policy.arm_joints == n
     scenario = Scenario()
-    seed = EVAL_SEED + 777  # neither the training nor the learning-curve scenes
-    scenes = sample_scenes(scenario.sampler, 150, seed)
-    env = PreGraspEnv(scenario, noise_scale=1.0)
+    scenes = sample_scenes(scenario.sampler, 150, FRESH_SEED)
+    env = PreGraspEnv(scenario, noise_scale=1.0, arm_joints=n)
     rows = [run_policy_episode(env, policy, s) for s in scenes]
     success = np.mean([r["success"] for r in rows])
-    assert success >= 0.9, [r["failure"] for r in rows if not r["success"]]
-    # Successful episodes have the paper's time decomposition.
+    assert success >= (0.95 if n == 6 else 0.9), [r["failure"] for r in rows if not r["success"]]
     ok = [r for r in rows if r["success"]]
     assert all(r["nav_time"] > 0 and r["manip_time"] >= 0 for r in ok)
 
 
-def test_composite_policy_actions_are_in_range(policy):
-    env = PreGraspEnv()
+def test_composite_policy_actions_are_in_range(shipped):
+    policy, n = shipped
+    env = PreGraspEnv(arm_joints=n)
     obs, _ = env.reset(seed=0)
     a = policy.act(obs)
-    assert a.shape == (6,) and np.all(np.abs(a) <= 1.0)
+    assert a.shape == (3 + n,) and np.all(np.abs(a) <= 1.0)
+
+
+def test_six_joint_policy_pre_positions_the_wrists():
+    """The point of the six-joint arm layer: less grasp time left than the paper's variant."""
+    scenario = Scenario()
+    scenes = sample_scenes(scenario.sampler, 40, FRESH_SEED + 1)
+    manip = {}
+    for pol, k in ((LayeredPolicy(DEFAULT_POLICY), 6), (LayeredPolicy(DEFAULT_POLICY_3J), 3)):
+        env = PreGraspEnv(scenario, arm_joints=k)
+        rows = [run_policy_episode(env, pol, s) for s in scenes]
+        manip[k] = np.mean([r["manip_time"] for r in rows if r["success"]])
+    assert manip[6] < 0.6 * manip[3], manip
+
+
+@pytest.mark.slow
+def test_shipped_ours_beats_mnmm_on_fresh_scenes(tmp_path):
+    cfg = EvaluationConfig(["ours", "mnmm"], 300, FRESH_SEED, "paper", workers=2)
+    s = evaluate(cfg, Scenario(), tmp_path, progress=False)
+    ours, mnmm = s["methods"]["ours"], s["methods"]["mnmm"]
+    assert ours["success_rate"] >= 0.97
+    assert ours["total_time"]["mean"] < mnmm["total_time"]["mean"]

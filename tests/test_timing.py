@@ -1,9 +1,9 @@
 """Closed-form time models against Drake's Toppra and hand computations."""
 
+import itertools
+
 import numpy as np
 import pytest
-
-import itertools
 
 from drake_mm.timing import (
     gap_to_solutions,
@@ -77,8 +77,10 @@ def _brute_force_grasp_time(q, sols, v, a):
     """Every combination of 2 pi-shifts of every joint within +-2 pi (3^6 per solution)."""
     best = np.inf
     for s in sols:
-        options = [[s[j] + 2 * np.pi * k for k in (-1, 0, 1) if abs(s[j] + 2 * np.pi * k) <= LIM]
-                   for j in range(6)]
+        options = [
+            [s[j] + 2 * np.pi * k for k in (-1, 0, 1) if abs(s[j] + 2 * np.pi * k) <= LIM]
+            for j in range(6)
+        ]
         for combo in itertools.product(*options):
             best = min(best, float(joint_motion_time(q, np.array(combo), v, a)))
     return best
@@ -98,8 +100,9 @@ def test_equivalent_grasp_time_matches_brute_force(seed, limits):
     g = grasp_time(q, sols, v, a)
     assert g.time == pytest.approx(_brute_force_grasp_time(q, sols, v, a), rel=1e-12)
     assert np.all(np.abs(g.target) <= LIM + 1e-12)
-    np.testing.assert_allclose(np.mod(g.target - sols[g.index], 2 * np.pi) % (2 * np.pi), 0,
-                               atol=1e-9)
+    np.testing.assert_allclose(
+        np.mod(g.target - sols[g.index], 2 * np.pi) % (2 * np.pi), 0, atol=1e-9
+    )
 
 
 @pytest.mark.parametrize("seed", range(3))

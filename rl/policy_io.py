@@ -1,0 +1,131 @@
+"""Policy files that cannot run code when loaded: tensors plus a JSON spec with a hash.
+
+A layer policy is stored as ``NAME.pt`` — the SB3 ``SACPolicy`` state dict, tensors only, read
+with ``torch.load(weights_only=True)`` — and ``NAME.json``: the format tag, the observation and
+action spaces (bounds), the network architecture and the SHA-256 of ``NAME.pt``. Loading
+rebuilds the policy from the spec, checks the hash (a damaged or swapped weight file is an
+error, never a silently wrong table), loads the tensors strictly and checks they are finite.
+SB3's own ``.zip`` files go through pickle and are only a fallback for older folders.
+"""
+
+import hashlib
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from rl.errors import CheckpointError
+
+FORMAT = "drake-mm-sac-policy/1"
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _box(space) -> dict:
+    return {
+        "low": np.asarray(space.low, float).tolist(),
+        "high": np.asarray(space.high, float).tolist(),
+    }
+
+
+def save_policy(policy, path: str | Path) -> Path:
+    """Writes ``path.pt`` and ``path.json`` (``path`` without suffix) atomically; the JSON is
+    written last, so its presence marks a complete pair. Returns the JSON's path.
+
+    Args:
+        policy: An SB3 ``SACPolicy`` (e.g. ``model.policy``) with Box spaces and an MLP.
+    """
+    import torch
+
+    stem = Path(path)
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    pt, js = stem.with_suffix(".pt"), stem.with_suffix(".json")
+    actor = policy.actor
+    arch = policy.net_arch
+    if not isinstance(arch, dict):
+        arch = {"pi": arch, "qf": arch}
+    spec = {
+        "format": FORMAT,
+        "observation_space": _box(policy.observation_space),
+        "action_space": _box(policy.action_space),
+        "net_arch": {"pi": [int(n) for n in arch["pi"]], "qf": [int(n) for n in arch["qf"]]},
+        "activation": policy.activation_fn.__name__,
+        "n_critics": int(policy.critic.n_critics),
+        "log_std_init": float(getattr(policy, "log_std_init", -3.0)),
+        "use_sde": bool(actor.use_sde),
+    }
+    state = {k: v.detach().cpu().contiguous() for k, v in policy.state_dict().items()}
+    tmp_pt = pt.with_name(f".{pt.name}.{os.getpid()}.tmp")
+    torch.save(state, tmp_pt)
+    spec["sha256"] = _sha256(tmp_pt)
+    tmp_pt.replace(pt)
+    tmp_js = js.with_name(f".{js.name}.{os.getpid()}.tmp")
+    tmp_js.write_text(json.dumps(spec, indent=2) + "\n")
+    tmp_js.replace(js)
+    return js
+
+
+def load_policy(path: str | Path):
+    """The ``SACPolicy`` of ``path.json`` / ``path.pt`` (``path`` with or without suffix).
+
+    Raises:
+        CheckpointError: a missing file, an unknown format, a hash mismatch (damaged weights),
+            a state dict that does not fit the spec, or non-finite weights.
+    """
+    import torch
+    from gymnasium import spaces
+    from stable_baselines3.sac.policies import SACPolicy
+
+    stem = Path(path)
+    if stem.suffix in (".json", ".pt"):
+        stem = stem.with_suffix("")
+    pt, js = stem.with_suffix(".pt"), stem.with_suffix(".json")
+    for f in (js, pt):
+        if not f.exists():
+            raise CheckpointError(f"policy file missing: {f}")
+    try:
+        spec = json.loads(js.read_text())
+    except (OSError, ValueError) as e:
+        raise CheckpointError(f"corrupt policy spec {js}: {e}") from None
+    if not isinstance(spec, dict) or spec.get("format") != FORMAT:
+        raise CheckpointError(f"{js}: not a {FORMAT} file")
+    if _sha256(pt) != spec.get("sha256"):
+        raise CheckpointError(f"damaged policy weights {pt}: SHA-256 differs from {js.name}")
+    try:
+        activation = {"ReLU": torch.nn.ReLU, "Tanh": torch.nn.Tanh}[spec["activation"]]
+
+        def box(d):
+            return spaces.Box(
+                np.asarray(d["low"], np.float32),
+                np.asarray(d["high"], np.float32),
+                dtype=np.float32,
+            )
+
+        policy = SACPolicy(
+            box(spec["observation_space"]),
+            box(spec["action_space"]),
+            lambda _: 0.0,
+            net_arch=dict(spec["net_arch"]),
+            activation_fn=activation,
+            n_critics=int(spec["n_critics"]),
+            log_std_init=float(spec["log_std_init"]),
+            use_sde=bool(spec["use_sde"]),
+        )
+        state = torch.load(pt, map_location="cpu", weights_only=True)
+        policy.load_state_dict(state, strict=True)
+    except CheckpointError:
+        raise
+    except Exception as e:
+        msg = " ".join(str(e).split())[:300]
+        raise CheckpointError(f"policy {js} does not load: {msg}") from None
+    if not all(torch.isfinite(t).all() for t in policy.state_dict().values()):
+        raise CheckpointError(f"policy weights in {pt} are not finite")
+    policy.set_training_mode(False)
+    return policy
