@@ -144,13 +144,33 @@ def grasp_time_or_inf(q_from, solutions, v_max=0.5, a_max=0.25, lower=-UR_LIMIT,
     return grasp_time(q_from, solutions, v_max, a_max, lower, upper).time
 
 
-def gap_to_solutions(q: np.ndarray, solutions: np.ndarray, joints, lower=-UR_LIMIT, upper=UR_LIMIT):
+ELBOW = 2  # the elbow cannot pass +-pi: the forearm folds into the upper arm (self-collision)
+
+
+def gap_to_solutions(
+    q: np.ndarray,
+    solutions: np.ndarray,
+    joints,
+    lower=-UR_LIMIT,
+    upper=UR_LIMIT,
+    wrapped_only=(ELBOW,),
+):
     """min over solutions of the infinity-norm joint gap |e - q| on ``joints`` (eqs. (6), (7)),
-    over the solutions' 2 pi-equivalents; +inf without solutions."""
+    over the solutions' 2 pi-equivalents; +inf without solutions.
+
+    Args:
+        wrapped_only: Joints measured to the wrapped solution value only. By default the elbow:
+            every configuration with the elbow within 0.14 rad of +-pi is a self-collision in
+            this model (the forearm folds into the upper arm; tested), so an elbow equivalent
+            across +-pi cannot be reached by a collision-free motion, and the gap guides
+            motions that are executed (collision-checked) while driving.
+    """
     sols = np.asarray(solutions, dtype=float).reshape(-1, 6)
     if len(sols) == 0:
         return float("inf")
     targets = nearest_equivalent(q, sols, lower, upper)
+    for j in wrapped_only:
+        targets[:, j] = sols[:, j]
     j = list(joints)
     return float(np.abs(targets[:, j] - np.asarray(q, float)[j]).max(axis=1).min())
 

@@ -15,14 +15,21 @@ class MeshcatPortError(RuntimeError):
     """The requested Meshcat port cannot be opened."""
 
 
-def start_meshcat(port: int | None = None) -> Meshcat:
-    """A Meshcat server on ``port`` (None: the first free port from 7000).
+def start_meshcat(port: int | None = None, host: str = "localhost") -> Meshcat:
+    """A Meshcat server on ``port`` (None: the first free port from 7000), listening on
+    ``host`` only (default localhost: nothing outside this machine can reach it).
 
     Raises:
-        MeshcatPortError: the port is busy or invalid.
+        MeshcatPortError: the port is busy or not in 1024-65535.
     """
+    if port is not None and not 1024 <= int(port) <= 65535:
+        raise MeshcatPortError(f"Meshcat port must be in 1024-65535, got {port}")
+    params = MeshcatParams()
+    params.host = host
+    if port is not None:
+        params.port = int(port)
     try:
-        return Meshcat(MeshcatParams(port=port) if port is not None else MeshcatParams())
+        return Meshcat(params)
     except RuntimeError as e:
         where = f"port {port}" if port is not None else "any port in 7000-7099"
         raise MeshcatPortError(f"Meshcat could not listen on {where} (busy?): {e}") from None

@@ -136,26 +136,6 @@ def cmd_export_policy(args) -> int:
 def add_commands(sub: argparse._SubParsersAction) -> None:
     """Adds ``train``, ``show-policy``, ``fig6`` and ``export-policy`` to the ``drake-mm``
     subcommands."""
-    ex = sub.add_parser(
-        "export-policy",
-        help="convert a trusted policy folder's SB3 .zip layers to policy.pt + policy.json",
-    )
-    ex.add_argument("folder", help="policy folder with layer1..3 (SB3 model.zip or policy.zip)")
-    ex.set_defaults(func=cmd_export_policy)
-    f6 = sub.add_parser(
-        "fig6", help="Fig. 6: end-effector poses at T_M - x with and without the shaped reward"
-    )
-    f6.add_argument("--policy", help="policy trained with r_arm^s (default: results/policy)")
-    f6.add_argument(
-        "--no-shaping-policy",
-        help="policy whose pi_arm was trained without r_arm^s (default: results/policy-noshaping)",
-    )
-    f6.add_argument("--episodes", type=int, default=500)
-    f6.add_argument("--seed", type=int, default=2, help="scene seed (not an evaluation seed)")
-    f6.add_argument("--out", required=True)
-    _add_scenario_flags(f6)
-    f6.set_defaults(func=cmd_fig6)
-
     tr = sub.add_parser("train", help="layered training: pi_base, pi_grasp, BP-Net, pi_arm")
     tr.add_argument("--layers", default="1,2,3")
     tr.add_argument("--steps-per-layer", help="N for every layer, or N1,N2,N3")
@@ -195,3 +175,24 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     spo.add_argument("--no-wait", action="store_true")
     _add_scenario_flags(spo)
     spo.set_defaults(func=cmd_show_policy)
+
+    f6 = sub.add_parser(
+        "fig6", help="Fig. 6: end-effector poses at T_M - x with and without the shaped reward"
+    )
+    f6.add_argument("--policy", help="policy trained with r_arm^s (default: results/policy)")
+    f6.add_argument(
+        "--no-shaping-policy",
+        help="policy whose pi_arm was trained without r_arm^s (default: results/policy-noshaping)",
+    )
+    f6.add_argument("--episodes", type=int, default=500)
+    f6.add_argument("--seed", type=int, default=2, help="scene seed (not an evaluation seed)")
+    f6.add_argument("--out", required=True)
+    _add_scenario_flags(f6)
+    f6.set_defaults(func=cmd_fig6)
+
+    ex = sub.add_parser(
+        "export-policy",
+        help="convert a trusted policy folder's SB3 .zip layers to policy.pt + policy.json",
+    )
+    ex.add_argument("folder", help="policy folder with layer1..3 (SB3 model.zip or policy.zip)")
+    ex.set_defaults(func=cmd_export_policy)

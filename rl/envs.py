@@ -17,7 +17,8 @@ episode (``terminated``).
 
 Every raw reward term of eqs. (2), (4), (6), (7) is returned in ``info["terms"]`` (unscaled),
 plus ``wait``: the time penalty -tau_time of a step that drives on although the IK set of the
-true object pose was already non-empty where the robot stood (the shipped layer 2 pays it);
+true object pose was already robustly non-empty where the robot stood — non-empty there and at
+the pose one step before (the shipped layer 2 pays it);
 the reward is their sum times ``rewards.scale``. The layer wrappers in :mod:`rl.layers`
 re-weight the terms per layer.
 """
@@ -133,6 +134,7 @@ class PreGraspEnv(gym.Env):
         self.v_arm, self.a_arm = arm.velocity_limits(), arm.acceleration_limits()
         self._obs_pose = np.zeros(3)
         self._ik_here = 0  # |IK| for the true object at the current base pose
+        self._ik_before = 0  # ... and at the base pose one step earlier
         self.last_info: StepInfo | None = None
 
     # -- helpers ----------------------------------------------------------------------------
@@ -168,7 +170,7 @@ class PreGraspEnv(gym.Env):
             scene = options["scene"]
             noise_rng = scene.rng()
         self._obs_pose = self.scene.reset(scene, rng=noise_rng)
-        self._ik_here = self.ik_count()
+        self._ik_here, self._ik_before = self.ik_count(), 0
         self.last_info = None
         return self._obs(), {"scene": scene}
 
@@ -228,9 +230,9 @@ class PreGraspEnv(gym.Env):
             terms["approach"] = rw.alpha1 * (d_before - d_after)
             terms["ik"] = rw.alpha3 * n_ik
             terms["time"] = -rw.tau_time
-            if self._ik_here > 0:  # it could have grasped where it stood
+            if self._ik_here > 0 and self._ik_before > 0:  # it could have grasped, robustly
                 terms["wait"] = -rw.tau_time
-            self._ik_here = n_ik
+            self._ik_here, self._ik_before = n_ik, self._ik_here
             if {"base-table", "arm-table"} & set(cats):
                 terms["collision"] = rw.alpha2
             if {"arm-self", "arm-base"} & set(cats):

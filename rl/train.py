@@ -24,13 +24,15 @@ Beyond the paper (the shipped six-joint ``ours``; each a ``TrainConfig`` field):
 
 * ``arm_joints = 6``: pi_arm commands and observes all six joints (3: the paper's ``ours-3j``).
 * ``layer2_wait_penalty``: layer 2 also pays eq. (2)'s time penalty tau_time for every step it
-  drives on from a base pose where the grasp would have succeeded (the env's ``wait`` term).
-  Without it (the landed behaviour) pi_grasp waited ~2.4 control steps after the IK set became
-  non-empty, since |IK| stays constant there and only the discount made waiting costly. The
-  plain time penalty on every step does not work: with gamma = 0.95 the discounted penalty of
-  the ~11-step approach nearly cancels the discounted grasp reward, so grasping at once (and
-  failing) looks almost as good, and layer 2 stayed below 30 % success in a trial run; the
-  time before the IK region is reached is pi_base's, not pi_grasp's, decision.
+  drives on from a base pose where the IK set was robustly non-empty — non-empty there and one
+  step before (the env's ``wait`` term). Without it (the landed behaviour) pi_grasp waited
+  ~2.4 control steps after the IK set became non-empty, since |IK| stays constant there and
+  only the discount made waiting costly. Two variants failed in trial runs (seed 0, same
+  layer 1): the plain time penalty on every step (with gamma = 0.95 the discounted penalty of
+  the ~11-step approach nearly cancels the discounted grasp reward, so grasping at once and
+  failing looks almost as good: layer 2 stayed below 30 % success), and the penalty from the
+  first valid pose on (it grasped 0.8 steps after entering the IK region but one step too
+  early in 8 % of the episodes, IK set still empty, with or without noise).
 * ``select_best``: each layer keeps the checkpoint with the best validation result (success,
   then return; for layer 3 success, then the grasp time) on the fixed validation scenes
   (seed ``EVAL_SEED``, never an evaluation seed) instead of the last one: layer 2's success

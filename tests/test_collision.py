@@ -202,3 +202,16 @@ def test_tucked_tcp_inside_footprint(kin):
     p = _tcp_in_base(kin, (1.0, -2.0, 0.8), Scenario().arm.tucked)
     assert abs(p[0]) <= 0.45 and abs(p[1]) <= 0.3, p
     assert p[2] > 0.35  # above the base top
+
+
+def test_the_elbow_cannot_pass_plus_minus_pi(station, checker):
+    """Why the arm gap of eqs. (6)/(7) measures the elbow to the wrapped solution only: every
+    configuration with the elbow near +-pi folds the forearm into the upper arm."""
+    rng = np.random.default_rng(5)
+    far = np.array([50.0, 50.0, 0.0])
+    for _ in range(300):
+        q = rng.uniform(-2 * np.pi, 2 * np.pi, 6)
+        q[2] = np.pi * rng.choice([-1, 1]) + rng.uniform(-0.14, 0.14)
+        checker.set_positions(station.full_q(far, q))
+        assert checker.in_collision()
+        assert "arm-self" in {c.category for c in checker.contacts()}

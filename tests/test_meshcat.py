@@ -36,3 +36,36 @@ def test_headless_meshcat_receives_the_scene(meshcat):
 def test_busy_port_is_a_clear_error(meshcat):
     with pytest.raises(MeshcatPortError, match=f"port {meshcat.port()}"):
         start_meshcat(meshcat.port())
+
+
+def _listening_addresses(port: int) -> set[str]:
+    """Local addresses (hex, as /proc/net/tcp{,6} write them) of sockets listening on port."""
+    found = set()
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        try:
+            lines = open(table).read().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            local, state = line.split()[1], line.split()[3]
+            addr, p = local.split(":")
+            if state == "0A" and int(p, 16) == port:  # 0A: LISTEN
+                found.add(addr)
+    return found
+
+
+def test_meshcat_listens_on_loopback_only():
+    from drake_mm.viz import start_meshcat
+
+    m = start_meshcat()
+    addrs = _listening_addresses(m.port())
+    assert addrs, "no listening socket found"
+    assert addrs <= {"0100007F", "00000000000000000000000001000000"}, addrs  # 127.0.0.1, ::1
+
+
+@pytest.mark.parametrize("port", [80, -1, 70000])
+def test_bad_ports_are_clear_errors(port):
+    from drake_mm.viz import MeshcatPortError, start_meshcat
+
+    with pytest.raises(MeshcatPortError, match="1024-65535"):
+        start_meshcat(port)

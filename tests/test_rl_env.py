@@ -142,11 +142,15 @@ def test_collision_with_the_table_is_alpha2_and_terminates():
 
 
 def _brute_force_gap(q, sols, joints):
-    """Eq. (6)'s gap over every 2 pi-shift of every solution joint within +-2 pi."""
+    """Eq. (6)'s gap over every 2 pi-shift of every solution joint within +-2 pi (the elbow,
+    which cannot pass +-pi, unshifted)."""
     best = np.inf
     for s in sols:
         worst = 0.0
         for j in joints:
+            if j == 2:
+                worst = max(worst, abs(s[j] - q[j]))
+                continue
             shifts = [
                 s[j] + 2 * np.pi * k for k in (-1, 0, 1) if abs(s[j] + 2 * np.pi * k) <= 2 * np.pi
             ]
@@ -233,12 +237,13 @@ def test_works_under_subproc_vec_env():
         venv.close()
 
 
-def test_wait_term_only_where_the_grasp_would_have_succeeded():
-    # At a valid base pose (|IK| > 0 for the true object), driving on costs tau_time in "wait".
+def test_wait_term_only_where_the_grasp_would_have_succeeded_robustly():
+    # At a valid base pose (|IK| > 0 for the true object), driving on costs tau_time in "wait"
+    # once the pose before was valid too (here: from the second step standing still on).
     env = _env_at((-0.95, 0.0, 0.0))
     assert env.ik_count() > 0
-    _, _, _, _, info = env.step(_a(env, -1.0))  # v = 0: stay, do not grasp
-    assert info["terms"]["wait"] == -env.rw.tau_time
+    waits = [env.step(_a(env, -1.0))[4]["terms"]["wait"] for _ in range(3)]  # v = 0: stay
+    assert waits == [0.0, -env.rw.tau_time, -env.rw.tau_time]
     # Far from the table nothing could have been grasped: no wait term, only the time term.
     env = _env_at((2.8, 0.0, np.pi))
     _, _, _, _, info = env.step(_a(env, 1.0))

@@ -142,7 +142,12 @@ def test_per_joint_limits_by_hand():
 def test_gap_uses_equivalents_and_the_given_joints():
     q = np.array([3.0, 0.0, 0.0, 3.0, 0.0, 0.0])
     sols = np.array([[-3.0, 0.1, 0.0, -3.0, 0.0, 0.0]])
-    assert gap_to_solutions(q, sols, (0, 1, 2)) == pytest.approx(2 * np.pi - 6.0)
+    assert gap_to_solutions(q, sols, (0, 1)) == pytest.approx(2 * np.pi - 6.0)
+    # The elbow is measured to the wrapped value: it cannot pass +-pi.
+    q_elbow = np.array([0.0, 0.0, 2.5, 0.0, 0.0, 0.0])
+    sol = np.array([[0.0, 0.0, -3.0, 0.0, 0.0, 0.0]])  # 3.28 would be 0.78 rad away, across pi
+    assert gap_to_solutions(q_elbow, sol, (2,)) == pytest.approx(5.5)
+    assert gap_to_solutions(q_elbow, sol, (2,), wrapped_only=()) == pytest.approx(2 * np.pi - 5.5)
     assert gap_to_solutions(q, sols, range(6)) == pytest.approx(2 * np.pi - 6.0)
     assert gap_to_solutions(q, np.zeros((0, 6)), range(6)) == np.inf
 
