@@ -93,17 +93,19 @@ class LowerBound:
         v, a = sc.arm.velocity_limits(), sc.arm.acceleration_limits()
         k0 = steps[self._cell_of_solution]  # (S,)
         best_total, best_cell, best_manip = np.inf, -1, 0.0
-        for w in range(_WAIT_STEPS + 1):
-            k = k0 + w
-            left = np.maximum(self._travel - v * (k * dt)[:, None], 0.0)  # (S, 6)
-            manip = np.max(
-                [single_joint_time(left[:, j], v[j], a[j]) for j in range(6)], axis=0
-            )  # (S,)
-            total = k * dt + manip
-            i = int(np.argmin(total))
-            if total[i] < best_total - 1e-12:
-                best_total = float(total[i])
-                best_cell = int(self._cell_of_solution[i])
+        # Arriving (or having waited) at step L costs at least L dt: try L = k_min, k_min + 1,
+        # ... with every solution whose cell is reachable by then, until no later L can win.
+        k_min = int(k0.min())
+        for L in range(k_min, k_min + _WAIT_STEPS + 1):
+            if best_total <= L * dt + 1e-12:
+                break
+            idx = np.flatnonzero(k0 <= L)
+            left = np.maximum(self._travel[idx] - v * (L * dt), 0.0)  # (n, 6)
+            manip = np.max([single_joint_time(left[:, j], v[j], a[j]) for j in range(6)], axis=0)
+            i = int(np.argmin(manip))
+            if L * dt + manip[i] < best_total - 1e-12:
+                best_total = float(L * dt + manip[i])
+                best_cell = int(self._cell_of_solution[idx[i]])
                 best_manip = float(manip[i])
         nav = best_total - best_manip
         cell = self.irm.to_world(np.asarray(object_pose, float))[best_cell]

@@ -63,7 +63,10 @@ def collect(
             arms.append(env.scene.q_arm.copy())
             if term or trunc:
                 break
-        if not info["success"] or len(arms) < BACK + 2:
+        if not info["success"]:
+            continue
+        arms = arms[:-1]  # the grasp step moves nothing: arms[-1] is the arm at T_M
+        if len(arms) < BACK + 1:
             continue
         base = env.scene.base_pose.copy()
         obj = env.scene.object_pose
@@ -73,7 +76,7 @@ def collect(
         def p_O(q, X_OW=X_OW, base=base):
             return (X_OW @ kin.fk(base, q).X_WT)[:3, 3]
 
-        # arms[-1] is the configuration at the grasp decision (T_M); arms[-1 - x] at T_M - x.
+        # arms[-1 - x] is the configuration x control steps before the grasp decision T_M.
         qs = [arms[-1 - x] for x in range(BACK + 1)]
         choice = grasp_time(qs[0], sols, v, a, st.arm_lower, st.arm_upper)
         out["p_OT"].append([p_O(q) for q in qs])

@@ -13,7 +13,7 @@ def plot_curves(run: str | Path, out: str | Path | None = None) -> Path:
     import matplotlib.pyplot as plt
 
     run = Path(run)
-    fig, (ax_s, ax_r) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    fig, (ax_s, ax_r, ax_m) = plt.subplots(3, 1, figsize=(8, 8.5), sharex=True)
     offset = 0
     colours = {1: "tab:blue", 2: "tab:orange", 3: "tab:green"}
     names = {1: "L1 π_base", 2: "L2 π_grasp", 3: "L3 π_arm"}
@@ -38,15 +38,29 @@ def plot_curves(run: str | Path, out: str | Path | None = None) -> Path:
             color=colours[layer],
             label=names[layer],
         )
+        if layer > 1:
+            manip = [(s, float(r["manip_time"])) for s, r in zip(steps, rows) if r["manip_time"]]
+            if manip:
+                ax_m.plot(*zip(*manip), "o-", color=colours[layer], label=names[layer])
+        done = run / f"layer{layer}" / "done.json"
+        if done.exists():  # the checkpoint the layer kept (best on validation)
+            import json
+
+            rec = json.loads(done.read_text())
+            if rec.get("selected_step") is not None:
+                x = offset + int(rec["selected_step"])
+                ax_s.plot(x, rec["selected_success"], "*", ms=16, mfc="none", color="k")
         offset = steps[-1]
-        for ax in (ax_s, ax_r):
+        for ax in (ax_s, ax_r, ax_m):
             ax.axvline(offset, color="grey", lw=0.8, ls="--")
-    ax_s.set_ylabel("evaluation success")
+    ax_s.set_ylabel("validation success")
     ax_s.set_ylim(-0.02, 1.02)
-    ax_r.set_ylabel("evaluation return (scaled)")
-    ax_r.set_xlabel("environment steps (layers trained one after another)")
+    ax_r.set_ylabel("validation return (scaled)")
+    ax_m.set_ylabel("grasp time of successes (s)")
+    ax_m.set_xlabel("environment steps (layers trained one after another)")
+    ax_s.plot([], [], "*", ms=12, mfc="none", color="k", label="kept checkpoint")
     ax_s.legend(loc="lower right")
-    ax_s.set_title("Layered learning on fixed evaluation scenes (paper noise)")
+    ax_s.set_title("Layered learning on fixed validation scenes (seed 12345, paper noise)")
     fig.tight_layout()
     target = Path(out) if out else run / "curves.png"
     fig.savefig(target, dpi=110)

@@ -37,6 +37,10 @@ Beyond the paper (the shipped six-joint ``ours``; each a ``TrainConfig`` field):
   then return; for layer 3 success, then the grasp time) on the fixed validation scenes
   (seed ``EVAL_SEED``, never an evaluation seed) instead of the last one: layer 2's success
   swings late in its budget.
+* ``arm_learning_rate = 3e-4`` for layer 3 (layers 1-2 keep the paper's 1e-4): with six
+  action dimensions and the infinity-norm gap of eqs. (6)/(7) (only the worst joint counts),
+  the paper's rate lowered the validation grasp time only from 7.4 s to 4.4 s in 25k steps
+  (seed 0); 3e-4 got there in 12k steps.
 * ``shaping = False`` trains pi_arm without the BP-Net reward (Fig. 6 of the paper).
 """
 
@@ -71,6 +75,7 @@ class TrainConfig:
     layer2_wait_penalty: bool = True
     select_best: bool = True
     learning_rate: float = 1e-4
+    arm_learning_rate: float = 3e-4
     gamma: float = 0.95
     net_arch: list[int] = dc.field(default_factory=lambda: [128, 128, 128])
     batch_size: int = 256
@@ -242,7 +247,7 @@ def train_layer(
         model = SAC(
             "MlpPolicy",
             env,
-            learning_rate=cfg.learning_rate,
+            learning_rate=cfg.arm_learning_rate if layer == 3 else cfg.learning_rate,
             gamma=cfg.gamma,
             batch_size=cfg.batch_size,
             learning_starts=cfg.layer2_learning_starts if layer == 2 else cfg.learning_starts,

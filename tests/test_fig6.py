@@ -36,7 +36,10 @@ def test_poses_at_tm_minus_x_match_a_replay(policy):
         arms.append(env.scene.q_arm.copy())
         if term or trunc:
             break
-    assert info["success"] and len(arms) >= BACK + 2  # scene 0 is used, so it is row 0
+    assert info["success"] and info["grasped"]  # scene 0 is used, so it is row 0
+    np.testing.assert_array_equal(arms[-1], arms[-2])  # the grasp step moves nothing
+    arms = arms[:-1]
+    assert len(arms) >= BACK + 1
     X_WO = env.station.X_WTop.GetAsMatrix4() @ planar_to_matrix(env.scene.object_pose)
     for x in range(BACK + 1):
         X_WT = kin.fk(env.scene.base_pose, arms[-1 - x]).X_WT

@@ -123,14 +123,14 @@ def test_frozen_layers_do_not_change_and_resume_continues(tmp_path):
 
     manifest = train_pipeline(tmp_path, scenario, cfg2, layers=(2,), resume=True, progress=False)
     rec = manifest["results"]["layer2"]
-    l2 = load_layer(tmp_path / "layer2" / "model.zip")
+    l2 = load_layer(tmp_path / "layer2" / "final.zip")  # model.zip: the best validated one
     assert l2.num_timesteps == 1200
     # The replay buffer continued from the checkpoint: it holds every step taken.
     bufs = (tmp_path / "layer2" / "checkpoints").glob("*replay_buffer*")
     buf_path = max(bufs, key=lambda p: int(p.stem.split("_")[-2]))
     from stable_baselines3 import SAC
 
-    m = SAC.load(tmp_path / "layer2" / "model.zip", device="cpu")
+    m = SAC.load(tmp_path / "layer2" / "final.zip", device="cpu")
     m.load_replay_buffer(buf_path)
     # The 1000-step checkpoint was written after resuming at 500: its buffer holds every
     # transition of both parts.
