@@ -221,7 +221,12 @@ def bench_env(quick: bool) -> list[tuple[str, float, str]]:
     # Drive toward the object with random turns and a still arm, never grasp: full-length
     # episodes that enter the IK region, where |IK| is computed every step.
     actions = np.column_stack(
-        [np.full(25, 1.0), rng.uniform(-0.3, 0.3, 25), np.zeros((25, 3)), -np.ones(25)]
+        [
+            np.full(25, 1.0),
+            rng.uniform(-0.3, 0.3, 25),
+            np.zeros((25, len(env.arm_joints))),
+            -np.ones(25),
+        ]
     )
 
     def run() -> int:

@@ -16,6 +16,7 @@ from rl.train import (
     eval_scenes,
     evaluate_layer,
     load_layer,
+    load_layer_policy,
     params_hash,
     train_layer,
     train_pipeline,
@@ -144,15 +145,16 @@ def test_frozen_layers_do_not_change_and_resume_continues(tmp_path):
 
 
 def test_layer3_trains_with_bpnet_shaping(tmp_path):
-    # Layers 1-2 from the shipped policy (its small policy.zip files), then BP-Net and layer 3.
+    # Layers 1-2 from the shipped policy (its policy.pt + policy.json), then BP-Net and layer 3.
     import shutil
 
     from rl.policy import DEFAULT_POLICY
 
     for k in (1, 2):
         (tmp_path / f"layer{k}").mkdir()
-        shutil.copy(DEFAULT_POLICY / f"layer{k}" / "policy.zip", tmp_path / f"layer{k}")
-    h = {k: params_hash(load_layer(tmp_path / f"layer{k}" / "model.zip")) for k in (1, 2)}
+        for f in ("policy.pt", "policy.json"):
+            shutil.copy(DEFAULT_POLICY / f"layer{k}" / f, tmp_path / f"layer{k}")
+    h = {k: params_hash(load_layer_policy(tmp_path / f"layer{k}")) for k in (1, 2)}
     cfg = _small_cfg(steps_per_layer=[1, 1, 400], bpnet_samples=300, bpnet_epochs=1)
     manifest = train_pipeline(tmp_path, Scenario(), cfg, layers=(3,), progress=False)
     assert (tmp_path / "bpnet" / "bpnet.pt").exists()
@@ -227,7 +229,8 @@ def test_layer3_without_shaping_on_another_runs_lower_layers(tmp_path):
     src = tmp_path / "src"
     for k in (1, 2):
         (src / f"layer{k}").mkdir(parents=True)
-        shutil.copy(DEFAULT_POLICY_3J / f"layer{k}" / "policy.zip", src / f"layer{k}")
+        for f in ("policy.pt", "policy.json"):
+            shutil.copy(DEFAULT_POLICY_3J / f"layer{k}" / f, src / f"layer{k}")
     cfg = _small_cfg(steps_per_layer=[1, 1, 300], shaping=False, arm_joints=3)
     out = tmp_path / "out"
     manifest = train_pipeline(out, Scenario(), cfg, layers=(3,), progress=False, lower_from=src)
@@ -235,6 +238,6 @@ def test_layer3_without_shaping_on_another_runs_lower_layers(tmp_path):
     assert not (out / "bpnet").exists()
     policy = LayeredPolicy(out)  # a complete policy folder: the lower layers were copied
     assert policy.arm_joints == 3
-    assert params_hash(load_layer(out / "layer1" / "model.zip")) == params_hash(
-        load_layer(src / "layer1" / "model.zip")
+    assert params_hash(load_layer_policy(out / "layer1")) == params_hash(
+        load_layer_policy(src / "layer1")
     )
