@@ -180,15 +180,25 @@ def _latest_checkpoint(folder: Path) -> tuple[Path, Path, int] | None:
     return best
 
 
-def load_layer_policy(folder: Path):
+def load_layer_policy(folder: Path, trust_pickle: bool = False):
     """A layer folder's policy for acting: ``policy.json`` + ``policy.pt`` (no code runs on
-    load; see :mod:`rl.policy_io`) when present, else SB3's ``model.zip`` / ``policy.zip``
-    (pickle: only for folders of your own making, e.g. an older training run)."""
+    load; see :mod:`rl.policy_io`). SB3's ``model.zip`` / ``policy.zip`` load through pickle
+    and are only read with ``trust_pickle`` (the training run's own files).
+
+    Raises:
+        CheckpointError: missing or damaged files, or only pickle files without trust.
+    """
     from rl.policy_io import load_policy
 
     folder = Path(folder)
     if (folder / "policy.json").exists():
         return load_policy(folder / "policy.json")
+    zips = [z for z in ("model.zip", "policy.zip") if (folder / z).exists()]
+    if zips and not trust_pickle:
+        raise CheckpointError(
+            f"{folder} has only SB3 {zips[0]} (pickle, which can run code when loaded); if you "
+            f"trust it, convert it with `drake-mm export-policy {folder.parent}`"
+        )
     return load_layer(folder / "model.zip")
 
 
@@ -497,7 +507,10 @@ def train_pipeline(
         # Layers below the one being trained are loaded frozen (trained here, or from src).
         for k in range(1, layer):
             if k not in lower:
-                lower[k] = load_layer_policy((out if k in layers else src) / f"layer{k}")
+                own = k in layers or src == out  # this run's own files
+                lower[k] = load_layer_policy(
+                    (out if k in layers else src) / f"layer{k}", trust_pickle=own
+                )
                 if src != out and k not in layers:  # make ``out`` a complete policy folder
                     pol = lower[k].policy if hasattr(lower[k], "policy") else lower[k]
                     save_policy(pol, out / f"layer{k}" / "policy")

@@ -94,3 +94,13 @@ def test_shipped_policy_folders_hold_no_pickle_files():
             layer = folder / f"layer{k}"
             assert (layer / "policy.json").exists() and (layer / "policy.pt").exists()
         assert LayeredPolicy(folder).arm_joints in (3, 6)
+
+
+def test_a_folder_of_sb3_zips_is_refused_without_trust(tmp_path):
+    from rl.errors import CheckpointError as Err
+
+    for k in (1, 2, 3):
+        (tmp_path / f"layer{k}").mkdir()
+        (tmp_path / f"layer{k}" / "policy.zip").write_bytes(b"PK\x03\x04 anything")
+    with pytest.raises(Err, match="pickle.*export-policy"):
+        LayeredPolicy(tmp_path)
