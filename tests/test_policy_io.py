@@ -102,5 +102,5 @@ def test_a_folder_of_sb3_zips_is_refused_without_trust(tmp_path):
     for k in (1, 2, 3):
         (tmp_path / f"layer{k}").mkdir()
         (tmp_path / f"layer{k}" / "policy.zip").write_bytes(b"PK\x03\x04 anything")
-    with pytest.raises(Err, match="pickle.*export-policy"):
+    with pytest.raises(Err, match=r"pickle.*export-policy"):
         LayeredPolicy(tmp_path)
