@@ -20,6 +20,7 @@ demo: $(STAMP)  ## the main job: shipped policy vs the four baselines on paired 
 	$(VENV)/bin/drake-mm show-policy --seed 1 --html out/demo/policy.html
 	$(VENV)/bin/drake-mm show-plan --method mnmm --seed 1 --html out/demo/mnmm.html
 	$(VENV)/bin/drake-mm show --base-pose -0.95 0 0 --html out/demo/scene.html
+	$(VENV)/bin/drake-mm compare-episode --methods ours,mnmm --seed 1 --html out/demo/compare.html
 
 test: $(STAMP)  ## the default test suite (excludes tests marked slow)
 	$(PY) -m pytest -q

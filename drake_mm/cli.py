@@ -11,6 +11,7 @@ import math
 import sys
 from collections.abc import Sequence
 from importlib.metadata import entry_points
+from typing import Any
 
 import numpy as np
 
@@ -97,20 +98,81 @@ def _fmt_matrix(X: np.ndarray) -> str:
     return "\n".join("    [" + ", ".join(f"{v: .6f}" for v in row) + "]" for row in X)
 
 
-def _finish_meshcat(meshcat, args) -> None:
-    """Writes the recording (``--html``) or keeps the server up until Enter (unless
-    ``--no-wait``)."""
-    from drake_mm.viz import write_html
+def _positive_float(text: str) -> float:
+    value = _finite_float(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {value:g}")
+    return value
 
+
+def _scene_index(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if not 0 <= value < MAX_SCENE_INDEX:
+        raise argparse.ArgumentTypeError(f"must be in 0-{MAX_SCENE_INDEX - 1}, got {value}")
+    return value
+
+
+MAX_SCENE_INDEX = 100_000  # scenes are sampled in order up to the index asked for
+
+
+def add_recording_flags(p: argparse.ArgumentParser) -> None:
+    """--html, --png, --speed, --port, --no-wait of every recording command."""
+    p.add_argument(
+        "--html", help="write a self-contained Meshcat recording here (and a top-view PNG)"
+    )
+    p.add_argument("--png", help="top-view PNG (default: beside --html, same name, .png)")
+    p.add_argument(
+        "--speed",
+        type=_positive_float,
+        default=1.0,
+        help="playback speed of the recording (1 = real episode time, the default)",
+    )
+    p.add_argument("--port", type=int, help="Meshcat port (default: first free from 7000)")
+    p.add_argument("--no-wait", action="store_true", help="exit without waiting for Enter")
+
+
+def check_recording_outputs(args) -> None:
+    """Output paths are checked before any work (a folder, or an unwritable place, is an
+    error now rather than after the episode)."""
+    from pathlib import Path
+
+    for flag in ("html", "png"):
+        value = getattr(args, flag, None)
+        if not value:
+            continue
+        path = Path(value)
+        if path.is_dir():
+            raise CliError(f"drake-mm: --{flag} {value} is a directory; give a file name")
+        parent = path.parent if str(path.parent) else Path(".")
+        if parent.exists() and not parent.is_dir():
+            raise CliError(f"drake-mm: --{flag} {value}: {parent} is not a directory")
+
+
+def finish_recording(meshcat, args, page: dict, traces, station, irm=None) -> None:
+    """Writes the page (``--html``) and the top view (``--png``, default beside the page), or
+    keeps the live Meshcat up with the same camera until Enter (unless ``--no-wait``)."""
+    from pathlib import Path
+
+    from drake_mm.recording import plot_top_view, write_recording_html
+
+    png = args.png or (str(Path(args.html).with_suffix(".png")) if args.html else None)
     if args.html:
-        path = write_html(meshcat, args.html)
+        path = write_recording_html(meshcat, args.html, **page)
         print(f"wrote Meshcat recording {path} (open it in a browser; no server needed)")
-    elif not args.no_wait:
-        print(f"Meshcat at {meshcat.web_url()} - press Enter (or Ctrl-C) to quit")
-        try:
-            input()
-        except (EOFError, KeyboardInterrupt):
-            pass
+    if png:
+        path = plot_top_view(png, traces, station, page["title"], irm=irm)
+        print(f"wrote top view {path}")
+    if not args.html:
+        meshcat.SetCameraPose(page["eye"], page["target"])
+        if not args.no_wait:
+            print(f"Meshcat at {meshcat.web_url()} - press Enter (or Ctrl-C) to quit")
+            try:
+                input()
+            except (EOFError, KeyboardInterrupt):
+                pass
 
 
 def cmd_ik(args) -> int:
@@ -164,27 +226,144 @@ def cmd_fk(args) -> int:
 
 def cmd_show(args) -> int:
     from drake_mm.ik_set import IkSetSolver
+    from drake_mm.recording import (
+        EpisodeTrace,
+        LegendEntry,
+        Recording,
+        framing_camera,
+        legend_html,
+        playback_line,
+    )
     from drake_mm.station import make_station
-    from drake_mm.viz import animate_configurations, start_meshcat
+    from drake_mm.timing import joint_motion_time, motion_progress
+    from drake_mm.viz import start_meshcat
 
+    if args.seconds_per_solution < 0:
+        raise CliError("drake-mm show: --seconds-per-solution must be >= 0")
+    check_recording_outputs(args)
     scenario = _scenario(args)
+    probe = make_station(scenario)
+    base_pose = np.array(args.base_pose)
+    _check_base_clear(probe, base_pose)
+    object_pose = np.array([0.0, 0.0, args.object_yaw])
+    ik = IkSetSolver(probe).compute(base_pose, object_pose)
+    tucked = np.asarray(scenario.arm.tucked, float)
+    v, a = scenario.arm.velocity_limits(), scenario.arm.acceleration_limits()
+    # Tucked, then every solution in turn: the real straight-line motion between consecutive
+    # configurations, then a hold of --seconds-per-solution.
+    times, arms, events = [0.0], [tucked], [(0.0, "tucked arm")]
+    hold = args.seconds_per_solution
+    t = hold
+    times.append(t)
+    arms.append(tucked)
+    labels = [(g.name, i, len(g.solutions)) for g in ik.grasps for i in range(len(g.solutions))]
+    for q, (grasp, i, n) in zip(ik.all_solutions(), labels):
+        q0 = arms[-1]
+        T = float(joint_motion_time(q0, q, v, a))
+        steps = np.linspace(0.0, T, max(2, int(np.ceil(T / 0.25)) + 1))[1:]
+        for tk, sk in zip(steps, motion_progress(q0, q, steps, v, a)):
+            times.append(t + tk)
+            arms.append(q0 + sk * (q - q0))
+        events.append((t, f"moving to grasp {grasp}, solution {i + 1} of {n}"))
+        t += T
+        events.append((t, f"grasp {grasp}, solution {i + 1} of {n}"))
+        if hold > 0:
+            t += hold
+            times.append(t)
+            arms.append(q)
     meshcat = start_meshcat(args.port)
     station = make_station(scenario, meshcat)
-    base_pose = np.array(args.base_pose)
-    _check_base_clear(station, base_pose)
-    object_pose = (0.0, 0.0, args.object_yaw)
-    ik = IkSetSolver(station).compute(base_pose, object_pose)
-    tucked = np.asarray(scenario.arm.tucked)
-    frames = [station.full_q(base_pose, tucked, object_pose)]
-    frames += [station.full_q(base_pose, q, object_pose) for q in ik.all_solutions()]
-    animate_configurations(station, frames, seconds_per_frame=args.seconds_per_solution)
-    print(
-        f"|IK| = {ik.count} at base pose {base_pose.tolist()}; "
-        f"{len(frames)} frames (tucked, then each IK solution)"
-    )
+    rec = Recording(meshcat)
+    rec.add("ik", station, times, [base_pose] * len(times), arms, object_pose)
+    rec.publish()
+    print(f"|IK| = {ik.count} at base pose {base_pose.tolist()}; tucked, then each IK solution")
     for g in ik.grasps:
         print(f"  {g.name}: {len(g.solutions)} solution(s)")
-    _finish_meshcat(meshcat, args)
+    title = (
+        f"drake-mm show: IK set at base pose ({base_pose[0]:g}, {base_pose[1]:g}, {base_pose[2]:g})"
+    )
+    grasps = ", ".join(f"{g.name}: {len(g.solutions)}" for g in ik.grasps)
+    lines = [
+        f"|IK| = {ik.count} for the object (yaw {args.object_yaw:g} rad) at the table centre.",
+        f"Solutions per grasp: {grasps}.",
+        "The arm starts tucked and moves to every solution in turn, each motion in its real "
+        f"duration at the scenario's joint limits, holding {hold:g} s at each.",
+        playback_line(args.speed, scenario.control.dt),
+    ]
+    entries = [
+        LegendEntry("#E8D9B5", "table; the object sits at its centre"),
+        LegendEntry("#C0C0C0", "mobile base (grey) with the UR5e"),
+        LegendEntry("", "RGB triads (x red, y green, z blue): grasp frames, TCP, arm base"),
+    ]
+    trace = EpisodeTrace(
+        "ik",
+        0,
+        None,
+        ik.count > 0,
+        "" if ik.count else "empty IK set",
+        0.0,
+        float("nan"),
+        scenario.control.dt,
+        object_pose,
+        np.array([base_pose]),
+        np.array([tucked]),
+    )
+    look = base_pose[:2] - object_pose[:2]
+    eye, target = framing_camera(np.vstack([base_pose[None, :2], np.zeros((1, 2))]), look)
+    page = {
+        "title": title,
+        "legend": legend_html(title, lines, entries),
+        "eye": eye,
+        "target": target,
+        "duration": rec.duration,
+        "speed": args.speed,
+        "events": events,
+    }
+    finish_recording(meshcat, args, page, [trace], station)
+    return 0
+
+
+def cmd_compare_episode(args) -> int:
+    from drake_mm.evaluation import check_methods, noise_scale
+    from drake_mm.methods import MethodContext, get_method
+    from drake_mm.recording import Extras, record_episodes
+    from drake_mm.scenes import sample_scenes
+    from drake_mm.station import make_station
+    from drake_mm.viz import start_meshcat
+
+    check_recording_outputs(args)
+    scenario = _scenario(args)
+    methods = check_methods(args.methods.split(","))
+    policies = _policy_flags(args.policy)
+    for name in policies:
+        if name not in methods:
+            raise CliError(f"drake-mm compare-episode: --policy given for {name!r}, not compared")
+    scale = noise_scale(args.noise)
+    scene = sample_scenes(scenario.sampler, args.scene + 1, args.seed)[args.scene]
+    traces, irm = [], None
+    for name in methods:
+        spec = get_method(name)
+        mc = MethodContext(scenario, scale, not args.no_replan, policies.get(name))
+        if spec.check is not None:
+            spec.check(mc)
+        runner: Any = spec.build(mc)
+        if not hasattr(runner, "trace"):
+            raise CliError(f"drake-mm compare-episode: method {name!r} cannot be recorded")
+        traces.append(runner.trace(scene, args.seed))
+        if irm is None and hasattr(runner, "irm_slice"):
+            irm = runner.irm_slice(scene.object_pose)
+    for tr in traces:
+        print(tr.summary())
+    meshcat = start_meshcat(args.port)
+    title = (
+        f"drake-mm compare-episode: {' vs '.join(methods)} on scene {args.scene} "
+        f"of seed {args.seed}"
+    )
+    extras = Extras(irm=irm, irm_label="the true object pose")
+    _, page = record_episodes(
+        scenario, traces, meshcat, title=title, extras=extras, speed=args.speed
+    )
+    finish_recording(meshcat, args, page, traces, make_station(scenario), irm=irm)
     return 0
 
 
@@ -207,11 +386,13 @@ def cmd_evaluate(args) -> int:
     from drake_mm.methods import get_bound, registered_methods
 
     if args.list_methods:
-        for name, spec in registered_methods().items():
-            print(f"{name:<10} {spec.summary}")
+        registry = registered_methods()
         bound = get_bound()
+        width = max(len(n) for n in [*registry, bound.name if bound else ""]) + 1
+        for name, spec in registry.items():
+            print(f"{name:<{width}} {spec.summary}")
         if bound is not None:
-            print(f"{bound.name:<10} (always written) {bound.summary}")
+            print(f"{bound.name:<{width}} (always written) {bound.summary}")
         return 0
     if not args.out:
         raise CliError("drake-mm evaluate: the following arguments are required: --out")
@@ -262,10 +443,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     show = sub.add_parser("show", help="the scene and an IK set in Meshcat")
     _base_pose_flag(show, default=[-0.95, 0.0, 0.0])
-    show.add_argument("--html", help="write a self-contained Meshcat recording to this file")
-    show.add_argument("--port", type=int, help="Meshcat port (default: first free from 7000)")
-    show.add_argument("--seconds-per-solution", type=_finite_float, default=1.0)
-    show.add_argument("--no-wait", action="store_true", help="exit without waiting for Enter")
+    add_recording_flags(show)
+    show.add_argument(
+        "--seconds-per-solution",
+        type=_finite_float,
+        default=1.0,
+        help="hold at each IK solution (s, >= 0)",
+    )
     _add_scenario_flags(show)
     show.set_defaults(func=cmd_show)
 
@@ -297,6 +481,26 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_scenario_flags(ev)
     ev.set_defaults(func=cmd_evaluate)
+
+    cmp = sub.add_parser(
+        "compare-episode",
+        help="several methods on the same scene in one Meshcat recording and one top-view PNG",
+    )
+    cmp.add_argument("--methods", required=True, help="comma-separated registered method names")
+    cmp.add_argument("--seed", type=int, default=0)
+    cmp.add_argument("--scene", type=_scene_index, default=0, help="scene index in the seed's list")
+    cmp.add_argument("--noise", default="paper", help="paper (default), none, or a number")
+    cmp.add_argument("--no-replan", action="store_true", help="switch re-planning off")
+    cmp.add_argument(
+        "--policy",
+        action="append",
+        default=[],
+        metavar="[NAME=]DIR",
+        help="policy folder of a learned method (repeatable); a bare DIR is for 'ours'",
+    )
+    add_recording_flags(cmp)
+    _add_scenario_flags(cmp)
+    cmp.set_defaults(func=cmd_compare_episode)
 
     for ep in entry_points(group=COMMAND_GROUP):
         ep.load()(sub)

@@ -130,6 +130,7 @@ class Station:
     geometry_group: dict[GeometryId, str]
     geometry_body: dict[GeometryId, str]
     visualizer: MeshcatVisualizer | None = None
+    meshcat_prefix: str = "visualizer"
 
     @property
     def grasp_names(self) -> list[str]:
@@ -149,7 +150,11 @@ def _instance(plant: MultibodyPlant, name: str) -> ModelInstanceIndex:
 
 
 def make_station(
-    scenario: Scenario, meshcat: Meshcat | None = None, *, illustrate_frames: bool = True
+    scenario: Scenario,
+    meshcat: Meshcat | None = None,
+    *,
+    illustrate_frames: bool = True,
+    prefix: str = "visualizer",
 ) -> Station:
     """Builds the plant, scene graph and (optionally) Meshcat visualizer of the scene.
 
@@ -157,6 +162,8 @@ def make_station(
         scenario: The scenario (model directives and grasps are read from it).
         meshcat: If given, a MeshcatVisualizer is added and grasp frames are drawn as triads.
         illustrate_frames: Draw grasp, TCP and arm-base triads when ``meshcat`` is given.
+        prefix: Meshcat path of the visualizer below ``/drake`` (several stations can share
+            one Meshcat under different prefixes).
 
     Returns:
         The finalized :class:`Station`.
@@ -207,7 +214,10 @@ def make_station(
     visualizer = None
     if meshcat is not None:
         visualizer = MeshcatVisualizer.AddToBuilder(
-            builder, scene_graph, meshcat, MeshcatVisualizerParams(role=Role.kIllustration)
+            builder,
+            scene_graph,
+            meshcat,
+            MeshcatVisualizerParams(role=Role.kIllustration, prefix=prefix),
         )
     diagram = builder.Build()
 
@@ -270,6 +280,7 @@ def make_station(
         geometry_group=geometry_group,
         geometry_body=geometry_body,
         visualizer=visualizer,
+        meshcat_prefix=prefix,
     )
 
 

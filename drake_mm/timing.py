@@ -71,6 +71,32 @@ def joint_motion_time(q_from: np.ndarray, q_to: np.ndarray, v_max=0.5, a_max=0.2
     return np.where(ta <= tv**2, trapezoid, 2.0 * np.sqrt(ta))
 
 
+def motion_progress(q_from, q_to, t, v_max=0.5, a_max=0.25) -> np.ndarray:
+    """Path parameter s(t) in [0, 1] of the synchronised straight-line motion of
+    :func:`joint_motion_time` (the configuration is q_from + s (q_to - q_from)), at times t (s).
+
+    The parameter accelerates at 1 / ta, cruises at 1 / tv and decelerates symmetrically
+    (a triangle when it never reaches the cruise rate), which keeps every joint within its
+    limits and arrives at ``joint_motion_time``.
+    """
+    d = np.abs(np.asarray(q_to, dtype=float) - np.asarray(q_from, dtype=float))
+    n = d.shape[-1]
+    tv = float((d / joint_limits(v_max, "v_max", n)).max())
+    ta = float((d / joint_limits(a_max, "a_max", n)).max())
+    t = np.asarray(t, dtype=float)
+    if tv == 0.0:
+        return np.ones_like(t)
+    T = float(joint_motion_time(q_from, q_to, v_max, a_max))
+    tc = min(ta / tv, T / 2.0)  # end of the acceleration phase
+    a = 1.0 / ta
+    tt = np.clip(t, 0.0, T)
+    up = 0.5 * a * tt**2
+    cruise = 0.5 * a * tc**2 + a * tc * (tt - tc)
+    down = 1.0 - 0.5 * a * (T - tt) ** 2
+    s = np.where(tt < tc, up, np.where(tt <= T - tc, cruise, down))
+    return np.clip(s, 0.0, 1.0)
+
+
 def nearest_equivalent(
     q_from: np.ndarray, q_to: np.ndarray, lower=-UR_LIMIT, upper=UR_LIMIT
 ) -> np.ndarray:

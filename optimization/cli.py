@@ -2,10 +2,19 @@
 the foundation's CLI through the ``drake_mm.commands`` entry point)."""
 
 import argparse
+from typing import Any
 
 import numpy as np
 
-from drake_mm.cli import CliError, _add_scenario_flags, _finish_meshcat, _scenario
+from drake_mm.cli import (
+    CliError,
+    _add_scenario_flags,
+    _scenario,
+    _scene_index,
+    add_recording_flags,
+    check_recording_outputs,
+    finish_recording,
+)
 
 
 def cmd_irm(args) -> int:
@@ -25,34 +34,41 @@ def cmd_irm(args) -> int:
 
 
 def cmd_show_plan(args) -> int:
+    from drake_mm.evaluation import noise_scale
+    from drake_mm.methods import MethodContext, get_method
+    from drake_mm.recording import Extras, record_episodes
     from drake_mm.scenes import sample_scenes
-    from drake_mm.station import make_station
     from drake_mm.viz import start_meshcat
-    from optimization.irm import load_or_build_irm
-    from optimization.planners import PLANNERS, PlanningContext
-    from optimization.show import show_episode
+    from optimization.planners import PLANNERS
 
-    if args.method.lower() not in PLANNERS:
+    method = args.method.lower()
+    if method not in PLANNERS:
         raise CliError(f"unknown method {args.method!r}; known: {', '.join(PLANNERS)}")
+    check_recording_outputs(args)
     scenario = _scenario(args)
-    irm = load_or_build_irm(scenario)
-    meshcat = start_meshcat(args.port)
-    station = make_station(scenario, meshcat)
-    ctx = PlanningContext.create(station, irm)
+    mc = MethodContext(scenario, noise_scale(args.noise), not args.no_replan, None)
+    spec = get_method(method)
+    if spec.check is not None:
+        spec.check(mc)
+    runner: Any = spec.build(mc)  # a registry method with trace() (and irm_slice())
     scene = sample_scenes(scenario.sampler, args.scene + 1, args.seed)[args.scene]
-    ep = show_episode(ctx, args.method.lower(), scene, replan=not args.no_replan)
+    trace = runner.trace(scene, args.seed)
+    replans = max(len(trace.plans) - 1, 0)
     print(
-        f"{args.method.upper()} on scene {args.scene} of seed {args.seed}: "
-        f"{'success' if ep.success else 'failure (' + ep.failure + ')'}, "
-        f"navigation {ep.nav_time:.1f} s, manipulation {ep.manip_time:.1f} s, "
-        f"{ep.replans} re-plan(s)"
+        f"{method.upper()} on scene {args.scene} of seed {args.seed}: {trace.outcome()}, "
+        f"navigation {trace.nav_time:.1f} s, manipulation {trace.manip_time:.1f} s, "
+        f"{replans} re-plan(s)"
     )
-    for k, plan in enumerate(ep.plans):
-        print(
-            f"  plan {k}: base goal {np.round(plan.base_goal, 3).tolist()}, "
-            f"|IK| {plan.expected_ik}, path {plan.path.time:.1f} s"
-        )
-    _finish_meshcat(meshcat, args)
+    for k, g in enumerate(trace.plans):
+        print(f"  plan {k + 1}: base goal {np.round(g, 3).tolist()}")
+    estimate = trace.first_estimate if trace.first_estimate is not None else scene.object_pose
+    irm = runner.irm_slice(estimate)
+    meshcat = start_meshcat(args.port)
+    title = f"drake-mm show-plan: {method.upper()} on scene {args.scene} of seed {args.seed}"
+    _, page = record_episodes(
+        scenario, [trace], meshcat, title=title, extras=Extras(irm=irm), speed=args.speed
+    )
+    finish_recording(meshcat, args, page, [trace], runner.planning.ctx.station, irm=irm)
     return 0
 
 
@@ -66,10 +82,11 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     sp = sub.add_parser("show-plan", help="animate one planning episode in Meshcat")
     sp.add_argument("--method", required=True)
     sp.add_argument("--seed", type=int, default=0)
-    sp.add_argument("--scene", type=int, default=0, help="index of the scene in the seed's list")
+    sp.add_argument(
+        "--scene", type=_scene_index, default=0, help="index of the scene in the seed's list"
+    )
+    sp.add_argument("--noise", default="paper", help="paper (default), none, or a number")
     sp.add_argument("--no-replan", action="store_true")
-    sp.add_argument("--html")
-    sp.add_argument("--port", type=int)
-    sp.add_argument("--no-wait", action="store_true")
+    add_recording_flags(sp)
     _add_scenario_flags(sp)
     sp.set_defaults(func=cmd_show_plan)

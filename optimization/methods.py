@@ -40,9 +40,28 @@ class PlannerMethod:
 
         self.planning = mc.shared("optimization.planning", lambda: _Planning.create(mc))
         self.planner = make_planner(name, self.planning.ctx)
+        self.noise = _noise_words(mc.noise_scale)
 
     def run(self, scene: Scene) -> dict:
         return self.planning.executor.run(self.planner, scene).row()  # type: ignore[attr-defined]
+
+    def trace(self, scene: Scene, seed: int | None = None):
+        """The episode as a :class:`~drake_mm.recording.EpisodeTrace` (for recordings)."""
+        from optimization.show import trace_episode
+
+        p = self.planning
+        return trace_episode(p.executor, p.ctx, self.planner, scene, seed, self.noise)[0]
+
+    def irm_slice(self, object_pose):
+        from optimization.show import irm_slice
+
+        return irm_slice(self.planning.ctx, object_pose)
+
+
+def _noise_words(scale: float) -> str:
+    return (
+        "none (ground truth)" if scale == 0 else ("paper" if scale == 1 else f"{scale:g} x paper")
+    )
 
 
 def _check(mc: MethodContext) -> None:

@@ -4,10 +4,19 @@ the foundation's CLI through the ``drake_mm.commands`` entry point)."""
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from drake_mm.cli import CliError, _add_scenario_flags, _finish_meshcat, _scenario
+from drake_mm.cli import (
+    CliError,
+    _add_scenario_flags,
+    _scenario,
+    _scene_index,
+    add_recording_flags,
+    check_recording_outputs,
+    finish_recording,
+)
 
 
 def cmd_train(args) -> int:
@@ -64,35 +73,50 @@ def cmd_train(args) -> int:
 def cmd_show_policy(args) -> int:
     import torch
 
+    from drake_mm.evaluation import noise_scale
+    from drake_mm.methods import MethodContext, get_method
+    from drake_mm.recording import Extras, LegendEntry, record_episodes
     from drake_mm.scenes import sample_scenes
     from drake_mm.viz import start_meshcat
-    from rl.envs import PreGraspEnv
-    from rl.policy import DEFAULT_POLICY, LayeredPolicy
-    from rl.show import show_policy_episode
 
     torch.set_num_threads(1)
+    spec = get_method(args.method)
+    if not spec.takes_policy:
+        raise CliError(f"show-policy: {args.method!r} is not a learned method; use show-plan")
+    check_recording_outputs(args)
     scenario = _scenario(args)
-    folder = Path(args.policy) if args.policy else DEFAULT_POLICY
-    policy = LayeredPolicy(folder)
-    meshcat = start_meshcat(args.port)
-    env = PreGraspEnv(
-        scenario, noise_scale=0.0 if args.noise == "none" else 1.0, arm_joints=policy.arm_joints
-    )
+    mc = MethodContext(scenario, noise_scale(args.noise), True, args.policy)
+    if spec.check is not None:
+        spec.check(mc)
+    runner: Any = spec.build(mc)  # a registry method with trace() (and irm_slice())
     scene = sample_scenes(scenario.sampler, args.scene + 1, args.seed)[args.scene]
-    res = show_policy_episode(env, policy, scene, meshcat, folder / "bpnet")
-    status = "success" if res["success"] else "failure"
-    manip = "-" if res["manip_time"] is None else f"{res['manip_time']:.1f} s"
+    trace = runner.trace(scene, args.seed)
     print(
-        f"ours on scene {args.scene} of seed {args.seed}: {status}, navigation "
-        f"{res['nav_time']:.1f} s ({res['steps']} steps), manipulation {manip}"
+        f"{spec.name} on scene {args.scene} of seed {args.seed}: {trace.outcome()}, navigation "
+        f"{trace.nav_time:.1f} s ({len(trace.base_poses) - 1} steps), manipulation "
+        + ("-" if not trace.success else f"{trace.manip_time:.1f} s")
     )
-    if res["bpnet_ghost"] is not None:
+    if trace.predicted_pose is not None:
         print(
             f"  BP-Net predicted grasp base pose (ghost): "
-            f"{np.round(res['bpnet_ghost'], 3).tolist()}; reached "
-            f"{np.round(res['final_base_pose'], 3).tolist()}"
+            f"{np.round(trace.predicted_pose, 3).tolist()}; reached "
+            f"{np.round(trace.base_poses[-1], 3).tolist()}"
         )
-    _finish_meshcat(meshcat, args)
+    meshcat = start_meshcat(args.port)
+    title = f"drake-mm show-policy: {spec.name} on scene {args.scene} of seed {args.seed}"
+    extras = Extras(
+        lines=[
+            f"Policy: {runner.policy.folder} "
+            f"({runner.policy.arm_joints} arm joints moved while driving)."
+        ],
+        entries=[
+            LegendEntry("", "RGB triads (x red, y green, z blue): grasp frames, TCP, arm base")
+        ],
+    )
+    _, page = record_episodes(
+        scenario, [trace], meshcat, title=title, extras=extras, speed=args.speed
+    )
+    finish_recording(meshcat, args, page, [trace], runner.env.station)
     return 0
 
 
@@ -167,12 +191,13 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
 
     spo = sub.add_parser("show-policy", help="animate one episode of the layered policy")
     spo.add_argument("--seed", type=int, default=0)
-    spo.add_argument("--scene", type=int, default=0)
-    spo.add_argument("--policy", help="training output folder (default: the shipped policy)")
-    spo.add_argument("--noise", choices=["paper", "none"], default="paper")
-    spo.add_argument("--html")
-    spo.add_argument("--port", type=int)
-    spo.add_argument("--no-wait", action="store_true")
+    spo.add_argument("--scene", type=_scene_index, default=0)
+    spo.add_argument(
+        "--method", default="ours", help="learned method (ours, ours-3j, ...; default ours)"
+    )
+    spo.add_argument("--policy", help="policy folder (default: the method's shipped policy)")
+    spo.add_argument("--noise", default="paper", help="paper (default), none, or a number")
+    add_recording_flags(spo)
     _add_scenario_flags(spo)
     spo.set_defaults(func=cmd_show_policy)
 

@@ -21,6 +21,13 @@ true object pose was already robustly non-empty where the robot stood — non-em
 the pose one step before (the shipped layer 2 pays it);
 the reward is their sum times ``rewards.scale``. The layer wrappers in :mod:`rl.layers`
 re-weight the terms per layer.
+
+With ``grasp_check`` (the shipped ``ours`` at execution time), a grasp decision is carried out
+only if the IK set at the current base pose is non-empty for the robot's *own estimate* of the
+object and for the estimate moved by ``GRASP_CHECK_SIGMAS`` standard deviations of the noise
+model along each of x, y and yaw (seven IK sets: the IK the grasp motion needs anyway, made
+robust to the estimate's error); otherwise the step is an ordinary driving step with the same
+a_base and a_arm, and ``info["grasp_vetoed"]`` is True. It uses no ground truth.
 """
 
 import dataclasses as dc
@@ -66,6 +73,7 @@ TERMS = (
     "wait",
 )
 
+GRASP_CHECK_SIGMAS = 2.0  # margin of the grasp check, in noise standard deviations
 _REACH = 1.45  # base-centre distance to the object beyond which |IK| = 0 (IRM radius_max)
 
 
@@ -93,6 +101,7 @@ class StepInfo:
     success: bool
     nav_time: float
     manip_time: float | None
+    grasp_vetoed: bool = False
 
 
 class PreGraspEnv(gym.Env):
@@ -104,6 +113,8 @@ class PreGraspEnv(gym.Env):
         shaping: Optional callable ``(env) -> float`` giving the raw shaped term r_arm^s of
             eq. (7) for the current state (set by the layer-3 wrapper; 0 when None).
         arm_joints: 6 or 3 pre-actively moved arm joints (see the module docstring).
+        grasp_check: Carry out a grasp decision only where the IK set for the object estimate
+            is non-empty (see the module docstring).
     """
 
     metadata = {"render_modes": []}  # noqa: RUF012 (gymnasium's convention)
@@ -114,6 +125,7 @@ class PreGraspEnv(gym.Env):
         noise_scale: float = 1.0,
         shaping=None,
         arm_joints: int = 6,
+        grasp_check: bool = False,
     ):
         super().__init__()
         self.arm_joints = arm_joint_indices(arm_joints)
@@ -125,6 +137,7 @@ class PreGraspEnv(gym.Env):
         self.solver = IkSetSolver(self.station)
         self.rw = self.scenario.rewards
         self.shaping = shaping
+        self.grasp_check = bool(grasp_check)
         self.horizon = self.scenario.control.horizon
         hi = np.r_[10.0, 10.0, 1.0, 1.0, np.full(n, 2 * np.pi)].astype(np.float32)
         self.obs_low, self.obs_high = -hi, hi
@@ -156,6 +169,19 @@ class PreGraspEnv(gym.Env):
     def object_estimate_world(self) -> np.ndarray:
         """The latest noisy object pose estimate, in W."""
         return compose(self.scene.base_pose, self._obs_pose)
+
+    def grasp_is_robust(self, sigmas: float = GRASP_CHECK_SIGMAS) -> bool:
+        """Whether the IK set here is non-empty for the object estimate and for the estimate
+        moved by +-``sigmas`` noise standard deviations along x, y and yaw (base frame)."""
+        est = self._obs_pose
+        s_xy, s_yaw = self.scene.noise.sigmas(np.hypot(est[0], est[1]))
+        shifts = [np.zeros(3)]
+        for axis, s in ((0, s_xy), (1, s_xy), (2, s_yaw)):
+            if s > 0:
+                for sign in (-1.0, 1.0):
+                    shifts.append(sign * sigmas * s * np.eye(3)[axis])
+        base = self.scene.base_pose
+        return all(len(self.ik_solutions(base, compose(base, est + d))) > 0 for d in shifts)
 
     def _obs(self) -> np.ndarray:
         o = np.r_[obs_from_pose(self._obs_pose), self.scene.q_arm[list(self.arm_joints)]]
@@ -205,7 +231,10 @@ class PreGraspEnv(gym.Env):
         d_before = np.hypot(*(sim.base_pose[:2] - sim.object_pose[:2]))
         terms = dict.fromkeys(TERMS, 0.0)
         manip_time: float | None = None
-        success = False
+        success = vetoed = False
+        if grasp and self.grasp_check:
+            vetoed = not self.grasp_is_robust()
+            grasp = not vetoed
         if grasp:
             # The grasp decision ends the episode where the robot stands; no motion this step.
             sols = self.ik_solutions(sim.base_pose, sim.object_pose)
@@ -222,7 +251,8 @@ class PreGraspEnv(gym.Env):
             collided, cats = False, []
             self._obs_pose = sim.observe()
         else:
-            r = sim.step(v, omega, qdot)
+            # A vetoed grasp drives on with a_base and holds the arm where pi_arm put it.
+            r = sim.step(v, omega, np.zeros(6) if vetoed else qdot)
             self._obs_pose = r.observation
             collided, cats = r.collided, sorted(r.categories())
             n_ik = 0 if collided else self.ik_count()
@@ -243,7 +273,9 @@ class PreGraspEnv(gym.Env):
         truncated = not terminated and sim.steps >= self.horizon
         if truncated:
             terms["no_grasp"] = rw.no_grasp_penalty
-        info = StepInfo(terms, int(n_ik), collided, cats, grasp, success, sim.time, manip_time)
+        info = StepInfo(
+            terms, int(n_ik), collided, cats, grasp, success, sim.time, manip_time, vetoed
+        )
         self.last_info = info
         reward = rw.scale * sum(terms.values())
         return self._obs(), float(reward), bool(terminated), bool(truncated), dc.asdict(info)

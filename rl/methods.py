@@ -15,22 +15,45 @@ class PolicyMethod:
         default: The shipped policy folder of this method.
         arm_joints: The number of arm joints this method's pi_arm must command.
         name: Method name written into the rows.
+        grasp_check: Carry out pi_grasp's decision only where the IK set for the object
+            estimate is non-empty (:class:`rl.envs.PreGraspEnv`).
     """
 
-    def __init__(self, mc: MethodContext, default: Path, arm_joints: int, name: str):
+    def __init__(
+        self,
+        mc: MethodContext,
+        default: Path,
+        arm_joints: int,
+        name: str,
+        grasp_check: bool = False,
+    ):
         import torch
 
         from rl.envs import PreGraspEnv
 
         torch.set_num_threads(1)
         self.policy = load_checked(mc, default, arm_joints, name)
-        self.env = PreGraspEnv(mc.scenario, noise_scale=mc.noise_scale, arm_joints=arm_joints)
+        self.env = PreGraspEnv(
+            mc.scenario,
+            noise_scale=mc.noise_scale,
+            arm_joints=arm_joints,
+            grasp_check=grasp_check,
+        )
         self.name = name
 
     def run(self, scene: Scene) -> dict:
         from rl.policy import run_policy_episode
 
         return run_policy_episode(self.env, self.policy, scene, method=self.name)
+
+    def trace(self, scene: Scene, seed: int | None = None):
+        """The episode as a :class:`~drake_mm.recording.EpisodeTrace` (for recordings)."""
+        from rl.show import policy_trace
+
+        bpnet = self.policy.folder / "bpnet"
+        return policy_trace(
+            self.env, self.policy, scene, method=self.name, seed=seed, bpnet_dir=bpnet
+        )
 
 
 def load_checked(mc: MethodContext, default: Path, arm_joints: int, name: str):
@@ -58,7 +81,11 @@ def _folders():
 
 
 def build_ours(mc: MethodContext) -> PolicyMethod:
-    return PolicyMethod(mc, _folders()[0], 6, "ours")
+    return PolicyMethod(mc, _folders()[0], 6, "ours", grasp_check=True)
+
+
+def build_ours_nocheck(mc: MethodContext) -> PolicyMethod:
+    return PolicyMethod(mc, _folders()[0], 6, "ours-nocheck")
 
 
 def check_ours(mc: MethodContext) -> None:
@@ -75,11 +102,20 @@ def check_ours_3j(mc: MethodContext) -> None:
 
 OURS = MethodSpec(
     "ours",
-    "layered RL, pi_arm pre-positions all six joints (shipped: results/policy)",
+    "layered RL, pi_arm pre-positions all six joints, grasp checked by IK on the estimate "
+    "(shipped: results/policy)",
     build_ours,
     check_ours,
     takes_policy=True,
     rank=0,
+)
+OURS_NOCHECK = MethodSpec(
+    "ours-nocheck",
+    "the policy of ours, every grasp decision carried out unchecked (ablation)",
+    build_ours_nocheck,
+    check_ours,
+    takes_policy=True,
+    rank=2,
 )
 OURS_3J = MethodSpec(
     "ours-3j",

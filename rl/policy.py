@@ -55,17 +55,24 @@ class LayeredPolicy:
 
 
 def run_policy_episode(
-    env: PreGraspEnv, policy: LayeredPolicy, scene: Scene, method: str = "ours"
+    env: PreGraspEnv, policy: LayeredPolicy, scene: Scene, method: str = "ours", on_step=None
 ) -> dict:
-    """One episode of the composite policy; a row in the harness's episodes.csv format."""
+    """One episode of the composite policy; a row in the harness's episodes.csv format.
+
+    ``on_step(env)``, if given, is called after the reset and after every step (recordings).
+    """
     obs, _ = env.reset(options={"scene": scene})
     compute = 0.0
     info: dict = {}
+    if on_step is not None:
+        on_step(env)
     while True:
         t0 = time.perf_counter()
         action = policy.act(obs)
         compute += time.perf_counter() - t0
         obs, _, term, trunc, info = env.step(action)
+        if on_step is not None:
+            on_step(env)
         if term or trunc:
             break
     if info["success"]:

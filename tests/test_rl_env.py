@@ -253,3 +253,48 @@ def test_wait_term_only_where_the_grasp_would_have_succeeded_robustly():
 
     assert "wait" in GraspLayerEnv(env, _straight, wait_penalty=True).terms
     assert "wait" not in GraspLayerEnv(env, _straight).terms
+
+
+def test_grasp_check_at_zero_noise_carries_out_exactly_the_grasps_that_succeed():
+    # Base poses on a line toward the object: the far ones have an empty IK set, the near ones
+    # not (checked independently with the IK-set solver on the true object pose).
+    solver = IkSetSolver(PreGraspEnv(noise_scale=0.0).station)
+    outcomes = set()
+    for x in np.linspace(-0.9, -1.5, 7):
+        pose = (x, 0.05, 0.1)
+        valid = solver.compute(pose, (0.0, 0.0, 0.4), reasons=False).count > 0
+        outcomes.add(valid)
+        checked = _env_at(pose)
+        checked.grasp_check = True
+        plain = _env_at(pose)
+        arm = [0.5, -0.3, 0.2, 0.0, 0.0, 0.1]
+        _, _, term, _, info = checked.step(_a(checked, 0.5, 0.2, arm=arm, grasp=1.0))
+        assert info["grasped"] == valid == info["success"] == term
+        assert info["grasp_vetoed"] == (not valid)
+        if not valid:
+            # A vetoed grasp is a driving step with the same a_base and the arm held still.
+            plain.step(_a(plain, 0.5, 0.2, grasp=-1.0))
+            np.testing.assert_allclose(checked.scene.base_pose, plain.scene.base_pose)
+            np.testing.assert_allclose(checked.scene.q_arm, plain.scene.q_arm)
+    assert outcomes == {True, False}
+
+
+def test_grasp_check_margin_is_in_noise_standard_deviations():
+    from drake_mm.se2 import compose
+
+    env = _env_at((-0.95, 0.0, 0.0), noise=1.0)
+    assert env.ik_count() > 0
+    # Paper noise at ~1 m (1 cm, 0.01 rad): the estimate and its 2-sigma shifts all have IK.
+    assert env.grasp_is_robust()
+    est = env._obs_pose
+    s_xy, s_yaw = env.scene.noise.sigmas(np.hypot(est[0], est[1]))
+    base = env.scene.base_pose
+    for axis, s in ((0, s_xy), (1, s_xy), (2, s_yaw)):
+        for sign in (-1, 1):
+            shifted = est + sign * 2.0 * s * np.eye(3)[axis]
+            assert env.solver.compute(base, compose(base, shifted), reasons=False).count > 0
+    # A margin of 100 sigma (1 m at this distance) puts a shifted object out of reach.
+    assert not env.grasp_is_robust(sigmas=100.0)
+    # Ground truth: no shifts, the check is the true IK set.
+    gt = _env_at((-0.95, 0.0, 0.0), noise=0.0)
+    assert gt.grasp_is_robust(sigmas=100.0)

@@ -25,11 +25,14 @@ def test_shipped_policies_succeed_on_fresh_scenes(shipped):
     assert policy.arm_joints == n
     scenario = Scenario()
     scenes = sample_scenes(scenario.sampler, 150, FRESH_SEED)
-    env = PreGraspEnv(scenario, noise_scale=1.0, arm_joints=n)
+    # As registered: ``ours`` (six joints) with the grasp check, ``ours-3j`` as in the paper.
+    env = PreGraspEnv(scenario, noise_scale=1.0, arm_joints=n, grasp_check=n == 6)
     rows = [run_policy_episode(env, policy, s) for s in scenes]
     success = np.mean([r["success"] for r in rows])
-    # Measured on 2000 scenes (results/comparison): 89.7 % (ours), 98.1 % (ours-3j).
-    assert success >= (0.85 if n == 6 else 0.9), [r["failure"] for r in rows if not r["success"]]
+    # Measured: ours 96.7 % on these 150 scenes (98.4 % on 500 of seed 777, the target
+    # of 97 % is asserted on 300 more in the slow test below); ours-3j 98.1 % on the 2000
+    # evaluation scenes.
+    assert success >= (0.95 if n == 6 else 0.9), [r["failure"] for r in rows if not r["success"]]
     ok = [r for r in rows if r["success"]]
     assert all(r["nav_time"] > 0 and r["manip_time"] >= 0 for r in ok)
 
@@ -59,6 +62,5 @@ def test_shipped_ours_beats_mnmm_on_fresh_scenes(tmp_path):
     cfg = EvaluationConfig(["ours", "mnmm"], 300, FRESH_SEED, "paper", workers=2)
     s = evaluate(cfg, Scenario(), tmp_path, progress=False)
     ours, mnmm = s["methods"]["ours"], s["methods"]["mnmm"]
-    # The target (>= 97 %) is not met by the shipped policy: see results/policy.
-    assert ours["success_rate"] >= 0.85
+    assert ours["success_rate"] >= 0.97
     assert ours["total_time"]["mean"] < mnmm["total_time"]["mean"]
