@@ -551,12 +551,22 @@ def plot_top_view(
     if irm is not None and len(irm[0]):
         pts, counts = irm
         sc = ax.scatter(
-            pts[:, 0], pts[:, 1], c=counts, cmap="cividis", s=6, zorder=2, label="IRM cells"
+            pts[:, 0],
+            pts[:, 1],
+            c=counts,
+            cmap="cividis",
+            s=3,
+            alpha=0.5,
+            lw=0,
+            zorder=2,
+            label="IRM cells",
         )
         cb = fig.colorbar(sc, ax=ax, fraction=0.04, pad=0.02)
         cb.set_label("|IK| at the cell (best yaw), first estimate")
     size = station.footprint[:2]
     everything = [np.zeros((1, 2))]
+    if irm is not None and len(irm[0]):
+        everything.append(np.asarray(irm[0]))
     for k, tr in enumerate(traces):
         col = PALETTE[TRACK_COLOURS[k % len(TRACK_COLOURS)]]
         name = tr.method
@@ -571,11 +581,14 @@ def plot_top_view(
         ax.plot(f[:, 0], f[:, 1], "-", color=col, lw=1.5, zorder=4, label=f"{name}: final base")
         for i, g in enumerate(tr.plans):
             c = footprint_corners(g, size)
-            ax.plot(c[:, 0], c[:, 1], "--", color=col, lw=1.2, zorder=4)
+            pc = PALETTE[plan_colour(i, TRACK_COLOURS[k % len(TRACK_COLOURS)], len(traces) == 1)]
+            ax.plot(
+                c[:, 0], c[:, 1], "--", color=pc, lw=1.5, zorder=4, label=f"{name}: plan {i + 1}"
+            )
             ax.annotate(
                 f"plan {i + 1}",
                 (g[0], g[1]),
-                color=col,
+                color=pc,
                 fontsize=8,
                 ha="center",
                 va="center",
@@ -653,6 +666,15 @@ def cividis_gradient() -> str:
     return "linear-gradient(to right, " + ", ".join(stops) + ")"
 
 
+PLAN_COLOURS = ("orange", "sky", "purple", "yellow")
+
+
+def plan_colour(i: int, track_colour: str, single: bool) -> str:
+    """Colour of plan i: its own palette colour in a one-method recording, the method's colour
+    when several methods share the page."""
+    return PLAN_COLOURS[i % len(PLAN_COLOURS)] if single else track_colour
+
+
 def _merge_events(events, methods):
     """Events of several tracks as one line per instant: every method's latest state."""
     state = dict.fromkeys(methods, "")
@@ -717,9 +739,11 @@ def record_episodes(
         a, b, _ = st.footprint
         for i, g in enumerate(tr.plans):
             path = f"/drake_mm/{prefix}/plan_{i + 1}"
-            meshcat.SetObject(path, Box(a, b, 0.02), Rgba(*rgba(colour, 0.35)))
+            pc = plan_colour(i, colour, single=len(traces) == 1)
+            h = 0.02 * (i + 1)  # later plans stand taller
+            meshcat.SetObject(path, Box(a, b, h), Rgba(*rgba(pc, 0.45)))
             meshcat.SetTransform(
-                path, RigidTransform(RotationMatrix.MakeZRotation(g[2]), [g[0], g[1], 0.011])
+                path, RigidTransform(RotationMatrix.MakeZRotation(g[2]), [g[0], g[1], h / 2])
             )
         if tr.predicted_pose is not None:
             g = tr.predicted_pose
@@ -732,13 +756,13 @@ def record_episodes(
         entries.append(
             LegendEntry(colour, f"{tr.method}: base colour, executed path (a dot per step)")
         )
-        if tr.plans:
-            n = len(tr.plans)
+        for i, g in enumerate(tr.plans):
+            kind = "first plan" if i == 0 else f"re-plan {i}"
             entries.append(
                 LegendEntry(
-                    colour,
-                    f"{tr.method}: translucent flat boxes = planned base poses "
-                    f"(plan 1{'' if n == 1 else f' to {n}: re-plans'})",
+                    plan_colour(i, colour, single=len(traces) == 1),
+                    f"{tr.method}: plan {i + 1} ({kind}), flat box {2 * (i + 1)} cm high: "
+                    f"base goal ({g[0]:.2f}, {g[1]:.2f}, {g[2]:.2f})",
                 )
             )
         if tr.predicted_pose is not None:
