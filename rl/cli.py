@@ -147,6 +147,21 @@ def cmd_export_policy(args) -> int:
     from rl.policy_io import save_policy
     from rl.train import load_layer
 
+    if args.onnx:
+        import torch
+
+        from rl.onnx_export import export_onnx
+        from rl.policy import DEFAULT_POLICY
+
+        torch.set_num_threads(1)
+        if args.folder and args.policy and Path(args.folder) != Path(args.policy):
+            raise CliError("export-policy: give the policy folder once (FOLDER or --policy)")
+        folder = Path(args.folder or args.policy or DEFAULT_POLICY)
+        for f in export_onnx(folder, args.onnx, _scenario(args)):
+            print(f"wrote {f}")
+        return 0
+    if not args.folder:
+        raise CliError("export-policy: give the folder of SB3 zips to convert (or --onnx OUT)")
     folder = Path(args.folder)
     for k in (1, 2, 3):
         layer = folder / f"layer{k}"
@@ -217,7 +232,16 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
 
     ex = sub.add_parser(
         "export-policy",
-        help="convert a trusted policy folder's SB3 .zip layers to policy.pt + policy.json",
+        help="convert a trusted folder's SB3 .zip layers to policy.pt + policy.json, or "
+        "(--onnx OUT) write a policy as ONNX graphs for onnxruntime",
     )
-    ex.add_argument("folder", help="policy folder with layer1..3 (SB3 model.zip or policy.zip)")
+    ex.add_argument(
+        "folder",
+        nargs="?",
+        help="policy folder with layer1..3 (SB3 model.zip or policy.zip; with --onnx: "
+        "policy.pt + policy.json)",
+    )
+    ex.add_argument("--policy", help="policy folder for --onnx (default: the shipped ours)")
+    ex.add_argument("--onnx", metavar="OUTDIR", help="write layer{1,2,3}.onnx + composite.json")
+    _add_scenario_flags(ex)
     ex.set_defaults(func=cmd_export_policy)

@@ -1,0 +1,163 @@
+"""The real-robot path: the layered policy as three ONNX graphs plus a JSON spec of the glue
+between them, so a robot runs it with onnxruntime alone (no Python training stack, no SB3).
+
+Each graph maps one layer's observation (float32, shape (N, d)) to its deterministic action
+(float32, (N, k)): SB3's actor ``tanh(mu(latent_pi(obs)))``, rescaled to the action box.
+``composite.json`` spells out how the three are chained, how the full action is decoded into
+base, arm and grasp commands, and the grasp check of the registered method ``ours``.
+"""
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from rl.errors import CheckpointError
+
+SPEC_FORMAT = "drake-mm-onnx-policy/1"
+
+
+def _actor_module(policy):
+    """A plain torch module: observation -> deterministic action of an SB3 SACPolicy."""
+    import torch
+
+    actor = policy.actor
+    low = torch.as_tensor(policy.action_space.low, dtype=torch.float32)
+    high = torch.as_tensor(policy.action_space.high, dtype=torch.float32)
+
+    class Actor(torch.nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.latent_pi = actor.latent_pi
+            self.mu = actor.mu
+            self.register_buffer("low", low)
+            self.register_buffer("high", high)
+
+        def forward(self, obs):
+            a = torch.tanh(self.mu(self.latent_pi(obs)))
+            return self.low + 0.5 * (a + 1.0) * (self.high - self.low)
+
+    return Actor().eval()
+
+
+def export_layer(policy, path: Path) -> Path:
+    """Writes one layer's actor as an ONNX graph (input ``obs``, output ``action``)."""
+    import torch
+
+    module = _actor_module(policy)
+    d = int(np.prod(policy.observation_space.shape))
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with torch.no_grad():
+        torch.onnx.export(
+            module,
+            (torch.zeros(1, d),),
+            str(tmp),
+            input_names=["obs"],
+            output_names=["action"],
+            dynamic_axes={"obs": {0: "batch"}, "action": {0: "batch"}},
+            opset_version=17,
+            dynamo=False,
+        )
+    tmp.replace(path)
+    return path
+
+
+def composite_spec(folder: Path, scenario, n_arm: int) -> dict:
+    """The glue of the three graphs, for a robot-side implementation."""
+    from rl.envs import GRASP_CHECK_SIGMAS, arm_joint_indices
+
+    sc = scenario
+    return {
+        "format": SPEC_FORMAT,
+        "source": str(folder),
+        "arm_joints": list(arm_joint_indices(n_arm)),
+        "observation": (
+            f"obs = [x, y, cos psi, sin psi, q_1..q_{n_arm}]: the noisy object pose in the base "
+            "frame, then the pre-actively moved arm joint angles (rad)"
+        ),
+        "layers": {
+            "layer1.onnx": {"input": "obs[0:4]", "output": "a_base (2)"},
+            "layer2.onnx": {"input": "concat(obs[0:4], a_base)", "output": "a_grasp (1)"},
+            "layer3.onnx": {
+                "input": "concat(obs, a_base, a_grasp)",
+                "output": f"a_arm ({n_arm})",
+            },
+        },
+        "clip": "clip every layer's action to [-1, 1] before it is fed on or decoded",
+        "action": "concat(a_base, a_arm, a_grasp)",
+        "decode": {
+            "v": f"(a_base[0] + 1) / 2 * {sc.base.v_max} m/s",
+            "omega": f"a_base[1] * {sc.base.omega_max} rad/s",
+            "qdot": {
+                "joints": list(arm_joint_indices(n_arm)),
+                "rad_per_s": [float(sc.arm.velocity_limits()[j]) for j in arm_joint_indices(n_arm)],
+                "rule": "qdot[j] = a_arm[i] * rad_per_s[i]; other joints 0",
+            },
+            "grasp": f"(a_grasp + 1) / 2 > {sc.rewards.tau_grasp}",
+        },
+        "control_period_s": sc.control.dt,
+        "grasp_check": (
+            "method 'ours' carries out a grasp only if the IK set at the current base pose is "
+            "non-empty for the object estimate and for the estimate moved by "
+            f"+-{GRASP_CHECK_SIGMAS} noise standard deviations along x, y and yaw (sigma_xy = "
+            f"{sc.noise.position_per_m} * d, sigma_yaw = {sc.noise.yaw_per_m} * d); a vetoed "
+            "step drives with v, omega and holds the arm (qdot = 0)"
+        ),
+    }
+
+
+def export_onnx(folder: str | Path, out: str | Path, scenario) -> list[Path]:
+    """Writes ``out/layer{1,2,3}.onnx`` and ``out/composite.json`` for the policy folder.
+
+    Raises:
+        CheckpointError: the folder's layers are missing or damaged.
+    """
+    from rl.train import load_layer_policy
+
+    folder, out = Path(folder), Path(out)
+    if out.exists() and not out.is_dir():
+        raise CheckpointError(f"--onnx {out} exists and is not a directory")
+    policies = [load_layer_policy(folder / f"layer{k}") for k in (1, 2, 3)]
+    out.mkdir(parents=True, exist_ok=True)
+    written = [export_layer(p, out / f"layer{k}.onnx") for k, p in enumerate(policies, 1)]
+    n_arm = int(policies[2].action_space.shape[0])
+    spec = composite_spec(folder, scenario, n_arm)
+    js = out / "composite.json"
+    tmp = js.with_name(f".{js.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(spec, indent=2) + "\n")
+    tmp.replace(js)
+    return [*written, js]
+
+
+class OnnxLayeredPolicy:
+    """The composite policy run by onnxruntime from an exported folder (the glue of
+    ``composite.json``); ``act`` equals :meth:`rl.policy.LayeredPolicy.act`."""
+
+    def __init__(self, folder: str | Path):
+        import onnxruntime as ort
+
+        folder = Path(folder)
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = 1
+        self.sessions = []
+        for k in (1, 2, 3):
+            f = folder / f"layer{k}.onnx"
+            if not f.exists():
+                raise CheckpointError(f"ONNX layer missing: {f}")
+            self.sessions.append(ort.InferenceSession(str(f), opts))
+
+    def _run(self, k: int, x: np.ndarray) -> np.ndarray:
+        return self.sessions[k].run(None, {"obs": np.asarray(x, np.float32)})[0]
+
+    def act_batch(self, obs: np.ndarray) -> np.ndarray:
+        """Full actions (N, 3 + n) for full observations (N, 4 + n)."""
+        obs = np.asarray(obs, np.float32)
+        s_obj = obs[:, :4]
+        a_base = np.clip(self._run(0, s_obj), -1, 1)
+        a_grasp = np.clip(self._run(1, np.concatenate([s_obj, a_base], 1)), -1, 1)
+        a_arm = np.clip(self._run(2, np.concatenate([obs, a_base, a_grasp], 1)), -1, 1)
+        return np.concatenate([a_base, a_arm, a_grasp], 1)
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        return self.act_batch(np.asarray(obs)[None])[0].astype(float)
