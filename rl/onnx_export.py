@@ -32,11 +32,11 @@ def _actor_module(policy):
             self.latent_pi = actor.latent_pi
             self.mu = actor.mu
             self.register_buffer("low", low)
-            self.register_buffer("high", high)
+            self.register_buffer("span", high - low)
 
         def forward(self, obs):
             a = torch.tanh(self.mu(self.latent_pi(obs)))
-            return self.low + 0.5 * (a + 1.0) * (self.high - self.low)
+            return self.get_buffer("low") + 0.5 * (a + 1.0) * self.get_buffer("span")
 
     return Actor().eval()
 
