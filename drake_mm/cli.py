@@ -520,6 +520,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         msg = " ".join(str(e).split())
         print(msg if msg.startswith("drake-mm") else f"drake-mm: error: {msg}", file=sys.stderr)
         return 2
+    except Exception as e:
+        if getattr(e, "exit_status", None) != 130:  # a clean stop (training): one line, 130
+            raise
+        print(f"drake-mm {e}", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -47,6 +47,10 @@ def cmd_train(args) -> int:
             raise CliError("--steps-per-layer must be one or three positive integers")
     if args.bpnet_samples is not None:
         cfg.bpnet_samples = args.bpnet_samples
+    if args.checkpoint_every is not None:
+        if args.checkpoint_every < 1:
+            raise CliError("--checkpoint-every must be a positive number of steps")
+        cfg.checkpoint_every = args.checkpoint_every
     command = "drake-mm " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     manifest = train_pipeline(
         Path(args.out),
@@ -178,6 +182,12 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     tr = sub.add_parser("train", help="layered training: pi_base, pi_grasp, BP-Net, pi_arm")
     tr.add_argument("--layers", default="1,2,3")
     tr.add_argument("--steps-per-layer", help="N for every layer, or N1,N2,N3")
+    tr.add_argument(
+        "--checkpoint-every",
+        type=int,
+        help="environment steps between checkpoints (model + replay buffer; default 5000); "
+        "SIGINT / SIGTERM also write one before stopping",
+    )
     tr.add_argument("--bpnet-samples", type=int, help="BP-Net training pairs (default 200000)")
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument(

@@ -170,14 +170,41 @@ def _make_layer_env(layer: int, scenario: Scenario, cfg: TrainConfig, lower: dic
     return ArmLayerEnv(env, frozen(lower[1]), frozen(lower[2]), bpnet)
 
 
-def _latest_checkpoint(folder: Path) -> tuple[Path, Path, int] | None:
-    best = None
+def _checkpoints(folder: Path) -> list[tuple[Path, Path, int]]:
+    """Complete (model, replay buffer, steps) pairs in a checkpoint folder, newest first."""
+    found = []
     for zip_path in folder.glob("sac_*_steps.zip"):
-        steps = int(zip_path.stem.split("_")[-2])
+        try:
+            steps = int(zip_path.stem.split("_")[-2])
+        except ValueError:
+            continue
         buf = folder / f"sac_replay_buffer_{steps}_steps.pkl"
-        if buf.exists() and (best is None or steps > best[2]):
-            best = (zip_path, buf, steps)
-    return best
+        if buf.exists():
+            found.append((zip_path, buf, steps))
+    return sorted(found, key=lambda c: -c[2])
+
+
+def _latest_checkpoint(folder: Path) -> tuple[Path, Path, int] | None:
+    found = _checkpoints(folder)
+    return found[0] if found else None
+
+
+def _load_checkpoint(folder: Path, env, layer: int):
+    """The newest checkpoint of a layer that loads (model and replay buffer), saying which; a
+    damaged one is reported and skipped. None when there is none."""
+    from stable_baselines3 import SAC
+
+    for zip_path, buf, steps in _checkpoints(folder):
+        try:
+            model = SAC.load(zip_path, env=env, device="cpu")
+            model.load_replay_buffer(buf)
+        except Exception as e:  # truncated or damaged files of an older, non-atomic writer
+            msg = " ".join(str(e).split())[:120] or type(e).__name__
+            print(f"layer {layer}: checkpoint {zip_path.name} is damaged ({msg}); trying older")
+            continue
+        print(f"layer {layer}: resuming from its checkpoint at step {steps} ({zip_path})")
+        return model, steps
+    return None
 
 
 def load_layer_policy(folder: Path, trust_pickle: bool = False):
@@ -246,12 +273,12 @@ def train_layer(
     env = _make_layer_env(layer, scenario, cfg, lower)
     eval_env = _make_layer_env(layer, scenario, cfg, lower)
     scenes = eval_scenes(scenario, cfg.eval_episodes)
-    ckpt = _latest_checkpoint(folder / "checkpoints") if resume else None
+    ckpt = _load_checkpoint(folder / "checkpoints", env, layer) if resume else None
+    if resume and ckpt is None:
+        print(f"layer {layer}: no checkpoint to resume from; training it from step 0")
     curve_path = folder / "curve.csv"
     if ckpt is not None:
-        model = SAC.load(ckpt[0], env=env, device="cpu")
-        model.load_replay_buffer(ckpt[1])
-        start_steps = ckpt[2]
+        model, start_steps = ckpt
         rows = [r for r in _read_curve(curve_path) if r["steps"] <= start_steps]
     else:
         model = SAC(
@@ -313,31 +340,30 @@ def train_layer(
             self.next = (start_steps // cfg.checkpoint_every + 1) * cfg.checkpoint_every
 
         def _on_step(self) -> bool:
-            return True
+            return not STOP.requested
 
         def _on_rollout_end(self) -> None:
             if self.num_timesteps >= self.next:
-                d = folder / "checkpoints"
-                d.mkdir(parents=True, exist_ok=True)
-                n = self.num_timesteps
-                buf = d / f"sac_replay_buffer_{n}_steps.pkl"
-                tmp = d / f".sac_replay_buffer_{n}_steps.tmp.pkl"
-                self.model.save_replay_buffer(tmp)  # type: ignore[attr-defined]
-                tmp.replace(buf)
-                # Written last, through a temporary file: its presence marks a complete pair.
-                _save_atomic(self.model, d / f"sac_{n}_steps.zip")
+                _save_checkpoint(self.model, folder / "checkpoints")
                 self.next += cfg.checkpoint_every
 
     callbacks = CallbackList([Checkpoint(), Curve()])
     remaining = total - start_steps
     if remaining > 0:
-        model.learn(
-            remaining,
-            callback=callbacks,
-            reset_num_timesteps=ckpt is None,
-            tb_log_name=f"layer{layer}",
-            progress_bar=progress,
-        )
+        with STOP.armed():
+            model.learn(
+                remaining,
+                callback=callbacks,
+                reset_num_timesteps=ckpt is None,
+                tb_log_name=f"layer{layer}",
+                progress_bar=progress,
+            )
+        if STOP.requested:
+            path = _save_checkpoint(model, folder / "checkpoints")
+            raise TrainingInterrupted(
+                f"train: stopped by {STOP.signal_name} in layer {layer} at step "
+                f"{model.num_timesteps}; checkpoint {path.name} written, continue with --resume"
+            )
     train_s = time.perf_counter() - t0
     if rows[-1]["steps"] != model.num_timesteps:  # the last model is always a candidate
         validate(model, model.num_timesteps, train_s)
@@ -370,6 +396,65 @@ def train_layer(
     }
     done.write_text(json.dumps(record, indent=2))
     return record
+
+
+def _save_checkpoint(model, d: Path) -> Path:
+    """Model + replay buffer at the model's step count, each through a temporary file; the
+    model is written last, so its presence marks a complete pair."""
+    d.mkdir(parents=True, exist_ok=True)
+    n = model.num_timesteps
+    buf = d / f"sac_replay_buffer_{n}_steps.pkl"
+    tmp = d / f".sac_replay_buffer_{n}_steps.tmp.pkl"
+    model.save_replay_buffer(tmp)
+    tmp.replace(buf)
+    path = d / f"sac_{n}_steps.zip"
+    _save_atomic(model, path)
+    return path
+
+
+class TrainingInterrupted(Exception):  # noqa: N818 (a stop, not an error)
+    """Training stopped by SIGINT/SIGTERM after writing a checkpoint (message says which);
+    the CLI exits with status 130 as for Ctrl-C."""
+
+    exit_status = 130
+
+
+class _Stop:
+    """SIGINT / SIGTERM while a layer trains: finish the current step, write a checkpoint,
+    stop cleanly. Outside that phase the signals act as usual (Ctrl-C interrupts at once)."""
+
+    def __init__(self):
+        self.requested = False
+        self.signal_name = ""
+
+    def _handler(self, signum, frame):
+        import signal
+
+        self.requested = True
+        self.signal_name = signal.Signals(signum).name
+
+    def armed(self):
+        import contextlib
+        import signal
+        import threading
+
+        @contextlib.contextmanager
+        def ctx():
+            self.requested, self.signal_name = False, ""
+            if threading.current_thread() is not threading.main_thread():
+                yield
+                return
+            old = {s: signal.signal(s, self._handler) for s in (signal.SIGINT, signal.SIGTERM)}
+            try:
+                yield
+            finally:
+                for s, h in old.items():
+                    signal.signal(s, h)
+
+        return ctx()
+
+
+STOP = _Stop()
 
 
 def _save_atomic(obj, path: Path) -> None:
@@ -479,6 +564,67 @@ def train_bpnet(
     return net, record
 
 
+# Configuration keys a resumed run may change (they do not change what is learned).
+RESUMABLE_CHANGES = ("checkpoint_every",)
+
+
+def check_resume(out: Path, cfg: TrainConfig, lower_from: Path | None) -> None:
+    """Refuses ``--resume`` with another configuration than the run's (``train.json``): a
+    different budget, seed or reward would silently mix two runs.
+
+    Raises:
+        CheckpointError: naming the first differing key and both values.
+    """
+    path = out / "train.json"
+    if not path.exists():
+        return
+    try:
+        prev = json.loads(path.read_text())
+        old = prev["config"]
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise CheckpointError(f"corrupt {path}: {e}") from None
+    new = dc.asdict(cfg)
+    for key, value in new.items():
+        if key in RESUMABLE_CHANGES or key not in old:
+            continue
+        a = list(old[key]) if isinstance(old[key], list | tuple) else old[key]
+        b = list(value) if isinstance(value, list | tuple) else value
+        if a != b:
+            raise CheckpointError(
+                f"--resume with {key} = {b} but {out} was trained with {key} = {a}; use the "
+                f"run's settings, or a new --out"
+            )
+    old_lower = prev.get("lower_from")
+    if (str(lower_from) if lower_from else None) != old_lower and old_lower is not None:
+        raise CheckpointError(
+            f"--resume with --lower-from {lower_from} but {out} was trained on {old_lower}"
+        )
+
+
+def _write_manifest(out: Path, command: str, cfg: TrainConfig, src: Path, records: dict) -> dict:
+    """``train.json``: the command, the configuration and every finished record (merged with
+    the records of earlier invocations on the same folder), written atomically."""
+    manifest = {
+        "command": command,
+        "config": dc.asdict(cfg),
+        "lower_from": str(src) if src != out else None,
+        "results": dict(records),
+    }
+    old = out / "train.json"
+    if old.exists():
+        try:
+            prev = json.loads(old.read_text())
+            merged = dict(prev.get("results", {}))
+            merged.update(records)
+            manifest["results"] = merged
+        except (OSError, ValueError):
+            pass
+    tmp = out / "train.json.tmp"
+    tmp.write_text(json.dumps(manifest, indent=2))
+    tmp.replace(out / "train.json")
+    return manifest
+
+
 def train_pipeline(
     out: Path,
     scenario: Scenario,
@@ -499,8 +645,11 @@ def train_pipeline(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     src = Path(lower_from) if lower_from is not None else out
+    if resume:
+        check_resume(out, cfg, src if src != out else None)
     lower: dict = {}
     records: dict = {}
+    _write_manifest(out, command, cfg, src, records)  # train.json describes what runs
     for layer in sorted(set(layers)):
         if layer not in (1, 2, 3):
             raise ValueError(f"unknown layer {layer}; layers are 1, 2, 3")
@@ -522,19 +671,8 @@ def train_pipeline(
                     out, scenario, cfg, lower, resume, progress
                 )
         records[f"layer{layer}"] = train_layer(layer, out, scenario, cfg, lower, resume, progress)
-    manifest = {
-        "command": command,
-        "config": dc.asdict(cfg),
-        "lower_from": str(src) if src != out else None,
-        "results": records,
-    }
-    old = out / "train.json"
-    if old.exists():
-        prev = json.loads(old.read_text())
-        prev["results"].update(records)
-        manifest["results"] = prev["results"]
-    (out / "train.json.tmp").write_text(json.dumps(manifest, indent=2))
-    (out / "train.json.tmp").replace(out / "train.json")
+        _write_manifest(out, command, cfg, src, records)
+    manifest = _write_manifest(out, command, cfg, src, records)
     from rl.plots import plot_curves
 
     plot_curves(out)

@@ -1,6 +1,8 @@
 """Layered training: BP-Net, a short layer-1 run, frozen layers, resume, checkpoints."""
 
+import dataclasses as dc
 import json
+import re
 
 import numpy as np
 import pytest
@@ -241,3 +243,63 @@ def test_layer3_without_shaping_on_another_runs_lower_layers(tmp_path):
     assert params_hash(load_layer_policy(out / "layer1")) == params_hash(
         load_layer_policy(src / "layer1")
     )
+
+
+def test_sigterm_writes_a_checkpoint_and_resume_finishes(tmp_path, capsys):
+    import os
+    import signal
+
+    import rl.train as train_mod
+    from rl.train import TrainingInterrupted
+
+    scenario = Scenario()
+    # No periodic checkpoint before the signal: the stop itself must write one.
+    cfg = _small_cfg(steps_per_layer=[900, 400, 400], eval_every=300, checkpoint_every=100_000)
+    real = train_mod.evaluate_layer
+    calls = {"n": 0}
+
+    def signalling(*a, **k):
+        calls["n"] += 1
+        if calls["n"] == 2:  # the evaluation at step 300, inside model.learn
+            os.kill(os.getpid(), signal.SIGTERM)
+        return real(*a, **k)
+
+    train_mod.evaluate_layer = signalling
+    try:
+        with pytest.raises(TrainingInterrupted, match=r"SIGTERM in layer 1 at step 30\d"):
+            train_pipeline(tmp_path, scenario, cfg, layers=(1,), progress=False)
+    finally:
+        train_mod.evaluate_layer = real
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # handlers restored
+    ckpts = list((tmp_path / "layer1" / "checkpoints").glob("sac_*_steps.zip"))
+    assert len(ckpts) == 1 and not (tmp_path / "layer1" / "done.json").exists()
+    # train.json already describes the run that was interrupted.
+    assert json.loads((tmp_path / "train.json").read_text())["config"]["steps_per_layer"][0] == 900
+    capsys.readouterr()
+    train_pipeline(tmp_path, scenario, cfg, layers=(1,), resume=True, progress=False)
+    assert re.search(r"resuming from its checkpoint at step 30\d", capsys.readouterr().out)
+    assert load_layer(tmp_path / "layer1" / "final.zip").num_timesteps == 900
+
+
+def test_resume_refuses_another_configuration_and_skips_a_damaged_checkpoint(tmp_path, capsys):
+    scenario = Scenario()
+    cfg = _small_cfg(steps_per_layer=[700, 400, 400], checkpoint_every=300, eval_every=700)
+    train_pipeline(tmp_path, scenario, cfg, layers=(1,), progress=False)
+    other_seed = dc.replace(cfg, seed=5)
+    with pytest.raises(CheckpointError, match=r"seed = 5 but .* seed = 0"):
+        train_pipeline(tmp_path, scenario, other_seed, layers=(1,), resume=True)
+    bigger = dc.replace(cfg, steps_per_layer=[900, 400, 400])
+    with pytest.raises(CheckpointError, match=r"steps_per_layer = \[900, 400, 400\] but"):
+        train_pipeline(tmp_path, scenario, bigger, layers=(1,), resume=True)
+    from rl.train import check_resume
+
+    check_resume(tmp_path, dc.replace(cfg, checkpoint_every=100), None)  # may change on resume
+    # An interrupted layer whose newest checkpoint is damaged resumes from the older one.
+    d = tmp_path / "layer1"
+    (d / "done.json").unlink()
+    newest = d / "checkpoints" / "sac_600_steps.zip"
+    newest.write_bytes(newest.read_bytes()[:1000])  # truncated (an older, non-atomic writer)
+    capsys.readouterr()
+    train_pipeline(tmp_path, scenario, cfg, layers=(1,), resume=True, progress=False)
+    out = capsys.readouterr().out
+    assert "sac_600_steps.zip is damaged" in out and "checkpoint at step 300" in out
