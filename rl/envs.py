@@ -26,8 +26,10 @@ With ``grasp_check`` (the shipped ``ours`` at execution time), a grasp decision 
 only if the IK set at the current base pose is non-empty for the robot's *own estimate* of the
 object and for the estimate moved by ``GRASP_CHECK_SIGMAS`` standard deviations of the noise
 model along each of x, y and yaw (seven IK sets: the IK the grasp motion needs anyway, made
-robust to the estimate's error); otherwise the step is an ordinary driving step with the same
-a_base and a_arm, and ``info["grasp_vetoed"]`` is True. It uses no ground truth.
+robust to the estimate's error); otherwise the step drives on with the same a_base and the arm
+held still, and ``info["grasp_vetoed"]`` is True. With ``stall_grasp`` as well, a base that
+has stopped approaching (moved less than ``STALL_DISTANCE`` in its last step) grasps where that
+check passes, whatever pi_grasp says (``info["grasp_on_stall"]``). Neither uses ground truth.
 """
 
 import dataclasses as dc
@@ -74,6 +76,7 @@ TERMS = (
 )
 
 GRASP_CHECK_SIGMAS = 2.0  # margin of the grasp check, in noise standard deviations
+STALL_DISTANCE = 0.01  # m in one control step: the base has stopped approaching
 _REACH = 1.45  # base-centre distance to the object beyond which |IK| = 0 (IRM radius_max)
 
 
@@ -102,6 +105,7 @@ class StepInfo:
     nav_time: float
     manip_time: float | None
     grasp_vetoed: bool = False
+    grasp_on_stall: bool = False
 
 
 class PreGraspEnv(gym.Env):
@@ -114,7 +118,9 @@ class PreGraspEnv(gym.Env):
             eq. (7) for the current state (set by the layer-3 wrapper; 0 when None).
         arm_joints: 6 or 3 pre-actively moved arm joints (see the module docstring).
         grasp_check: Carry out a grasp decision only where the IK set for the object estimate
-            is non-empty (see the module docstring).
+            is robustly non-empty (see the module docstring).
+        stall_grasp: With ``grasp_check``, grasp where the base has stopped and the check
+            passes.
     """
 
     metadata = {"render_modes": []}  # noqa: RUF012 (gymnasium's convention)
@@ -126,6 +132,7 @@ class PreGraspEnv(gym.Env):
         shaping=None,
         arm_joints: int = 6,
         grasp_check: bool = False,
+        stall_grasp: bool = False,
     ):
         super().__init__()
         self.arm_joints = arm_joint_indices(arm_joints)
@@ -138,6 +145,8 @@ class PreGraspEnv(gym.Env):
         self.rw = self.scenario.rewards
         self.shaping = shaping
         self.grasp_check = bool(grasp_check)
+        self.stall_grasp = bool(stall_grasp)
+        self._stalled = False
         self.horizon = self.scenario.control.horizon
         hi = np.r_[10.0, 10.0, 1.0, 1.0, np.full(n, 2 * np.pi)].astype(np.float32)
         self.obs_low, self.obs_high = -hi, hi
@@ -197,6 +206,7 @@ class PreGraspEnv(gym.Env):
             noise_rng = scene.rng()
         self._obs_pose = self.scene.reset(scene, rng=noise_rng)
         self._ik_here, self._ik_before = self.ik_count(), 0
+        self._stalled = False
         self.last_info = None
         return self._obs(), {"scene": scene}
 
@@ -232,9 +242,12 @@ class PreGraspEnv(gym.Env):
         terms = dict.fromkeys(TERMS, 0.0)
         manip_time: float | None = None
         success = vetoed = False
+        stalled = False
         if grasp and self.grasp_check:
             vetoed = not self.grasp_is_robust()
             grasp = not vetoed
+        elif self.grasp_check and self.stall_grasp and self._stalled and self.grasp_is_robust():
+            grasp = stalled = True  # the base has stopped where the grasp is robust: take it
         if grasp:
             # The grasp decision ends the episode where the robot stands; no motion this step.
             sols = self.ik_solutions(sim.base_pose, sim.object_pose)
@@ -252,7 +265,10 @@ class PreGraspEnv(gym.Env):
             self._obs_pose = sim.observe()
         else:
             # A vetoed grasp drives on with a_base and holds the arm where pi_arm put it.
+            before = sim.base_pose.copy()
             r = sim.step(v, omega, np.zeros(6) if vetoed else qdot)
+            moved = sim.base_pose - before
+            self._stalled = bool(np.hypot(moved[0], moved[1]) < STALL_DISTANCE)
             self._obs_pose = r.observation
             collided, cats = r.collided, sorted(r.categories())
             n_ik = 0 if collided else self.ik_count()
@@ -274,7 +290,7 @@ class PreGraspEnv(gym.Env):
         if truncated:
             terms["no_grasp"] = rw.no_grasp_penalty
         info = StepInfo(
-            terms, int(n_ik), collided, cats, grasp, success, sim.time, manip_time, vetoed
+            terms, int(n_ik), collided, cats, grasp, success, sim.time, manip_time, vetoed, stalled
         )
         self.last_info = info
         reward = rw.scale * sum(terms.values())

@@ -16,7 +16,8 @@ class PolicyMethod:
         arm_joints: The number of arm joints this method's pi_arm must command.
         name: Method name written into the rows.
         grasp_check: Carry out pi_grasp's decision only where the IK set for the object
-            estimate is non-empty (:class:`rl.envs.PreGraspEnv`).
+            estimate is robustly non-empty, and grasp where the base has stopped and it is
+            (:class:`rl.envs.PreGraspEnv`, ``grasp_check`` and ``stall_grasp``).
     """
 
     def __init__(
@@ -38,6 +39,7 @@ class PolicyMethod:
             noise_scale=mc.noise_scale,
             arm_joints=arm_joints,
             grasp_check=grasp_check,
+            stall_grasp=grasp_check,
         )
         self.name = name
 

@@ -65,7 +65,7 @@ def export_layer(policy, path: Path) -> Path:
 
 def composite_spec(folder: Path, scenario, n_arm: int) -> dict:
     """The glue of the three graphs, for a robot-side implementation."""
-    from rl.envs import GRASP_CHECK_SIGMAS, arm_joint_indices
+    from rl.envs import GRASP_CHECK_SIGMAS, STALL_DISTANCE, arm_joint_indices
 
     sc = scenario
     return {
@@ -102,7 +102,8 @@ def composite_spec(folder: Path, scenario, n_arm: int) -> dict:
             "non-empty for the object estimate and for the estimate moved by "
             f"+-{GRASP_CHECK_SIGMAS} noise standard deviations along x, y and yaw (sigma_xy = "
             f"{sc.noise.position_per_m} * d, sigma_yaw = {sc.noise.yaw_per_m} * d); a vetoed "
-            "step drives with v, omega and holds the arm (qdot = 0)"
+            "step drives with v, omega and holds the arm (qdot = 0); a base that moved less "
+            f"than {STALL_DISTANCE} m in its last step grasps where the check passes"
         ),
     }
 

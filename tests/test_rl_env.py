@@ -298,3 +298,24 @@ def test_grasp_check_margin_is_in_noise_standard_deviations():
     # Ground truth: no shifts, the check is the true IK set.
     gt = _env_at((-0.95, 0.0, 0.0), noise=0.0)
     assert gt.grasp_is_robust(sigmas=100.0)
+
+
+def test_a_stopped_base_grasps_where_the_check_passes():
+    for pose, valid in (((-0.95, 0.0, 0.0), True), ((-1.6, 0.0, 0.0), False)):
+        for stall in (True, False):
+            env = _env_at(pose)
+            env.grasp_check, env.stall_grasp = True, stall
+            assert (env.ik_count() > 0) == valid
+            # v = 0 (a_base[0] = -1), no turn, pi_grasp says no: the base stands still.
+            _, _, term, _, info = env.step(_a(env, -1.0, 0.0, grasp=-1.0))
+            assert not term and not info["grasp_on_stall"]  # one step to see it stopped
+            _, _, term, _, info = env.step(_a(env, -1.0, 0.0, grasp=-1.0))
+            assert info["grasp_on_stall"] == info["grasped"] == term == (stall and valid)
+            if term:
+                assert info["success"] and info["manip_time"] > 0
+    # A base still moving (10 cm per step) does not count as stopped.
+    env = _env_at((-1.3, 0.0, 0.0))
+    env.grasp_check = env.stall_grasp = True
+    for _ in range(2):
+        _, _, _, _, info = env.step(_a(env, 1.0, 0.0, grasp=-1.0))
+        assert not info["grasp_on_stall"]
