@@ -118,6 +118,12 @@ def _scene_index(text: str) -> int:
 MAX_SCENE_INDEX = 100_000  # scenes are sampled in order up to the index asked for
 
 
+TRUST_PICKLE_HELP = (
+    "also load policy layers stored only as SB3 .zip files (pickle: they can run code when "
+    "loaded; only for folders you made yourself)"
+)
+
+
 def add_recording_flags(p: argparse.ArgumentParser) -> None:
     """--html, --png, --speed, --port, --no-wait of every recording command."""
     p.add_argument(
@@ -343,7 +349,9 @@ def cmd_compare_episode(args) -> int:
     traces, irm = [], None
     for name in methods:
         spec = get_method(name)
-        mc = MethodContext(scenario, scale, not args.no_replan, policies.get(name))
+        mc = MethodContext(
+            scenario, scale, not args.no_replan, policies.get(name), {}, args.trust_pickle
+        )
         if spec.check is not None:
             spec.check(mc)
         runner: Any = spec.build(mc)
@@ -406,6 +414,7 @@ def cmd_evaluate(args) -> int:
         replan=not args.no_replan,
         workers=args.workers,
         policies=_policy_flags(args.policy),
+        trust_pickle=args.trust_pickle,
     )
     summary = evaluate(cfg, scenario, args.out, progress=not args.quiet)
     from drake_mm.evaluation import table_markdown
@@ -479,6 +488,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="[NAME=]DIR",
         help="policy folder of a learned method (repeatable); a bare DIR is for 'ours'",
     )
+    ev.add_argument("--trust-pickle", action="store_true", help=TRUST_PICKLE_HELP)
     _add_scenario_flags(ev)
     ev.set_defaults(func=cmd_evaluate)
 
@@ -498,6 +508,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="[NAME=]DIR",
         help="policy folder of a learned method (repeatable); a bare DIR is for 'ours'",
     )
+    cmp.add_argument("--trust-pickle", action="store_true", help=TRUST_PICKLE_HELP)
     add_recording_flags(cmp)
     _add_scenario_flags(cmp)
     cmp.set_defaults(func=cmd_compare_episode)

@@ -45,6 +45,7 @@ class EvaluationConfig:
         noise: ``paper``, ``none`` or a number: the scale of the paper's noise.
         policies: Policy folder per method name (methods that take one); others use their
             shipped policy.
+        trust_pickle: Let learned methods load SB3 ``.zip`` policies (pickle) of those folders.
     """
 
     methods: list[str]
@@ -54,6 +55,7 @@ class EvaluationConfig:
     replan: bool = True
     workers: int = 1
     policies: dict[str, str] = dc.field(default_factory=dict)
+    trust_pickle: bool = False
 
 
 def known_methods() -> list[str]:
@@ -98,11 +100,14 @@ class _Runner:
         replan: bool,
         specs: Sequence[MethodSpec],
         policies: dict[str, str],
+        trust_pickle: bool = False,
     ):
         cache: dict = {}
         self.methods = {}
         for spec in specs:
-            mc = MethodContext(scenario, scale, replan, policies.get(spec.name), cache)
+            mc = MethodContext(
+                scenario, scale, replan, policies.get(spec.name), cache, trust_pickle
+            )
             self.methods[spec.name] = spec.build(mc)
 
     def run(self, method: str, scene: Scene) -> dict:
@@ -116,9 +121,9 @@ class _Runner:
 _RUNNER: _Runner | None = None
 
 
-def _init(scenario, scale, replan, specs, policies) -> None:
+def _init(scenario, scale, replan, specs, policies, trust_pickle=False) -> None:
     global _RUNNER
-    _RUNNER = _Runner(scenario, scale, replan, specs, policies)
+    _RUNNER = _Runner(scenario, scale, replan, specs, policies, trust_pickle)
 
 
 def _work(item: tuple[str, Scene]) -> dict:
@@ -281,7 +286,8 @@ def evaluate(
     # Fail early (a missing policy, ...) and build shared caches (the IRM) in this process.
     for spec in specs:
         if spec.check is not None:
-            spec.check(MethodContext(scenario, scale, cfg.replan, cfg.policies.get(spec.name)))
+            policy = cfg.policies.get(spec.name)
+            spec.check(MethodContext(scenario, scale, cfg.replan, policy, {}, cfg.trust_pickle))
     scenes = sample_scenes(scenario.sampler, cfg.episodes, cfg.seed)
     bound_spec = get_bound()
     bounds = None
@@ -301,7 +307,7 @@ def evaluate(
         for i, m in enumerate(methods)
     }
     rows: list[dict] = []
-    init = (scenario, scale, cfg.replan, specs, dict(cfg.policies))
+    init = (scenario, scale, cfg.replan, specs, dict(cfg.policies), cfg.trust_pickle)
     try:
         if cfg.workers == 1:
             _init(*init)

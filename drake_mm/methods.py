@@ -60,6 +60,8 @@ class MethodContext:
         policy: Policy folder given for this method (``--policy NAME=DIR``), or None.
         cache: Objects shared by the methods built in one process (e.g. one station and IRM
             for all planners); use :meth:`shared`.
+        trust_pickle: Also load policy files that go through pickle (SB3 ``.zip``; they can
+            run code when loaded) — only for folders the user made (``--trust-pickle``).
     """
 
     scenario: Scenario
@@ -67,6 +69,7 @@ class MethodContext:
     replan: bool = True
     policy: str | None = None
     cache: dict = dc.field(default_factory=dict)
+    trust_pickle: bool = False
 
     def shared(self, key: str, make: Callable[[], Any]) -> Any:
         """``cache[key]``, made by ``make()`` the first time."""

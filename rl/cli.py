@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from drake_mm.cli import (
+    TRUST_PICKLE_HELP,
     CliError,
     _add_scenario_flags,
     _scenario,
@@ -89,7 +90,7 @@ def cmd_show_policy(args) -> int:
         raise CliError(f"show-policy: {args.method!r} is not a learned method; use show-plan")
     check_recording_outputs(args)
     scenario = _scenario(args)
-    mc = MethodContext(scenario, noise_scale(args.noise), True, args.policy)
+    mc = MethodContext(scenario, noise_scale(args.noise), True, args.policy, {}, args.trust_pickle)
     if spec.check is not None:
         spec.check(mc)
     runner: Any = spec.build(mc)  # a registry method with trace() (and irm_slice())
@@ -222,6 +223,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     )
     spo.add_argument("--policy", help="policy folder (default: the method's shipped policy)")
     spo.add_argument("--noise", default="paper", help="paper (default), none, or a number")
+    spo.add_argument("--trust-pickle", action="store_true", help=TRUST_PICKLE_HELP)
     add_recording_flags(spo)
     _add_scenario_flags(spo)
     spo.set_defaults(func=cmd_show_policy)

@@ -67,7 +67,7 @@ def load_checked(mc: MethodContext, default: Path, arm_joints: int, name: str):
     from rl.errors import CheckpointError
     from rl.policy import LayeredPolicy
 
-    policy = LayeredPolicy(mc.policy or default)
+    policy = LayeredPolicy(mc.policy or default, trust_pickle=mc.trust_pickle)
     if policy.arm_joints != arm_joints:
         raise CheckpointError(
             f"policy {policy.folder} moves {policy.arm_joints} arm joints; method {name!r} "

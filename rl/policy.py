@@ -21,7 +21,9 @@ class LayeredPolicy:
     """The three trained layers acting together on the full environment observation.
 
     Args:
-        folder: Training output folder holding ``layer{1,2,3}/model.zip`` (or ``policy.zip``).
+        folder: Policy folder holding ``layer{1,2,3}/policy.pt`` + ``policy.json``.
+        trust_pickle: Also accept layers stored only as SB3 ``model.zip`` / ``policy.zip``
+            (pickle: they can run code when loaded; only for folders you made).
 
     Attributes:
         arm_joints: Number of arm joints pi_arm commands (3 or 6), read off its action space.
@@ -30,13 +32,14 @@ class LayeredPolicy:
         CheckpointError: a layer is missing or corrupt.
     """
 
-    def __init__(self, folder: str | Path = DEFAULT_POLICY):
+    def __init__(self, folder: str | Path = DEFAULT_POLICY, trust_pickle: bool = False):
         self.folder = Path(folder)
         if not self.folder.is_dir():
             raise CheckpointError(f"policy folder not found: {self.folder}")
-        self.pi_base = frozen(load_layer_policy(self.folder / "layer1"))
-        self.pi_grasp = frozen(load_layer_policy(self.folder / "layer2"))
-        arm = load_layer_policy(self.folder / "layer3")
+        t = trust_pickle
+        self.pi_base = frozen(load_layer_policy(self.folder / "layer1", trust_pickle=t))
+        self.pi_grasp = frozen(load_layer_policy(self.folder / "layer2", trust_pickle=t))
+        arm = load_layer_policy(self.folder / "layer3", trust_pickle=t)
         self.pi_arm = frozen(arm)
         self.arm_joints = int(arm.action_space.shape[0])
         if self.arm_joints not in (3, 6):

@@ -224,7 +224,8 @@ def load_layer_policy(folder: Path, trust_pickle: bool = False):
     if zips and not trust_pickle:
         raise CheckpointError(
             f"{folder} has only SB3 {zips[0]} (pickle, which can run code when loaded); if you "
-            f"trust it, convert it with `drake-mm export-policy {folder.parent}`"
+            f"trust it, pass --trust-pickle or convert it with "
+            f"`drake-mm export-policy {folder.parent}`"
         )
     return load_layer(folder / "model.zip")
 

@@ -104,3 +104,24 @@ def test_a_folder_of_sb3_zips_is_refused_without_trust(tmp_path):
         (tmp_path / f"layer{k}" / "policy.zip").write_bytes(b"PK\x03\x04 anything")
     with pytest.raises(Err, match=r"pickle.*export-policy"):
         LayeredPolicy(tmp_path)
+
+
+def test_trust_pickle_loads_a_folder_of_sb3_zips_and_acts_the_same(tmp_path, capsys):
+    """A folder of SB3 zips (the user's own) loads with --trust-pickle, never without."""
+    from drake_mm.cli import main
+
+    src = LayeredPolicy(DEFAULT_POLICY_3J)
+    for k in (1, 2, 3):
+        layer = load_layer_policy(DEFAULT_POLICY_3J / f"layer{k}")
+        (tmp_path / f"layer{k}").mkdir()
+        layer.save(str(tmp_path / f"layer{k}" / "policy.zip"))  # SB3's own (pickle) format
+    with pytest.raises(Exception, match="--trust-pickle"):
+        LayeredPolicy(tmp_path)
+    trusted = LayeredPolicy(tmp_path, trust_pickle=True)
+    obs = np.r_[1.0, 0.2, 1.0, 0.0, 0.1, -0.2, 0.3].astype(np.float32)
+    np.testing.assert_allclose(trusted.act(obs), src.act(obs), atol=1e-6)
+    out = tmp_path / "ev"
+    argv = ["evaluate", "--methods", "ours-3j", "--episodes", "2", "--quiet", "--out", str(out)]
+    assert main([*argv, "--policy", f"ours-3j={tmp_path}"]) == 2
+    assert "--trust-pickle" in capsys.readouterr().err
+    assert main([*argv, "--policy", f"ours-3j={tmp_path}", "--trust-pickle"]) == 0
