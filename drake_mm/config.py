@@ -234,10 +234,35 @@ class Scenario:
     rewards: RewardConfig = dc.field(default_factory=RewardConfig)
 
 
+def _non_finite(obj, path: str = "") -> tuple[str, object] | None:
+    """The first number (or number in a list) anywhere in the scenario that is NaN or
+    infinite, as (dotted key, value)."""
+    if dc.is_dataclass(obj):
+        for f in dc.fields(obj):
+            hit = _non_finite(getattr(obj, f.name), f"{path}.{f.name}" if path else f.name)
+            if hit:
+                return hit
+    elif isinstance(obj, list):
+        for i, v in enumerate(obj):
+            label = f"{path}[{getattr(v, 'name', i)}]" if dc.is_dataclass(v) else path
+            hit = _non_finite(v, label)
+            if hit:
+                return hit
+    elif isinstance(obj, float) and not math.isfinite(obj):
+        return path, obj
+    return None
+
+
+IRM_MAX_CELLS = 50_000_000  # grid cells of one map (the default grid has about 1 million)
+
+
 def _validate(s: Scenario) -> Scenario:
     def need(ok: bool, msg: str) -> None:
         if not ok:
             raise ScenarioError(msg)
+
+    bad = _non_finite(s)
+    need(bad is None, f"scenario: {bad[0]} must be a finite number, got {bad[1]}" if bad else "")
 
     need(len(s.grasps) > 0, "scenario: grasps must not be empty")
     names = [g.name for g in s.grasps]
@@ -294,6 +319,48 @@ def _validate(s: Scenario) -> Scenario:
     need(0 < s.navigation.barrier_rate <= 1, "scenario: navigation.barrier_rate must be in (0, 1]")
     need(s.planners.max_replans >= 0, "scenario: planners.max_replans must be >= 0")
     need(s.planners.pbp_count >= 1, "scenario: planners.pbp_count must be >= 1")
+    need(s.planners.max_steps >= 1, "scenario: planners.max_steps must be >= 1")
+    need(s.planners.mnmm_seeds >= 1, "scenario: planners.mnmm_seeds must be >= 1")
+    for key in ("pbp_radius",):
+        need(getattr(s.planners, key) > 0, f"scenario: planners.{key} must be > 0")
+    for key in (
+        "mni_ik_weight",
+        "mnmm_manipulability_weight",
+        "mnmm_pregrasp_offset",
+        "mnmm_min_distance",
+    ):
+        need(getattr(s.planners, key) >= 0, f"scenario: planners.{key} must be >= 0")
+    need(s.navigation.table_margin >= 0, "scenario: navigation.table_margin must be >= 0")
+    need(s.navigation.final_approach >= 0, "scenario: navigation.final_approach must be >= 0")
+    need(s.navigation.nlp_intervals >= 2, "scenario: navigation.nlp_intervals must be >= 2")
+    need(
+        0 <= s.rewards.tau_grasp < 1,
+        f"scenario: rewards.tau_grasp must be in [0, 1) (a threshold on a score in [0, 1]), "
+        f"got {s.rewards.tau_grasp}",
+    )
+    need(s.rewards.scale > 0, "scenario: rewards.scale must be > 0")
+    need(s.rewards.tau_time >= 0, "scenario: rewards.tau_time must be >= 0")
+    need(
+        0 <= s.sampler.heading_error_deg <= 180,
+        f"scenario: sampler.heading_error_deg must be in [0, 180], got "
+        f"{s.sampler.heading_error_deg}",
+    )
+    for key in ("position_tolerance", "orientation_tolerance", "duplicate_tolerance"):
+        need(getattr(s.ik, key) > 0, f"scenario: ik.{key} must be > 0")
+    for key in ("minimum_distance", "influence_distance"):
+        need(getattr(s.ik, key) >= 0, f"scenario: ik.{key} must be >= 0")
+    need(
+        all(abs(q) <= 2 * math.pi for q in s.arm.tucked),
+        f"scenario: arm.tucked must be within the joint limits +-2 pi, got {s.arm.tucked}",
+    )
+    ring = math.pi * (s.irm.radius_max**2 - s.irm.radius_min**2)
+    cells = ring / s.irm.position_step**2 * (360.0 / s.irm.yaw_step_deg)
+    need(
+        cells <= IRM_MAX_CELLS,
+        f"scenario: the irm grid (position_step {s.irm.position_step}, yaw_step_deg "
+        f"{s.irm.yaw_step_deg}) has {cells:.3g} cells, more than the {IRM_MAX_CELLS:.0e} "
+        "that fit in memory; use coarser steps",
+    )
     return s
 
 
