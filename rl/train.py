@@ -506,18 +506,29 @@ def _read_curve(path: Path) -> list[dict]:
     """Rows of a learning-curve CSV, with their numeric types restored."""
     if not path.exists():
         return []
-    with open(path) as f:
-        rows = list(csv.DictReader(f))
-    return [
-        {
-            "steps": int(r["steps"]),
-            "success": float(r["success"]),
-            "return": float(r["return"]),
-            "manip_time": float(r["manip_time"]) if r["manip_time"] else None,
-            "wall_s": float(r["wall_s"]),
-        }
-        for r in rows
-    ]
+    try:
+        with open(path) as f:
+            raw = list(csv.DictReader(f))
+    except (OSError, UnicodeDecodeError, csv.Error) as e:
+        print(f"{path}: unreadable ({e}); the curve restarts from the checkpoint")
+        return []
+    rows, damaged = [], 0
+    for r in raw:
+        try:
+            rows.append(
+                {
+                    "steps": int(r["steps"]),
+                    "success": float(r["success"]),
+                    "return": float(r["return"]),
+                    "manip_time": float(r["manip_time"]) if r["manip_time"] else None,
+                    "wall_s": float(r["wall_s"]),
+                }
+            )
+        except (KeyError, TypeError, ValueError):
+            damaged += 1
+    if damaged:
+        print(f"{path}: dropped {damaged} damaged row(s)")
+    return rows
 
 
 def _write_curve(path: Path, rows: list[dict]) -> None:

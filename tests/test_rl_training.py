@@ -303,3 +303,17 @@ def test_resume_refuses_another_configuration_and_skips_a_damaged_checkpoint(tmp
     train_pipeline(tmp_path, scenario, cfg, layers=(1,), resume=True, progress=False)
     out = capsys.readouterr().out
     assert "sac_600_steps.zip is damaged" in out and "checkpoint at step 300" in out
+
+
+def test_a_damaged_curve_is_read_without_its_damaged_rows(tmp_path, capsys):
+    from rl.train import _read_curve
+
+    p = tmp_path / "curve.csv"
+    p.write_text("steps,success,return,manip_time,wall_s\n2000,0.5,1.0,,3.0\n4000,0.6,1.")
+    assert _read_curve(p) == [
+        {"steps": 2000, "success": 0.5, "return": 1.0, "manip_time": None, "wall_s": 3.0}
+    ]
+    assert "dropped 1 damaged row" in capsys.readouterr().out
+    p.write_bytes(b"\xff\xfe\x00 not a csv")
+    assert _read_curve(p) == []
+    assert "unreadable" in capsys.readouterr().out
