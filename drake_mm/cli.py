@@ -50,6 +50,17 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def seed_int(text: str) -> int:
+    """A seed: a non-negative integer (numpy's generators take no negative seed)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
 def _add_scenario_flags(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("scenario")
     g.add_argument("--scenario-file", help="YAML scenario file")
@@ -471,7 +482,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--list-methods", action="store_true", help="print the registered methods and exit"
     )
     ev.add_argument("--episodes", type=_positive_int, default=2000)
-    ev.add_argument("--seed", type=int, default=0)
+    ev.add_argument("--seed", type=seed_int, default=0)
     ev.add_argument(
         "--noise",
         default="paper",
@@ -497,7 +508,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="several methods on the same scene in one Meshcat recording and one top-view PNG",
     )
     cmp.add_argument("--methods", required=True, help="comma-separated registered method names")
-    cmp.add_argument("--seed", type=int, default=0)
+    cmp.add_argument("--seed", type=seed_int, default=0)
     cmp.add_argument("--scene", type=_scene_index, default=0, help="scene index in the seed's list")
     cmp.add_argument("--noise", default="paper", help="paper (default), none, or a number")
     cmp.add_argument("--no-replan", action="store_true", help="switch re-planning off")

@@ -275,6 +275,10 @@ def _validate(s: Scenario) -> Scenario:
                 f"scenario: grasps[{g.name}].{key} must be 3 finite numbers, got {v}",
             )
         a, c = g.approach, g.closing
+        need(
+            math.hypot(*a) > 1e-9 and math.hypot(*c) > 1e-9,
+            f"scenario: grasps[{g.name}] approach and closing must be non-zero vectors",
+        )
         dot = sum(x * y for x, y in zip(a, c))
         need(
             abs(dot) < 1e-9 * max(1.0, math.hypot(*a) * math.hypot(*c)),
@@ -385,6 +389,8 @@ def load_scenario(
     scenario = Scenario()
     if scenario_name is not None and scenario_file is None:
         scenario_file = DEFAULT_SCENARIO_FILE  # the packaged variants (default.yaml)
+    if scenario_file is not None and scenario_name is None:
+        scenario_name = _default_child(Path(scenario_file))
     if scenario_file is not None and scenario_name is not None:
         _check_child(Path(scenario_file), scenario_name)
     try:
@@ -408,6 +414,21 @@ def load_scenario(
 
 
 DEFAULT_SCENARIO_FILE = Path(__file__).resolve().parent / "scenarios" / "default.yaml"
+
+
+def _default_child(path: Path) -> str | None:
+    """``default`` for a file of named scenarios (like the packaged ``default.yaml``) passed
+    without ``--scenario-name``; None for a plain scenario file."""
+    import yaml
+
+    try:
+        tree = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError):
+        return None  # reported by the loader
+    fields = {f.name for f in dc.fields(Scenario)}
+    if isinstance(tree, dict) and tree and not (set(tree) & fields) and "default" in tree:
+        return "default"
+    return None
 
 
 def _check_child(path: Path, name: str) -> None:

@@ -174,10 +174,22 @@ def make_station(
     add_package(parser)
     directives_url = scenario.directives
     if directives_url.startswith("package://"):
-        directives_file = parser.package_map().ResolveUrl(directives_url)
+        try:
+            directives_file = parser.package_map().ResolveUrl(directives_url)
+        except RuntimeError as e:
+            from drake_mm.config import ScenarioError
+
+            msg = " ".join(str(e).split())[:300]
+            raise ScenarioError(f"scenario: directives {directives_url!r}: {msg}") from None
     else:
         directives_file = directives_url
-    ProcessModelDirectives(LoadModelDirectives(directives_file), plant, parser)
+    try:
+        ProcessModelDirectives(LoadModelDirectives(directives_file), plant, parser)
+    except RuntimeError as e:  # unknown package, missing file, bad model: name it
+        from drake_mm.config import ScenarioError
+
+        msg = " ".join(str(e).split())[:300]
+        raise ScenarioError(f"scenario: directives {scenario.directives!r}: {msg}") from None
 
     obj = plant.GetBodyByName("object", _instance(plant, "object"))
     grasp_frames = []

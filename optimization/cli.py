@@ -14,6 +14,7 @@ from drake_mm.cli import (
     add_recording_flags,
     check_recording_outputs,
     finish_recording,
+    seed_int,
 )
 
 
@@ -81,7 +82,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
 
     sp = sub.add_parser("show-plan", help="animate one planning episode in Meshcat")
     sp.add_argument("--method", required=True)
-    sp.add_argument("--seed", type=int, default=0)
+    sp.add_argument("--seed", type=seed_int, default=0)
     sp.add_argument(
         "--scene", type=_scene_index, default=0, help="index of the scene in the seed's list"
     )

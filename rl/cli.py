@@ -17,6 +17,7 @@ from drake_mm.cli import (
     add_recording_flags,
     check_recording_outputs,
     finish_recording,
+    seed_int,
 )
 
 
@@ -190,7 +191,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "SIGINT / SIGTERM also write one before stopping",
     )
     tr.add_argument("--bpnet-samples", type=int, help="BP-Net training pairs (default 200000)")
-    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--seed", type=seed_int, default=0)
     tr.add_argument(
         "--arm-joints",
         type=int,
@@ -216,7 +217,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     tr.set_defaults(func=cmd_train)
 
     spo = sub.add_parser("show-policy", help="animate one episode of the layered policy")
-    spo.add_argument("--seed", type=int, default=0)
+    spo.add_argument("--seed", type=seed_int, default=0)
     spo.add_argument("--scene", type=_scene_index, default=0)
     spo.add_argument(
         "--method", default="ours", help="learned method (ours, ours-3j, ...; default ours)"
@@ -237,7 +238,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         help="policy whose pi_arm was trained without r_arm^s (default: results/policy-noshaping)",
     )
     f6.add_argument("--episodes", type=int, default=500)
-    f6.add_argument("--seed", type=int, default=2, help="scene seed (not an evaluation seed)")
+    f6.add_argument("--seed", type=seed_int, default=2, help="scene seed (not an evaluation seed)")
     f6.add_argument("--out", required=True)
     _add_scenario_flags(f6)
     f6.set_defaults(func=cmd_fig6)

@@ -44,6 +44,15 @@ class _Layer(gym.Env):
         self.n_arm = len(env.arm_joints)
         self._obs = np.zeros(4 + self.n_arm, np.float32)
 
+    def _action(self, action, n: int) -> np.ndarray:
+        """The layer's own action as n finite numbers, or a ValueError naming the layer."""
+        a = np.asarray(action, dtype=float).ravel()
+        if a.shape != (n,) or not np.all(np.isfinite(a)):
+            raise ValueError(
+                f"{type(self).__name__} action must be {n} finite numbers, got {a.tolist()}"
+            )
+        return a
+
     def _reward(self, info: dict) -> float:
         return self.env.rw.scale * float(sum(info["terms"][t] for t in self.terms))
 
@@ -70,7 +79,7 @@ class BaseLayerEnv(_Layer):
         return self._obs[:4].copy()
 
     def step(self, action):
-        a = np.asarray(action, dtype=float)
+        a = self._action(action, 2)
         full = np.r_[a, np.zeros(self.n_arm), -1.0]
         self._obs, _, terminated, truncated, info = self.env.step(full)
         return self._layer_obs(), self._reward(info), terminated, truncated, info
@@ -104,7 +113,7 @@ class GraspLayerEnv(_Layer):
         return np.r_[self._obs[:4], self._a_base].astype(np.float32)
 
     def step(self, action):
-        g = float(np.asarray(action, dtype=float).ravel()[0])
+        g = float(self._action(action, 1)[0])
         full = np.r_[self._a_base, np.zeros(self.n_arm), g]
         self._obs, _, terminated, truncated, info = self.env.step(full)
         return self._layer_obs(), self._reward(info), terminated, truncated, info
@@ -149,7 +158,7 @@ class ArmLayerEnv(_Layer):
         return env.rw.alpha7 / (1.0 + env.arm_gap(sols))
 
     def step(self, action):
-        a = np.asarray(action, dtype=float)
+        a = self._action(action, self.n_arm)
         full = np.r_[self._a_base, a, self._a_grasp]
         self._obs, _, terminated, truncated, info = self.env.step(full)
         return self._layer_obs(), self._reward(info), terminated, truncated, info

@@ -105,3 +105,67 @@ def test_wrap_to_pi_range():
     w = wrap_to_pi(np.array([np.pi, -np.pi, 3 * np.pi, 0.0, -3 * np.pi + 1e-3]))
     assert np.all(w > -np.pi) and np.all(w <= np.pi)
     np.testing.assert_allclose(w[:2], [np.pi, np.pi])
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["evaluate", "--seed", "-1", "--out", "x"], "argument --seed: must be >= 0"),
+        (["show-policy", "--seed", "-3"], "argument --seed: must be >= 0"),
+        (
+            [
+                "ik",
+                "--base-pose",
+                "-0.95",
+                "0",
+                "0",
+                "--scenario-text",
+                "grasps: [{name: a, p_OG: [0, 0, 0.1], approach: [0, 0, 0], closing: [0, 1, 0]}]",
+            ],
+            "approach and closing must be non-zero",
+        ),
+        (
+            [
+                "ik",
+                "--base-pose",
+                "-0.95",
+                "0",
+                "0",
+                "--scenario-text",
+                "directives: package://nope/x.yaml",
+            ],
+            "unknown package 'nope'",
+        ),
+    ],
+)
+def test_more_bad_inputs_are_one_line_errors(argv, message, capsys):
+    from drake_mm.cli import main
+
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and "\n" not in err
+
+
+def test_the_packaged_default_yaml_works_as_a_scenario_file_alone(capsys):
+    from drake_mm.cli import main
+    from drake_mm.config import DEFAULT_SCENARIO_FILE, Scenario, load_scenario
+
+    assert load_scenario(DEFAULT_SCENARIO_FILE) == Scenario()
+    assert (
+        main(
+            ["ik", "--base-pose", "-0.95", "0", "0", "--scenario-file", str(DEFAULT_SCENARIO_FILE)]
+        )
+        == 0
+    )
+
+
+def test_layer_envs_refuse_a_wrong_action_shape():
+    from rl.envs import PreGraspEnv
+    from rl.layers import BaseLayerEnv
+
+    env = BaseLayerEnv(PreGraspEnv())
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="BaseLayerEnv action must be 2 finite numbers"):
+        env.step([0.1, 0.2, 0.3])
+    with pytest.raises(ValueError, match="finite"):
+        env.step([float("nan"), 0.0])
