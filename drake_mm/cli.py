@@ -148,7 +148,28 @@ def add_recording_flags(p: argparse.ArgumentParser) -> None:
         help="playback speed of the recording (1 = real episode time, the default)",
     )
     p.add_argument("--port", type=int, help="Meshcat port (default: first free from 7000)")
+    p.add_argument(
+        "--host",
+        default="localhost",
+        help="address Meshcat listens on (default localhost: only this machine can connect; "
+        "0.0.0.0 opens it to the network, with a warning)",
+    )
     p.add_argument("--no-wait", action="store_true", help="exit without waiting for Enter")
+
+
+def open_meshcat(args):
+    """The Meshcat of a recording command: localhost unless ``--host`` says otherwise (then a
+    warning: anyone who reaches that address can watch and drive the page)."""
+    from drake_mm.viz import start_meshcat
+
+    host = getattr(args, "host", "localhost") or "localhost"
+    if host not in ("localhost", "127.0.0.1", "::1"):
+        print(
+            f"drake-mm: warning: Meshcat listens on {host}: other machines that reach this "
+            "address can open it",
+            file=sys.stderr,
+        )
+    return start_meshcat(args.port, host=host)
 
 
 def check_recording_outputs(args) -> None:
@@ -253,7 +274,6 @@ def cmd_show(args) -> int:
     )
     from drake_mm.station import make_station
     from drake_mm.timing import joint_motion_time, motion_progress
-    from drake_mm.viz import start_meshcat
 
     if args.seconds_per_solution < 0:
         raise CliError("drake-mm show: --seconds-per-solution must be >= 0")
@@ -288,7 +308,7 @@ def cmd_show(args) -> int:
             t += hold
             times.append(t)
             arms.append(q)
-    meshcat = start_meshcat(args.port)
+    meshcat = open_meshcat(args)
     station = make_station(scenario, meshcat)
     rec = Recording(meshcat)
     rec.add("ik", station, times, [base_pose] * len(times), arms, object_pose)
@@ -346,7 +366,6 @@ def cmd_compare_episode(args) -> int:
     from drake_mm.recording import Extras, record_episodes
     from drake_mm.scenes import sample_scenes
     from drake_mm.station import make_station
-    from drake_mm.viz import start_meshcat
 
     check_recording_outputs(args)
     scenario = _scenario(args)
@@ -373,7 +392,7 @@ def cmd_compare_episode(args) -> int:
             irm = runner.irm_slice(scene.object_pose)
     for tr in traces:
         print(tr.summary())
-    meshcat = start_meshcat(args.port)
+    meshcat = open_meshcat(args)
     title = (
         f"drake-mm compare-episode: {' vs '.join(methods)} on scene {args.scene} "
         f"of seed {args.seed}"

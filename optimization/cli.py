@@ -14,6 +14,7 @@ from drake_mm.cli import (
     add_recording_flags,
     check_recording_outputs,
     finish_recording,
+    open_meshcat,
     seed_int,
 )
 
@@ -39,7 +40,6 @@ def cmd_show_plan(args) -> int:
     from drake_mm.methods import MethodContext, get_method
     from drake_mm.recording import Extras, record_episodes
     from drake_mm.scenes import sample_scenes
-    from drake_mm.viz import start_meshcat
     from optimization.planners import PLANNERS
 
     method = args.method.lower()
@@ -64,7 +64,7 @@ def cmd_show_plan(args) -> int:
         print(f"  plan {k + 1}: base goal {np.round(g, 3).tolist()}")
     estimate = trace.first_estimate if trace.first_estimate is not None else scene.object_pose
     irm = runner.irm_slice(estimate)
-    meshcat = start_meshcat(args.port)
+    meshcat = open_meshcat(args)
     title = f"drake-mm show-plan: {method.upper()} on scene {args.scene} of seed {args.seed}"
     _, page = record_episodes(
         scenario, [trace], meshcat, title=title, extras=Extras(irm=irm), speed=args.speed

@@ -17,6 +17,7 @@ from drake_mm.cli import (
     add_recording_flags,
     check_recording_outputs,
     finish_recording,
+    open_meshcat,
     seed_int,
 )
 
@@ -83,7 +84,6 @@ def cmd_show_policy(args) -> int:
     from drake_mm.methods import MethodContext, get_method
     from drake_mm.recording import Extras, LegendEntry, record_episodes
     from drake_mm.scenes import sample_scenes
-    from drake_mm.viz import start_meshcat
 
     torch.set_num_threads(1)
     spec = get_method(args.method)
@@ -108,7 +108,7 @@ def cmd_show_policy(args) -> int:
             f"{np.round(trace.predicted_pose, 3).tolist()}; reached "
             f"{np.round(trace.base_poses[-1], 3).tolist()}"
         )
-    meshcat = start_meshcat(args.port)
+    meshcat = open_meshcat(args)
     title = f"drake-mm show-policy: {spec.name} on scene {args.scene} of seed {args.seed}"
     extras = Extras(
         lines=[

@@ -69,3 +69,16 @@ def test_bad_ports_are_clear_errors(port):
 
     with pytest.raises(MeshcatPortError, match="1024-65535"):
         start_meshcat(port)
+
+
+def test_host_flag_opens_meshcat_to_others_only_on_request(capsys):
+    import argparse
+
+    from drake_mm.cli import open_meshcat
+
+    m = open_meshcat(argparse.Namespace(port=None, host="localhost"))
+    assert capsys.readouterr().err == ""
+    assert _listening_addresses(m.port()) <= {"0100007F", "00000000000000000000000001000000"}
+    other = open_meshcat(argparse.Namespace(port=None, host="0.0.0.0"))
+    assert "warning: Meshcat listens on 0.0.0.0" in capsys.readouterr().err
+    assert "00000000" in _listening_addresses(other.port())
