@@ -317,3 +317,39 @@ def test_a_damaged_curve_is_read_without_its_damaged_rows(tmp_path, capsys):
     p.write_bytes(b"\xff\xfe\x00 not a csv")
     assert _read_curve(p) == []
     assert "unreadable" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_sigkill_at_a_random_instant_then_resume_finishes(tmp_path):
+    """kill -9 during layer-1 training (no chance to clean up): the newest complete checkpoint
+    is picked up and the layer finishes with every step taken."""
+    import subprocess
+    import sys
+    import time
+
+    code = (
+        "from pathlib import Path; from drake_mm.config import Scenario; "
+        "from rl.train import TrainConfig, train_pipeline; "
+        "cfg = TrainConfig(steps_per_layer=[1500, 400, 400], eval_every=1500, eval_episodes=4, "
+        "checkpoint_every=200, learning_starts=100); "
+        f"train_pipeline(Path({str(tmp_path)!r}), Scenario(), cfg, layers=(1,), progress=False)"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", code])
+    rng = np.random.default_rng(7)
+    ckpts = tmp_path / "layer1" / "checkpoints"
+    deadline = time.time() + 600
+    while time.time() < deadline and len(list(ckpts.glob("sac_*_steps.zip"))) < 2:
+        time.sleep(0.2)
+    time.sleep(float(rng.uniform(0.0, 3.0)))  # somewhere in the middle of the next interval
+    proc.kill()
+    proc.wait()
+    assert not (tmp_path / "layer1" / "done.json").exists()
+    cfg = TrainConfig(  # the same configuration as the killed run (resume checks it)
+        steps_per_layer=[1500, 400, 400],
+        eval_every=1500,
+        eval_episodes=4,
+        checkpoint_every=200,
+        learning_starts=100,
+    )
+    train_pipeline(tmp_path, Scenario(), cfg, layers=(1,), resume=True, progress=False)
+    assert load_layer(tmp_path / "layer1" / "final.zip").num_timesteps == 1500
