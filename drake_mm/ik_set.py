@@ -67,6 +67,10 @@ class IkSet:
         sols = [g.solutions for g in self.grasps if len(g.solutions)]
         return np.concatenate(sols) if sols else np.zeros((0, 6))
 
+    def solution_grasps(self) -> list[str]:
+        """The grasp name of every row of :meth:`all_solutions`."""
+        return [g.name for g in self.grasps for _ in range(len(g.solutions))]
+
     def to_json(self) -> dict:
         """The JSON object printed by ``drake-mm ik --json``."""
         return {

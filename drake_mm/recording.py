@@ -70,6 +70,7 @@ class EpisodeTrace:
         predicted_pose: A predicted grasp base pose drawn as a ghost (BP-Net), or None.
         noise: The observation noise, in words.
         first_estimate: The object pose the first plan was made for (planners), or None.
+        grasp_name: The grasp the grasp motion goes to ("" on failure).
     """
 
     method: str
@@ -88,6 +89,7 @@ class EpisodeTrace:
     predicted_pose: np.ndarray | None = None
     noise: str = "paper"
     first_estimate: np.ndarray | None = None
+    grasp_name: str = ""
 
     @property
     def total_time(self) -> float:
@@ -103,6 +105,8 @@ class EpisodeTrace:
                 f"navigation {self.nav_time:.1f} s, manipulation {self.manip_time:.1f} s, "
                 f"total {self.total_time:.1f} s"
             )
+            if self.grasp_name:
+                times += f"; grasp {self.grasp_name}"
         else:
             times = f"navigation {self.nav_time:.1f} s, no grasp motion"
         return f"{self.method}: {self.outcome()}; {times}"
@@ -797,7 +801,8 @@ def record_episodes(
         n = len(tr.base_poses) - 1
         tag = f"{tr.method}: " if len(traces) > 1 else ""
         events.append((0.0, f"{tag}driving"))
-        stopped = "grasp motion" if tr.success else tr.outcome()
+        to = f" to {tr.grasp_name}" if tr.grasp_name else ""
+        stopped = f"grasp motion{to}" if tr.success else tr.outcome()
         events.append((n * tr.dt, f"{tag}base stopped, {stopped}"))
         if tr.success:
             events.append((tr.nav_time + tr.manip_time, f"{tag}grasp reached"))

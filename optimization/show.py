@@ -29,18 +29,19 @@ def trace_of(
     goes to, at its nearest 2 pi-equivalent)."""
     st = ctx.station
     obj = np.asarray(scene.object_pose, float)
-    target = None
+    target, grasp_name = None, ""
     if episode.success:
-        sols = ctx.solver.compute(episode.final_base_pose, obj, reasons=False).all_solutions()
+        ik = ctx.solver.compute(episode.final_base_pose, obj, reasons=False)
         arm = st.scenario.arm
-        target = grasp_time(
+        choice = grasp_time(
             episode.arm_path[-1],
-            sols,
+            ik.all_solutions(),
             arm.velocity_limits(),
             arm.acceleration_limits(),
             st.arm_lower,
             st.arm_upper,
-        ).target
+        )
+        target, grasp_name = choice.target, ik.solution_grasps()[choice.index]
     return EpisodeTrace(
         method=episode.method,
         scene=scene.index,
@@ -59,6 +60,7 @@ def trace_of(
         first_estimate=(
             np.asarray(episode.plans[0].object_estimate, float) if episode.plans else None
         ),
+        grasp_name=grasp_name,
     )
 
 

@@ -37,11 +37,14 @@ def policy_trace(
     # One pose per control step (a grasp step does not move the robot).
     poses, arms = poses[: row["steps"] + 1], arms[: row["steps"] + 1]
     obj = np.asarray(env.scene.object_pose, float)
-    target = None
+    target, grasp_name = None, ""
     if row["success"]:
         st = env.station
-        sols = env.ik_solutions(poses[-1], obj)
-        target = grasp_time(arms[-1], sols, env.v_arm, env.a_arm, st.arm_lower, st.arm_upper).target
+        ik = env.solver.compute(poses[-1], obj, reasons=False)
+        choice = grasp_time(
+            arms[-1], ik.all_solutions(), env.v_arm, env.a_arm, st.arm_lower, st.arm_upper
+        )
+        target, grasp_name = choice.target, ik.solution_grasps()[choice.index]
     ghost = None
     if bpnet_dir is not None and any(
         (Path(bpnet_dir) / f).exists() for f in ("bpnet.pt", "bpnet_compact.pt")
@@ -68,4 +71,5 @@ def policy_trace(
         grasp_target=target,
         predicted_pose=None if ghost is None else np.asarray(ghost, float),
         noise=noise,
+        grasp_name=grasp_name,
     )
