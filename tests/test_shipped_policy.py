@@ -26,13 +26,13 @@ def test_shipped_policies_succeed_on_fresh_scenes(shipped):
     scenario = Scenario()
     scenes = sample_scenes(scenario.sampler, 150, FRESH_SEED)
     # As registered: ``ours`` (six joints) with the grasp check, ``ours-3j`` as in the paper.
-    env = PreGraspEnv(scenario, noise_scale=1.0, arm_joints=n, grasp_check=n == 6)
+    check = n == 6
+    env = PreGraspEnv(scenario, 1.0, arm_joints=n, grasp_check=check, stall_grasp=check)
     rows = [run_policy_episode(env, policy, s) for s in scenes]
     success = np.mean([r["success"] for r in rows])
-    # Measured: ours 96.7 % on these 150 scenes (98.4 % on 500 of seed 777, the target
-    # of 97 % is asserted on 300 more in the slow test below); ours-3j 98.1 % on the 2000
-    # evaluation scenes.
-    assert success >= (0.95 if n == 6 else 0.9), [r["failure"] for r in rows if not r["success"]]
+    # The target for ours is 97 % on fresh scenes. Measured: ours 100 % on these 150
+    # scenes (99.4 % on 500 of seed 777); ours-3j 98.1 % on the 2000 evaluation scenes.
+    assert success >= (0.97 if n == 6 else 0.9), [r["failure"] for r in rows if not r["success"]]
     ok = [r for r in rows if r["success"]]
     assert all(r["nav_time"] > 0 and r["manip_time"] >= 0 for r in ok)
 
@@ -54,7 +54,7 @@ def test_six_joint_policy_pre_positions_the_wrists():
         env = PreGraspEnv(scenario, arm_joints=k)
         rows = [run_policy_episode(env, pol, s) for s in scenes]
         manip[k] = np.mean([r["manip_time"] for r in rows if r["success"]])
-    assert manip[6] < 0.7 * manip[3], manip  # 2000 scenes: 4.20 s vs 7.66 s
+    assert manip[6] < 0.7 * manip[3], manip  # 2000 scenes: 3.80 s vs 7.66 s
 
 
 @pytest.mark.slow
