@@ -364,11 +364,30 @@ def load_or_build_irm(scenario: Scenario, *, progress: bool = True, rebuild: boo
     """The scenario's map from the cache, building (and caching) it when missing or invalid."""
     path = cache_path(scenario)
     key = irm_key(scenario)
+    _remove_stale_temporaries(path)
     if path.exists() and not rebuild:
         try:
             return load_irm(path, key)
         except IrmCacheError as e:
             warnings.warn(f"{e}; rebuilding", stacklevel=2)
     irm = build_irm(scenario, progress=progress)
-    save_irm(irm, path)
+    try:
+        save_irm(irm, path)
+    except OSError as e:  # an unwritable cache: the map built is still good
+        msg = f"could not write the IRM cache {path} ({e}); using the map in memory"
+        warnings.warn(msg, stacklevel=2)
     return irm
+
+
+def _remove_stale_temporaries(path: Path) -> None:
+    """Deletes temporary files of earlier saves whose process is gone (killed mid-save)."""
+    if not path.parent.is_dir():
+        return
+    for tmp in path.parent.glob(f".{path.name}.*.tmp"):
+        try:
+            pid = int(tmp.name.rsplit(".", 2)[-2])
+            os.kill(pid, 0)  # still running: its save may be in progress
+        except (ValueError, ProcessLookupError):
+            tmp.unlink(missing_ok=True)
+        except PermissionError:
+            pass

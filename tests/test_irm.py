@@ -1,6 +1,7 @@
 """The inverse reachability map against the IK-set paths, and its on-disk cache."""
 
 import dataclasses as dc
+import os
 import warnings
 
 import numpy as np
@@ -163,3 +164,36 @@ def test_parallel_build_equals_serial(coarse):
     np.testing.assert_array_equal(a.poses, b.poses)
     np.testing.assert_array_equal(a.counts, b.counts)
     np.testing.assert_array_equal(a.solutions, b.solutions)
+
+
+def test_an_unwritable_cache_keeps_the_map_in_memory(coarse, tmp_path):
+    blocker = tmp_path / "not-a-folder"
+    blocker.write_text("a file where the cache folder should be")
+    coarse.irm.cache_dir = str(blocker / "cache")
+    with pytest.warns(UserWarning, match="could not write the IRM cache"):
+        irm = load_or_build_irm(coarse, progress=False)
+    assert irm.counts.sum() > 0 and not (blocker / "cache").exists()
+
+
+def test_a_save_killed_midway_leaves_no_temporary_behind(coarse):
+    import subprocess
+    import sys
+
+    irm = load_or_build_irm(coarse, progress=False)
+    path = cache_path(coarse)
+    # A temporary file of a process that no longer exists (as kill -9 mid-save leaves it).
+    dead = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    stale = path.with_name(f".{path.name}.{int(dead.stdout)}.tmp")
+    stale.write_bytes(b"half a map")
+    # One of a live process (this one) is left alone: its save may be in progress.
+    live = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    live.write_bytes(b"being written")
+    again = load_or_build_irm(coarse, progress=False)
+    assert not stale.exists() and live.exists()
+    np.testing.assert_array_equal(again.counts, irm.counts)
+    live.unlink()
