@@ -49,10 +49,12 @@ GROUPS = [
     ),
     (
         "CLI inputs",
-        "tests/test_cli.py tests/test_evaluation.py -k 'error or bad or refuse or duplicate or "
-        "unknown or out' tests/test_recording.py -k 'bad or directory'",
-        "bad flags and values of every subcommand give one line and exit 2 before any work; "
-        "output paths checked first",
+        "tests/test_fuzz_cli.py tests/test_cli.py tests/test_evaluation.py tests/test_recording.py "
+        "-k 'garbage or cover or error or bad or refuse or duplicate or unknown or out or "
+        "directory'",
+        "garbage for every typed flag of every subcommand (generated from the parser, 7 values "
+        "each); bad flags and values give one line and exit 2 before any work; output paths "
+        "checked first",
     ),
 ]
 
