@@ -63,6 +63,7 @@ def cmd_train(args) -> int:
         resume=args.resume,
         command=command,
         lower_from=Path(args.lower_from) if args.lower_from else None,
+        extend=args.extend,
     )
     for name, rec in manifest["results"].items():
         if name.startswith("layer"):
@@ -212,6 +213,11 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "--resume",
         action="store_true",
         help="continue an interrupted run from its last checkpoints",
+    )
+    tr.add_argument(
+        "--extend",
+        action="store_true",
+        help="--resume, and continue finished layers to a larger --steps-per-layer",
     )
     _add_scenario_flags(tr)
     tr.set_defaults(func=cmd_train)

@@ -260,17 +260,23 @@ def train_layer(
     lower: dict,
     resume: bool,
     progress: bool = True,
+    extend: bool = False,
 ) -> dict:
-    """Trains (or resumes, or skips when done) one layer; returns its result record."""
+    """Trains (or resumes, or skips when done) one layer; returns its result record. With
+    ``extend``, a finished layer with fewer steps than the budget continues from its last
+    checkpoint to the new budget."""
     from stable_baselines3 import SAC
     from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
     folder = out / f"layer{layer}"
     done = folder / "done.json"
-    if resume and done.exists():
-        return json.loads(done.read_text())
-    folder.mkdir(parents=True, exist_ok=True)
     total = cfg.steps_per_layer[layer - 1]
+    if resume and done.exists():
+        record = json.loads(done.read_text())
+        if not (extend and record["steps"] < total):
+            return record
+        print(f"layer {layer}: extending from {record['steps']} to {total} steps")
+    folder.mkdir(parents=True, exist_ok=True)
     env = _make_layer_env(layer, scenario, cfg, lower)
     eval_env = _make_layer_env(layer, scenario, cfg, lower)
     scenes = eval_scenes(scenario, cfg.eval_episodes)
@@ -369,6 +375,7 @@ def train_layer(
     if rows[-1]["steps"] != model.num_timesteps:  # the last model is always a candidate
         validate(model, model.num_timesteps, train_s)
     _save_atomic(model, folder / "final.zip")
+    _save_checkpoint(model, folder / "checkpoints")  # where --extend continues from
     for k, h in lower_hashes.items():
         if params_hash(lower[k]) != h:
             raise RuntimeError(f"frozen layer {k} changed while training layer {layer}")
@@ -395,7 +402,9 @@ def train_layer(
         "frozen_layer_hashes": lower_hashes,
         "params_hash": params_hash(model),
     }
-    done.write_text(json.dumps(record, indent=2))
+    tmp = done.with_name(done.name + ".tmp")
+    tmp.write_text(json.dumps(record, indent=2))
+    tmp.replace(done)
     return record
 
 
@@ -580,7 +589,9 @@ def train_bpnet(
 RESUMABLE_CHANGES = ("checkpoint_every",)
 
 
-def check_resume(out: Path, cfg: TrainConfig, lower_from: Path | None) -> None:
+def check_resume(
+    out: Path, cfg: TrainConfig, lower_from: Path | None, extend: bool = False
+) -> None:
     """Refuses ``--resume`` with another configuration than the run's (``train.json``): a
     different budget, seed or reward would silently mix two runs.
 
@@ -601,16 +612,32 @@ def check_resume(out: Path, cfg: TrainConfig, lower_from: Path | None) -> None:
             continue
         a = list(old[key]) if isinstance(old[key], list | tuple) else old[key]
         b = list(value) if isinstance(value, list | tuple) else value
+        if extend and key == "steps_per_layer" and all(y >= x for x, y in zip(a, b)):
+            continue
         if a != b:
             raise CheckpointError(
                 f"--resume with {key} = {b} but {out} was trained with {key} = {a}; use the "
-                f"run's settings, or a new --out"
+                f"run's settings (--extend to give finished layers more steps), or a new --out"
             )
     old_lower = prev.get("lower_from")
     if (str(lower_from) if lower_from else None) != old_lower and old_lower is not None:
         raise CheckpointError(
             f"--resume with --lower-from {lower_from} but {out} was trained on {old_lower}"
         )
+
+
+def _check_extend(out: Path, cfg: TrainConfig, layers) -> None:
+    """Refuses to extend a layer that a finished higher layer was trained on."""
+    for k in sorted(set(layers)):
+        done = out / f"layer{k}" / "done.json"
+        if not done.exists() or json.loads(done.read_text())["steps"] >= cfg.steps_per_layer[k - 1]:
+            continue
+        above = [j for j in (1, 2, 3) if j > k and (out / f"layer{j}" / "done.json").exists()]
+        if above:
+            raise CheckpointError(
+                f"--extend of layer {k}: layer {above[0]} was trained on it; extend only the top "
+                "trained layer, or train into a new --out"
+            )
 
 
 def _write_manifest(out: Path, command: str, cfg: TrainConfig, src: Path, records: dict) -> dict:
@@ -646,6 +673,7 @@ def train_pipeline(
     progress: bool = True,
     command: str = "",
     lower_from: Path | None = None,
+    extend: bool = False,
 ) -> dict:
     """Runs the requested layers in order.
 
@@ -653,12 +681,17 @@ def train_pipeline(
         lower_from: Training folder whose layers (and BP-Net) below the first requested layer
             are loaded frozen; default ``out`` itself. E.g. layer 3 without shaping on top of
             another run's layers 1-2.
+        extend: Resume, and continue finished layers whose budget grew (only the top trained
+            layer: the layers above one were trained on it).
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     src = Path(lower_from) if lower_from is not None else out
+    resume = resume or extend
     if resume:
-        check_resume(out, cfg, src if src != out else None)
+        check_resume(out, cfg, src if src != out else None, extend)
+    if extend:
+        _check_extend(out, cfg, layers)
     lower: dict = {}
     records: dict = {}
     _write_manifest(out, command, cfg, src, records)  # train.json describes what runs
@@ -682,7 +715,9 @@ def train_pipeline(
                 lower["bpnet"], records["bpnet"] = train_bpnet(
                     out, scenario, cfg, lower, resume, progress
                 )
-        records[f"layer{layer}"] = train_layer(layer, out, scenario, cfg, lower, resume, progress)
+        records[f"layer{layer}"] = train_layer(
+            layer, out, scenario, cfg, lower, resume, progress, extend
+        )
         _write_manifest(out, command, cfg, src, records)
     manifest = _write_manifest(out, command, cfg, src, records)
     from rl.plots import plot_curves

@@ -129,8 +129,7 @@ def test_frozen_layers_do_not_change_and_resume_continues(tmp_path):
     l2 = load_layer(tmp_path / "layer2" / "final.zip")  # model.zip: the best validated one
     assert l2.num_timesteps == 1200
     # The replay buffer continued from the checkpoint: it holds every step taken.
-    bufs = (tmp_path / "layer2" / "checkpoints").glob("*replay_buffer*")
-    buf_path = max(bufs, key=lambda p: int(p.stem.split("_")[-2]))
+    buf_path = tmp_path / "layer2" / "checkpoints" / "sac_replay_buffer_1000_steps.pkl"
     from stable_baselines3 import SAC
 
     m = SAC.load(tmp_path / "layer2" / "final.zip", device="cpu")
@@ -297,12 +296,12 @@ def test_resume_refuses_another_configuration_and_skips_a_damaged_checkpoint(tmp
     # An interrupted layer whose newest checkpoint is damaged resumes from the older one.
     d = tmp_path / "layer1"
     (d / "done.json").unlink()
-    newest = d / "checkpoints" / "sac_600_steps.zip"
+    newest = d / "checkpoints" / "sac_700_steps.zip"  # the layer's last, at its end
     newest.write_bytes(newest.read_bytes()[:1000])  # truncated (an older, non-atomic writer)
     capsys.readouterr()
     train_pipeline(tmp_path, scenario, cfg, layers=(1,), resume=True, progress=False)
     out = capsys.readouterr().out
-    assert "sac_600_steps.zip is damaged" in out and "checkpoint at step 300" in out
+    assert "sac_700_steps.zip is damaged" in out and "checkpoint at step 600" in out
 
 
 def test_a_damaged_curve_is_read_without_its_damaged_rows(tmp_path, capsys):
@@ -353,3 +352,18 @@ def test_sigkill_at_a_random_instant_then_resume_finishes(tmp_path):
     )
     train_pipeline(tmp_path, Scenario(), cfg, layers=(1,), resume=True, progress=False)
     assert load_layer(tmp_path / "layer1" / "final.zip").num_timesteps == 1500
+
+
+def test_extend_continues_a_finished_layer_to_a_larger_budget(tmp_path, capsys):
+    scenario = Scenario()
+    cfg = _small_cfg(steps_per_layer=[400, 400, 400], checkpoint_every=10_000, eval_every=400)
+    train_pipeline(tmp_path, scenario, cfg, layers=(1,), progress=False)
+    more = dc.replace(cfg, steps_per_layer=[700, 400, 400])
+    with pytest.raises(CheckpointError, match="--extend"):
+        train_pipeline(tmp_path, scenario, more, layers=(1,), resume=True, progress=False)
+    capsys.readouterr()
+    manifest = train_pipeline(tmp_path, scenario, more, layers=(1,), extend=True, progress=False)
+    assert "extending from 400 to 700 steps" in capsys.readouterr().out
+    assert manifest["results"]["layer1"]["steps"] == 700
+    assert manifest["config"]["steps_per_layer"][0] == 700
+    assert load_layer(tmp_path / "layer1" / "final.zip").num_timesteps == 700
