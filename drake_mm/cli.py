@@ -135,6 +135,18 @@ TRUST_PICKLE_HELP = (
 )
 
 
+def _add_policy_flags(p: argparse.ArgumentParser) -> None:
+    """--policy [NAME=]DIR (repeatable) and --trust-pickle of the commands that run methods."""
+    p.add_argument(
+        "--policy",
+        action="append",
+        default=[],
+        metavar="[NAME=]DIR",
+        help="policy folder of a learned method (repeatable); a bare DIR is for 'ours'",
+    )
+    p.add_argument("--trust-pickle", action="store_true", help=TRUST_PICKLE_HELP)
+
+
 def add_recording_flags(p: argparse.ArgumentParser) -> None:
     """--html, --png, --speed, --port, --no-wait of every recording command."""
     p.add_argument(
@@ -210,7 +222,7 @@ def finish_recording(meshcat, args, page: dict, traces, station, irm=None) -> No
             try:
                 input()
             except (EOFError, KeyboardInterrupt):
-                pass
+                pass  # Enter, end of input or Ctrl-C all mean: done
 
 
 def cmd_ik(args) -> int:
@@ -511,14 +523,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--workers", type=_positive_int, default=1, help="processes (use the cores)")
     ev.add_argument("--out", help="output folder (required unless --list-methods)")
     ev.add_argument("--quiet", action="store_true", help="no progress bars")
-    ev.add_argument(
-        "--policy",
-        action="append",
-        default=[],
-        metavar="[NAME=]DIR",
-        help="policy folder of a learned method (repeatable); a bare DIR is for 'ours'",
-    )
-    ev.add_argument("--trust-pickle", action="store_true", help=TRUST_PICKLE_HELP)
+    _add_policy_flags(ev)
     _add_scenario_flags(ev)
     ev.set_defaults(func=cmd_evaluate)
 
@@ -531,14 +536,7 @@ def build_parser() -> argparse.ArgumentParser:
     cmp.add_argument("--scene", type=_scene_index, default=0, help="scene index in the seed's list")
     cmp.add_argument("--noise", default="paper", help="paper (default), none, or a number")
     cmp.add_argument("--no-replan", action="store_true", help="switch re-planning off")
-    cmp.add_argument(
-        "--policy",
-        action="append",
-        default=[],
-        metavar="[NAME=]DIR",
-        help="policy folder of a learned method (repeatable); a bare DIR is for 'ours'",
-    )
-    cmp.add_argument("--trust-pickle", action="store_true", help=TRUST_PICKLE_HELP)
+    _add_policy_flags(cmp)
     add_recording_flags(cmp)
     _add_scenario_flags(cmp)
     cmp.set_defaults(func=cmd_compare_episode)

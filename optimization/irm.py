@@ -390,4 +390,4 @@ def _remove_stale_temporaries(path: Path) -> None:
         except (ValueError, ProcessLookupError):
             tmp.unlink(missing_ok=True)
         except PermissionError:
-            pass
+            pass  # a live process of another user: not ours to remove

@@ -657,7 +657,7 @@ def _write_manifest(out: Path, command: str, cfg: TrainConfig, src: Path, record
             merged.update(records)
             manifest["results"] = merged
         except (OSError, ValueError):
-            pass
+            pass  # unreadable: replaced (a --resume refuses it earlier, in check_resume)
     tmp = out / "train.json.tmp"
     tmp.write_text(json.dumps(manifest, indent=2))
     tmp.replace(out / "train.json")
