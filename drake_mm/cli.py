@@ -147,6 +147,16 @@ def _add_policy_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--trust-pickle", action="store_true", help=TRUST_PICKLE_HELP)
 
 
+def _port(text: str) -> int:
+    try:
+        port = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a port number: {text!r}") from None
+    if not 1024 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"a port in 1024-65535, got {port}")
+    return port
+
+
 def add_recording_flags(p: argparse.ArgumentParser) -> None:
     """--html, --png, --speed, --port, --no-wait of every recording command."""
     p.add_argument(
@@ -159,7 +169,12 @@ def add_recording_flags(p: argparse.ArgumentParser) -> None:
         default=1.0,
         help="playback speed of the recording (1 = real episode time, the default)",
     )
-    p.add_argument("--port", type=int, help="Meshcat port (default: first free from 7000)")
+    p.add_argument(
+        "--port",
+        type=_port,
+        help="live Meshcat port, 1024-65535 (default: first free from 7000; --html starts "
+        "no server)",
+    )
     p.add_argument(
         "--host",
         default="localhost",
@@ -170,9 +185,16 @@ def add_recording_flags(p: argparse.ArgumentParser) -> None:
 
 
 def open_meshcat(args):
-    """The Meshcat of a recording command: localhost unless ``--host`` says otherwise (then a
-    warning: anyone who reaches that address can watch and drive the page)."""
+    """The Meshcat of a recording command. With ``--html`` no server at all: the scene is
+    kept in memory and written to the page (:class:`~drake_mm.static_meshcat.StaticMeshcat`).
+    Otherwise a live Meshcat on localhost unless ``--host`` says otherwise (then a warning:
+    anyone who reaches that address can watch and drive the page)."""
     from drake_mm.viz import start_meshcat
+
+    if getattr(args, "html", None):
+        from drake_mm.static_meshcat import StaticMeshcat
+
+        return StaticMeshcat()
 
     host = getattr(args, "host", "localhost") or "localhost"
     if host not in ("localhost", "127.0.0.1", "::1"):

@@ -23,6 +23,7 @@ from pydrake.geometry import Meshcat, MeshcatAnimation, Role
 from pydrake.math import RigidTransform
 from pydrake.multibody.tree import BodyIndex, JointIndex
 
+from drake_mm.static_meshcat import StaticMeshcat
 from drake_mm.station import Station
 from drake_mm.timing import joint_motion_time, motion_progress
 
@@ -243,7 +244,7 @@ def densify(
 # -- the Meshcat recording ---------------------------------------------------------------------
 def dynamic_paths(station: Station) -> dict[str, int]:
     """{Meshcat path: body index} of every body the station's visualizer draws."""
-    if station.visualizer is None:
+    if station.meshcat is None:
         raise ValueError("the station was built without a Meshcat")
     plant, sg = station.plant, station.scene_graph
     inspector = sg.model_inspector()
@@ -294,13 +295,13 @@ class Recording:
         qs = np.array([station.full_q(b, a, object_pose) for b, a in zip(base_poses, arms)])
         t, q = densify(station, np.asarray(times, float), qs)
         # Every body at its start pose before the animation starts.
-        station.plant.SetPositions(
-            station.plant.GetMyMutableContextFromRoot(
-                ctx := station.diagram.CreateDefaultContext()
-            ),
-            q[0],
-        )
-        station.diagram.ForcedPublish(ctx)
+        ctx = station.diagram.CreateDefaultContext()
+        plant_context = station.plant.GetMyMutableContextFromRoot(ctx)
+        station.plant.SetPositions(plant_context, q[0])
+        if isinstance(self.meshcat, StaticMeshcat):
+            self.meshcat.publish_station(station, plant_context, station.meshcat_prefix)
+        else:
+            station.diagram.ForcedPublish(ctx)
         track = Track(name, station, t, q, dynamic_paths(station))
         self.tracks.append(track)
         return track
@@ -311,6 +312,16 @@ class Recording:
 
     def publish(self) -> None:
         """Sends the animation (every track's keyframes) to the Meshcat."""
+        if isinstance(self.meshcat, StaticMeshcat):
+            frames: dict[str, list] = {}
+            for tr in self.tracks:
+                kin = _Kinematics(tr.station)
+                for tk, qk in zip(tr.times, tr.q):
+                    poses = kin.poses(qk)
+                    for path, b in tr.paths.items():
+                        frames.setdefault(path, []).append((round(tk * FPS), poses[b]))
+            self.meshcat.SetTransformAnimation(frames, FPS)
+            return
         anim = MeshcatAnimation(FPS)
         anim.set_autoplay(True)
         anim.set_loop_mode(MeshcatAnimation.LoopMode.kLoopRepeat)

@@ -160,7 +160,10 @@ def make_station(
 
     Args:
         scenario: The scenario (model directives and grasps are read from it).
-        meshcat: If given, a MeshcatVisualizer is added and grasp frames are drawn as triads.
+        meshcat: If given, grasp frames are drawn as triads and the geometry is drawn in it:
+            a live Meshcat gets a MeshcatVisualizer; a
+            :class:`~drake_mm.static_meshcat.StaticMeshcat` (no server) is drawn by
+            :meth:`~drake_mm.static_meshcat.StaticMeshcat.publish_station`.
         illustrate_frames: Draw grasp, TCP and arm-base triads when ``meshcat`` is given.
         prefix: Meshcat path of the visualizer below ``/drake`` (several stations can share
             one Meshcat under different prefixes).
@@ -224,7 +227,7 @@ def make_station(
                     scene_graph=scene_graph, frame=f, length=0.06, radius=0.003
                 )
     visualizer = None
-    if meshcat is not None:
+    if isinstance(meshcat, Meshcat):
         visualizer = MeshcatVisualizer.AddToBuilder(
             builder,
             scene_graph,
