@@ -29,17 +29,27 @@ GROUPS = [
     (
         "Crash-proof training",
         "-m '' tests/test_rl_training.py -k 'sigterm or sigkill or refuses or damaged or resume "
-        "or corrupt or missing'",
+        "or corrupt or missing or extend'",
         "SIGTERM writes a checkpoint and resume finishes the layer; kill -9 at a random "
         "instant, then resume finishes with every step; a truncated checkpoint is "
         "skipped for the older one; resume refuses another seed or budget; damaged curve and "
-        "BP-Net files; frozen layers unchanged across a resume",
+        "BP-Net files; frozen layers unchanged across a resume; --extend continues a finished "
+        "layer",
+    ),
+    (
+        "Crash-proof IRM build",
+        "tests/test_irm.py -k 'killed or corrupt or stale or interrupted or unwritable or "
+        "midway'",
+        "kill -TERM / -KILL at seeded random instants of a running `irm`, then a re-run writes "
+        "the map of an uninterrupted run (array for array), TERM exits 130 in one line with no "
+        "worker left; corrupt, stale and unwritable caches; a save killed midway",
     ),
     (
         "Meshcat on this machine only",
-        "tests/test_meshcat.py",
+        "tests/test_meshcat.py tests/test_static_meshcat.py",
         "listens on loopback only (from /proc/net/tcp), --host opens it with a warning, busy "
-        "port and out-of-range ports are errors",
+        "port and out-of-range ports are errors; --html starts no server and writes Drake's "
+        "page message for message",
     ),
     (
         "Scenario values",

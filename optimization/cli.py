@@ -2,6 +2,8 @@
 the foundation's CLI through the ``drake_mm.commands`` entry point)."""
 
 import argparse
+import signal
+import sys
 from typing import Any
 
 import numpy as np
@@ -23,7 +25,22 @@ def cmd_irm(args) -> int:
     from optimization.irm import cache_path, load_or_build_irm
 
     scenario = _scenario(args)
-    irm = load_or_build_irm(scenario, rebuild=args.rebuild)
+
+    def stop(signum, frame):
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        irm = load_or_build_irm(scenario, rebuild=args.rebuild)
+    except KeyboardInterrupt:
+        print(
+            f"drake-mm irm: interrupted; the cache {cache_path(scenario)} was not changed "
+            "(run the command again to build the map)",
+            file=sys.stderr,
+        )
+        return 130
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     counts = irm.total_counts
     print(f"IRM {cache_path(scenario)}")
     print(f"  grid: {irm.grid}; {irm.cells_total} cells evaluated, {len(irm)} with |IK| > 0")

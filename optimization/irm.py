@@ -219,6 +219,10 @@ _WORKER_STATION: Station | None = None
 
 def _worker_init(scenario: Scenario) -> None:
     global _WORKER_STATION
+    import signal
+
+    # Ctrl-C reaches the whole process group: the parent stops the pool, workers stay quiet.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     _WORKER_STATION = make_station(scenario)
 
 
@@ -244,20 +248,22 @@ def build_irm(
     poses = grid_poses(scenario.irm)
     chunks = [poses[i : i + chunk] for i in range(0, len(poses), chunk)]
     workers = scenario.irm.workers if workers is None else workers
-    bar = tqdm(total=len(poses), desc="IRM", unit="pose", disable=not progress, smoothing=0.1)
     parts = []
-    if workers <= 1:
-        station = make_station(scenario)
-        for c in chunks:
-            parts.append(_build_chunk(station, c))
-            bar.update(len(c))
-    else:
-        ctx = mp.get_context("spawn")
-        with ctx.Pool(workers, initializer=_worker_init, initargs=(scenario,)) as pool:
-            for c, part in zip(chunks, pool.imap(_worker_chunk, chunks)):
-                parts.append(part)
+    # The bar closes before an interrupt propagates (its last line then precedes the message).
+    with tqdm(
+        total=len(poses), desc="IRM", unit="pose", disable=not progress, smoothing=0.1
+    ) as bar:
+        if workers <= 1:
+            station = make_station(scenario)
+            for c in chunks:
+                parts.append(_build_chunk(station, c))
                 bar.update(len(c))
-    bar.close()
+        else:
+            ctx = mp.get_context("spawn")
+            with ctx.Pool(workers, initializer=_worker_init, initargs=(scenario,)) as pool:
+                for c, part in zip(chunks, pool.imap(_worker_chunk, chunks)):
+                    parts.append(part)
+                    bar.update(len(c))
     sols = [s for p in parts for s in p["solutions"]]
     sizes = np.array([len(s) for s in sols], dtype=np.int64)
     irm = Irm(

@@ -197,3 +197,65 @@ def test_a_save_killed_midway_leaves_no_temporary_behind(coarse):
     assert not stale.exists() and live.exists()
     np.testing.assert_array_equal(again.counts, irm.counts)
     live.unlink()
+
+
+def _irm_command(cache: str) -> list[str]:
+    import sys
+
+    text = f"irm: {{position_step: 0.06, yaw_step_deg: 30, cache_dir: {cache}}}"
+    return [sys.executable, "-m", "drake_mm.cli", "irm", "--scenario-text", text]
+
+
+@pytest.mark.parametrize("signame", ["SIGTERM", "SIGKILL"])
+def test_irm_killed_at_random_instants_then_rerun_builds_the_same_map(tmp_path, signame):
+    """kill -TERM / -KILL at seeded random instants of a running ``irm`` (during the build or
+    the save): the cache is never left half-written, TERM exits 130 with one line and leaves
+    no worker behind, and running the command again writes the map an uninterrupted run
+    writes (the build is deterministic, so equal array for array)."""
+    import signal
+    import subprocess
+    import time
+
+    sig = getattr(signal, signame)
+    ref_dir = tmp_path / "ref"
+    done = subprocess.run(_irm_command(str(ref_dir)), capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    (ref_file,) = ref_dir.glob("irm-*.npz")
+    ref = load_irm(ref_file)
+    rng = np.random.default_rng(20261213 + sig)
+    interrupted = 0
+    for k, instant in enumerate(rng.uniform(0.5, 3.0, size=2)):
+        d = tmp_path / f"run{k}"
+        p = subprocess.Popen(
+            _irm_command(str(d)),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            start_new_session=True,
+        )
+        time.sleep(instant)
+        p.send_signal(sig)
+        _, err = p.communicate(timeout=60)
+        interrupted += p.returncode != 0
+        if sig == signal.SIGTERM and p.returncode != 0:  # 0: it had finished already
+            assert p.returncode == 130, err
+            assert err.strip().splitlines()[-1].startswith("drake-mm irm: interrupted")
+            assert "Traceback" not in err
+            deadline = time.monotonic() + 10
+            while True:  # the pool's workers are gone with it
+                try:
+                    os.killpg(p.pid, 0)
+                except ProcessLookupError:
+                    break
+                assert time.monotonic() < deadline, "irm workers outlived SIGTERM"
+                time.sleep(0.1)
+        for f in d.glob("irm-*.npz"):  # whatever is there is a whole map
+            load_irm(f)
+        again = subprocess.run(_irm_command(str(d)), capture_output=True, text=True)
+        assert again.returncode == 0, again.stderr
+        (f,) = d.glob("irm-*.npz")
+        got = load_irm(f)
+        for name in ("poses", "counts", "best_manipulability", "best_q", "solutions"):
+            np.testing.assert_array_equal(getattr(got, name), getattr(ref, name))
+        assert not list(d.glob(".*.tmp")), "a temporary file was left behind"
+    assert interrupted, "no instant fell inside the run: the test checked nothing"
