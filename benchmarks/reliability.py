@@ -38,8 +38,7 @@ GROUPS = [
     ),
     (
         "Crash-proof IRM build",
-        "tests/test_irm.py -k 'killed or corrupt or stale or interrupted or unwritable or "
-        "midway'",
+        "tests/test_irm.py -k 'killed or corrupt or stale or interrupted or unwritable or midway'",
         "kill -TERM / -KILL at seeded random instants of a running `irm`, then a re-run writes "
         "the map of an uninterrupted run (array for array), TERM exits 130 in one line with no "
         "worker left; corrupt, stale and unwritable caches; a save killed midway",
