@@ -32,23 +32,23 @@ def cmd_irm(args) -> int:
     previous = signal.signal(signal.SIGTERM, stop)
     try:
         irm = load_or_build_irm(scenario, rebuild=args.rebuild)
+        counts = irm.total_counts
+        print(f"IRM {cache_path(scenario)}")
+        print(f"  grid: {irm.grid}; {irm.cells_total} cells evaluated, {len(irm)} with |IK| > 0")
+        print(
+            f"  |IK| histogram (1..): {np.bincount(counts)[1:].tolist()}; "
+            f"per grasp: {dict(zip(irm.grasp_names, (irm.counts > 0).sum(axis=0).tolist()))}"
+        )
+        print(f"  build time {irm.build_seconds:.1f} s")
     except KeyboardInterrupt:
         print(
-            f"drake-mm irm: interrupted; the cache {cache_path(scenario)} was not changed "
-            "(run the command again to build the map)",
+            f"drake-mm irm: interrupted; nothing half-written is left in {cache_path(scenario)} "
+            "(run the command again: it loads a finished map or builds it)",
             file=sys.stderr,
         )
         return 130
     finally:
         signal.signal(signal.SIGTERM, previous)
-    counts = irm.total_counts
-    print(f"IRM {cache_path(scenario)}")
-    print(f"  grid: {irm.grid}; {irm.cells_total} cells evaluated, {len(irm)} with |IK| > 0")
-    print(
-        f"  |IK| histogram (1..): {np.bincount(counts)[1:].tolist()}; "
-        f"per grasp: {dict(zip(irm.grasp_names, (irm.counts > 0).sum(axis=0).tolist()))}"
-    )
-    print(f"  build time {irm.build_seconds:.1f} s")
     return 0
 
 

@@ -22,22 +22,23 @@ from drake_mm.cli import (
 )
 
 
-def cmd_train(args) -> int:
-    import shlex
+def train_config(args):
+    """The TrainConfig of ``train``'s (and ``sweep``'s) flags, checked."""
+    from rl.train import TrainConfig
 
-    import torch
-
-    from rl.train import TrainConfig, train_pipeline
-
-    torch.set_num_threads(1)
-    scenario = _scenario(args)
-    try:
-        layers = tuple(int(x) for x in args.layers.split(","))
-    except ValueError:
-        raise CliError(
-            f"--layers must be a comma-separated subset of 1,2,3, got {args.layers!r}"
-        ) from None
-    cfg = TrainConfig(seed=args.seed, arm_joints=args.arm_joints, shaping=not args.no_shaping)
+    method = getattr(args, "method", "ours")
+    arm_joints = getattr(args, "arm_joints", None)
+    if method == "ours-3j":
+        if arm_joints not in (None, 3):
+            raise CliError("train: --method ours-3j moves 3 arm joints; drop --arm-joints 6")
+        arm_joints = 3
+    arm_joints = 6 if arm_joints is None else arm_joints
+    cfg = TrainConfig(
+        seed=args.seed,
+        arm_joints=arm_joints,
+        shaping=not getattr(args, "no_shaping", False),
+        method="ours" if method == "ours-3j" else method,
+    )
     if args.steps_per_layer:
         try:
             steps = [int(x) for x in args.steps_per_layer.split(",")]
@@ -48,25 +49,74 @@ def cmd_train(args) -> int:
         cfg.steps_per_layer = steps * 3 if len(steps) == 1 else steps
         if len(cfg.steps_per_layer) != 3 or min(cfg.steps_per_layer) < 1:
             raise CliError("--steps-per-layer must be one or three positive integers")
-    if args.bpnet_samples is not None:
+    if getattr(args, "bpnet_samples", None) is not None:
         cfg.bpnet_samples = args.bpnet_samples
-    if args.checkpoint_every is not None:
+    if getattr(args, "checkpoint_every", None) is not None:
         if args.checkpoint_every < 1:
             raise CliError("--checkpoint-every must be a positive number of steps")
         cfg.checkpoint_every = args.checkpoint_every
+    for flag in ("eval_every", "eval_episodes"):
+        value = getattr(args, flag, None)
+        if value is not None:
+            if value < 1:
+                raise CliError(f"--{flag.replace('_', '-')} must be a positive integer")
+            setattr(cfg, flag, value)
+    return cfg
+
+
+def cmd_train(args) -> int:
+    import shlex
+
+    import torch
+
+    from rl.baselines import train_baseline
+    from rl.train import train_pipeline
+
+    torch.set_num_threads(1)
+    scenario = _scenario(args)
+    try:
+        layers = tuple(int(x) for x in args.layers.split(","))
+    except ValueError:
+        raise CliError(
+            f"--layers must be a comma-separated subset of 1,2,3, got {args.layers!r}"
+        ) from None
+    cfg = train_config(args)
+    if args.method in ("hrl", "cl"):
+        ours_only = {
+            "--layers": args.layers != "1,2,3",
+            "--no-shaping": args.no_shaping,
+            "--lower-from": bool(args.lower_from),
+            "--bpnet-samples": args.bpnet_samples is not None,
+        }
+        for flag, given in ours_only.items():
+            if given:
+                raise CliError(
+                    f"train: {flag} is for the layered methods, not --method {args.method}"
+                )
     command = "drake-mm " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-    manifest = train_pipeline(
-        Path(args.out),
-        scenario,
-        cfg,
-        layers,
-        resume=args.resume,
-        command=command,
-        lower_from=Path(args.lower_from) if args.lower_from else None,
-        extend=args.extend,
-    )
+    if args.method in ("hrl", "cl"):
+        manifest = train_baseline(
+            args.method,
+            Path(args.out),
+            scenario,
+            cfg,
+            resume=args.resume,
+            command=command,
+            extend=args.extend,
+        )
+    else:
+        manifest = train_pipeline(
+            Path(args.out),
+            scenario,
+            cfg,
+            layers,
+            resume=args.resume,
+            command=command,
+            lower_from=Path(args.lower_from) if args.lower_from else None,
+            extend=args.extend,
+        )
     for name, rec in manifest["results"].items():
-        if name.startswith("layer"):
+        if "final_success" in rec:
             print(
                 f"{name}: final validation success {rec['final_success']:.2f}, "
                 f"selected step {rec.get('selected_step')} "
@@ -182,8 +232,18 @@ def cmd_export_policy(args) -> int:
 def add_commands(sub: argparse._SubParsersAction) -> None:
     """Adds ``train``, ``show-policy``, ``fig6`` and ``export-policy`` to the ``drake-mm``
     subcommands."""
-    tr = sub.add_parser("train", help="layered training: pi_base, pi_grasp, BP-Net, pi_arm")
-    tr.add_argument("--layers", default="1,2,3")
+    tr = sub.add_parser(
+        "train",
+        help="train a learned method: ours / ours-3j (layers pi_base, pi_grasp, BP-Net, pi_arm), "
+        "hrl (one hybrid policy) or cl (curriculum of three stages)",
+    )
+    tr.add_argument(
+        "--method",
+        choices=["ours", "ours-3j", "hrl", "cl"],
+        default="ours",
+        help="what to train (default ours; ours-3j = --arm-joints 3)",
+    )
+    tr.add_argument("--layers", default="1,2,3", help="layers of ours to train (default 1,2,3)")
     tr.add_argument("--steps-per-layer", help="N for every layer, or N1,N2,N3")
     tr.add_argument(
         "--checkpoint-every",
@@ -192,12 +252,18 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "SIGINT / SIGTERM also write one before stopping",
     )
     tr.add_argument("--bpnet-samples", type=int, help="BP-Net training pairs (default 200000)")
+    tr.add_argument(
+        "--eval-every", type=int, help="environment steps between validations (default 2000)"
+    )
+    tr.add_argument(
+        "--eval-episodes", type=int, help="validation scenes per validation (default 50)"
+    )
     tr.add_argument("--seed", type=seed_int, default=0)
     tr.add_argument(
         "--arm-joints",
         type=int,
         choices=[3, 6],
-        default=6,
+        default=None,
         help="joints pi_arm moves while driving: 6 (default, 'ours') or 3 (the paper, 'ours-3j')",
     )
     tr.add_argument(

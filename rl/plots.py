@@ -10,15 +10,30 @@ def plot_curves(run: str | Path, out: str | Path | None = None) -> Path:
     import matplotlib
 
     matplotlib.use("Agg")
+    import json
+
     import matplotlib.pyplot as plt
 
+    from rl.baselines import STAGE_ACTIONS, stage_names
+
     run = Path(run)
+    method = "ours"
+    if (run / "train.json").exists():
+        try:
+            method = json.loads((run / "train.json").read_text())["config"].get("method", "ours")
+        except (OSError, ValueError, KeyError):
+            pass
     fig, (ax_s, ax_r, ax_m) = plt.subplots(3, 1, figsize=(8, 8.5), sharex=True)
     offset = 0
     colours = {1: "tab:blue", 2: "tab:orange", 3: "tab:green"}
     names = {1: "L1 π_base", 2: "L2 π_grasp", 3: "L3 π_arm"}
-    for layer in (1, 2, 3):
-        path = run / f"layer{layer}" / "curve.csv"
+    if method == "cl":
+        names = {k: f"CL stage {k}: {a}" for k, a in STAGE_ACTIONS.items()}
+    folders = stage_names(method)
+    if method == "hrl":
+        names = {1: "HRL: all actions"}
+    for layer, folder in enumerate(folders, start=1):
+        path = run / folder / "curve.csv"
         if not path.exists():
             continue
         with open(path) as f:
@@ -38,11 +53,10 @@ def plot_curves(run: str | Path, out: str | Path | None = None) -> Path:
             color=colours[layer],
             label=names[layer],
         )
-        if layer > 1:
-            manip = [(s, float(r["manip_time"])) for s, r in zip(steps, rows) if r["manip_time"]]
-            if manip:
-                ax_m.plot(*zip(*manip), "o-", color=colours[layer], label=names[layer])
-        done = run / f"layer{layer}" / "done.json"
+        manip = [(s, float(r["manip_time"])) for s, r in zip(steps, rows) if r["manip_time"]]
+        if manip:
+            ax_m.plot(*zip(*manip), "o-", color=colours[layer], label=names[layer])
+        done = run / folder / "done.json"
         if done.exists():  # the checkpoint the layer kept (best on validation)
             import json
 
@@ -57,10 +71,15 @@ def plot_curves(run: str | Path, out: str | Path | None = None) -> Path:
     ax_s.set_ylim(-0.02, 1.02)
     ax_r.set_ylabel("validation return (scaled)")
     ax_m.set_ylabel("grasp time of successes (s)")
-    ax_m.set_xlabel("environment steps (layers trained one after another)")
+    ax_m.set_xlabel(
+        "environment steps (one policy)"
+        if method == "hrl"
+        else "environment steps (layers / stages trained one after another)"
+    )
     ax_s.plot([], [], "*", ms=12, mfc="none", color="k", label="kept checkpoint")
     ax_s.legend(loc="lower right")
-    ax_s.set_title("Layered learning on fixed validation scenes (seed 12345, paper noise)")
+    what = {"hrl": "HRL", "cl": "Curriculum learning (CL)"}.get(method, "Layered learning")
+    ax_s.set_title(f"{what} on fixed validation scenes (seed 12345, paper noise)")
     fig.tight_layout()
     target = Path(out) if out else run / "curves.png"
     fig.savefig(target, dpi=110)

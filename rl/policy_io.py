@@ -40,7 +40,8 @@ def save_policy(policy, path: str | Path) -> Path:
     written last, so its presence marks a complete pair. Returns the JSON's path.
 
     Args:
-        policy: An SB3 ``SACPolicy`` (e.g. ``model.policy``) with Box spaces and an MLP.
+        policy: An SB3 ``SACPolicy`` (e.g. ``model.policy``) with Box spaces and an MLP, or
+            a :class:`rl.hybrid.HybridSACPolicy` (its ``hybrid`` settings go into the spec).
     """
     import torch
 
@@ -61,6 +62,8 @@ def save_policy(policy, path: str | Path) -> Path:
         "log_std_init": float(getattr(policy, "log_std_init", -3.0)),
         "use_sde": bool(actor.use_sde),
     }
+    if hasattr(policy, "hybrid"):  # rl.hybrid.HybridSACPolicy (HRL, CL)
+        spec["hybrid"] = {"hybrid": bool(policy.hybrid), "grasp_bias": float(policy.grasp_bias)}
     state = {k: v.detach().cpu().contiguous() for k, v in policy.state_dict().items()}
     tmp_pt = pt.with_name(f".{pt.name}.{os.getpid()}.tmp")
     torch.save(state, tmp_pt)
@@ -108,7 +111,17 @@ def load_policy(path: str | Path):
                 dtype=np.float32,
             )
 
-        policy = SACPolicy(
+        kind: type = SACPolicy
+        extra = {}
+        if "hybrid" in spec:
+            from rl.hybrid import HybridSACPolicy
+
+            kind = HybridSACPolicy
+            extra = {
+                "hybrid": bool(spec["hybrid"]["hybrid"]),
+                "grasp_bias": float(spec["hybrid"]["grasp_bias"]),
+            }
+        policy = kind(
             box(spec["observation_space"]),
             box(spec["action_space"]),
             lambda _: 0.0,
@@ -117,6 +130,7 @@ def load_policy(path: str | Path):
             n_critics=int(spec["n_critics"]),
             log_std_init=float(spec["log_std_init"]),
             use_sde=bool(spec["use_sde"]),
+            **extra,
         )
         state = torch.load(pt, map_location="cpu", weights_only=True)
         policy.load_state_dict(state, strict=True)

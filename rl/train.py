@@ -49,7 +49,9 @@ import dataclasses as dc
 import hashlib
 import json
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -70,6 +72,7 @@ class TrainConfig:
 
     steps_per_layer: list[int] = dc.field(default_factory=lambda: [20_000, 20_000, 25_000])
     seed: int = 0
+    method: str = "ours"
     arm_joints: int = 6
     shaping: bool = True
     layer2_wait_penalty: bool = True
@@ -189,20 +192,28 @@ def _latest_checkpoint(folder: Path) -> tuple[Path, Path, int] | None:
     return found[0] if found else None
 
 
-def _load_checkpoint(folder: Path, env, layer: int):
-    """The newest checkpoint of a layer that loads (model and replay buffer), saying which; a
-    damaged one is reported and skipped. None when there is none."""
+def _load_checkpoint(folder: Path, env, label: str, algo=None, attach=None):
+    """The newest checkpoint of a stage that loads (model and replay buffer), saying which; a
+    damaged one is reported and skipped. None when there is none.
+
+    Args:
+        algo: The SB3 algorithm class (default SAC).
+        attach: Called with the loaded model before use (e.g. to re-attach a frozen prior).
+    """
     from stable_baselines3 import SAC
 
+    algo = algo or SAC
     for zip_path, buf, steps in _checkpoints(folder):
         try:
-            model = SAC.load(zip_path, env=env, device="cpu")
+            model = algo.load(zip_path, env=env, device="cpu")
             model.load_replay_buffer(buf)
         except Exception as e:  # truncated or damaged files of an older, non-atomic writer
             msg = " ".join(str(e).split())[:120] or type(e).__name__
-            print(f"layer {layer}: checkpoint {zip_path.name} is damaged ({msg}); trying older")
+            print(f"{label}: checkpoint {zip_path.name} is damaged ({msg}); trying older")
             continue
-        print(f"layer {layer}: resuming from its checkpoint at step {steps} ({zip_path})")
+        if attach is not None:
+            attach(model)
+        print(f"{label}: resuming from its checkpoint at step {steps} ({zip_path})")
         return model, steps
     return None
 
@@ -252,6 +263,73 @@ def load_layer(path: Path):
         raise CheckpointError(f"corrupt policy checkpoint {path}: {e}") from None
 
 
+@dc.dataclass
+class StageSpec:
+    """One trained policy of a pipeline (a layer of ``ours``, a stage of CL, or HRL).
+
+    Attributes:
+        name: Its folder below the run folder (``layer1``, ``stage2``, ``hrl``).
+        index: Validation semantics (:func:`evaluate_layer`, :func:`selection_key`): 1 counts
+            reaching the IK region, 2 a grasp, 3 a grasp ranked by its grasp time.
+        budget: Environment steps.
+        make_env: A new training (or validation) environment.
+        algo: The SB3 algorithm class (SAC, :class:`rl.hybrid.HybridSAC`).
+        model_kwargs: Keyword arguments of ``algo`` besides the environment.
+        label: Shown on the progress bar and log lines (``ours layer 1``).
+        frozen: Models (by name: the layer or stage) whose parameters must not change while
+            this one trains.
+        init: Called with a new model (e.g. the grasp-averse start of layer 2).
+        attach: Called with every loaded model of this stage (e.g. its frozen prior).
+        pipeline: (environment steps of the pipeline before this stage, in all), for the
+            pipeline's ETA.
+    """
+
+    name: str
+    index: int
+    budget: int
+    make_env: Callable[[], Any]
+    algo: Any
+    model_kwargs: dict
+    label: str
+    frozen: dict = dc.field(default_factory=dict)
+    init: Callable[[Any], None] | None = None
+    attach: Callable[[Any], None] | None = None
+    pipeline: tuple[int, int] = (0, 0)
+
+
+def _layer_spec(layer: int, out: Path, scenario: Scenario, cfg: TrainConfig, lower: dict):
+    from stable_baselines3 import SAC
+
+    kwargs = {
+        "policy": "MlpPolicy",
+        "learning_rate": cfg.arm_learning_rate if layer == 3 else cfg.learning_rate,
+        "gamma": cfg.gamma,
+        "batch_size": cfg.batch_size,
+        "learning_starts": cfg.layer2_learning_starts if layer == 2 else cfg.learning_starts,
+        "train_freq": cfg.train_freq,
+        "gradient_steps": cfg.gradient_steps,
+        "buffer_size": cfg.buffer_size,
+        "policy_kwargs": {"net_arch": list(cfg.net_arch)},
+        "tensorboard_log": str(out / "tb"),
+        "seed": cfg.seed + layer,
+        "device": "cpu",
+        "verbose": 0,
+    }
+    total = sum(cfg.steps_per_layer)
+    return StageSpec(
+        name=f"layer{layer}",
+        index=layer,
+        budget=cfg.steps_per_layer[layer - 1],
+        make_env=lambda: _make_layer_env(layer, scenario, cfg, lower),
+        algo=SAC,
+        model_kwargs=kwargs,
+        label=f"ours layer {layer}",
+        frozen={str(k): m for k, m in lower.items() if k in (1, 2)},
+        init=(lambda m: _grasp_averse(m, cfg.grasp_bias)) if layer == 2 else None,
+        pipeline=(sum(cfg.steps_per_layer[: layer - 1]), total),
+    )
+
+
 def train_layer(
     layer: int,
     out: Path,
@@ -262,57 +340,82 @@ def train_layer(
     progress: bool = True,
     extend: bool = False,
 ) -> dict:
-    """Trains (or resumes, or skips when done) one layer; returns its result record. With
-    ``extend``, a finished layer with fewer steps than the budget continues from its last
-    checkpoint to the new budget."""
-    from stable_baselines3 import SAC
-    from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+    """Trains (or resumes, or skips when done) one layer of ``ours``; returns its record."""
+    spec = _layer_spec(layer, out, scenario, cfg, lower)
+    record = train_stage(spec, out, scenario, cfg, resume, progress, extend)
+    record["layer"] = layer
+    return record
 
-    folder = out / f"layer{layer}"
+
+def _duration(seconds: float) -> str:
+    seconds = max(0.0, float(seconds))
+    if seconds < 90:
+        return f"{seconds:.0f} s"
+    if seconds < 5400:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"
+
+
+def train_stage(
+    spec: StageSpec,
+    out: Path,
+    scenario: Scenario,
+    cfg: TrainConfig,
+    resume: bool,
+    progress: bool = True,
+    extend: bool = False,
+) -> dict:
+    """Trains (or resumes, or skips when done) one stage; returns its result record. With
+    ``extend``, a finished stage with fewer steps than the budget continues from its last
+    checkpoint to the new budget.
+
+    Shows a labelled progress bar with the stage's ETA (on a terminal) and prints one plain
+    line per validation (step, success, return, rate, stage and pipeline ETA) that also lands
+    in log files; every validation, the last included, is written to TensorBoard.
+    """
+    import sys
+
+    from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+    from tqdm import tqdm
+
+    folder = out / spec.name
     done = folder / "done.json"
-    total = cfg.steps_per_layer[layer - 1]
+    total = spec.budget
     if resume and done.exists():
         record = json.loads(done.read_text())
         if not (extend and record["steps"] < total):
             return record
-        print(f"layer {layer}: extending from {record['steps']} to {total} steps")
+        print(f"{spec.label}: extending from {record['steps']} to {total} steps")
     folder.mkdir(parents=True, exist_ok=True)
-    env = _make_layer_env(layer, scenario, cfg, lower)
-    eval_env = _make_layer_env(layer, scenario, cfg, lower)
+    env = spec.make_env()
+    eval_env = spec.make_env()
     scenes = eval_scenes(scenario, cfg.eval_episodes)
-    ckpt = _load_checkpoint(folder / "checkpoints", env, layer) if resume else None
+    ckpt = (
+        _load_checkpoint(folder / "checkpoints", env, spec.label, spec.algo, spec.attach)
+        if resume
+        else None
+    )
     if resume and ckpt is None:
-        print(f"layer {layer}: no checkpoint to resume from; training it from step 0")
+        print(f"{spec.label}: no checkpoint to resume from; training it from step 0")
     curve_path = folder / "curve.csv"
     if ckpt is not None:
         model, start_steps = ckpt
         rows = [r for r in _read_curve(curve_path) if r["steps"] <= start_steps]
     else:
-        model = SAC(
-            "MlpPolicy",
-            env,
-            learning_rate=cfg.arm_learning_rate if layer == 3 else cfg.learning_rate,
-            gamma=cfg.gamma,
-            batch_size=cfg.batch_size,
-            learning_starts=cfg.layer2_learning_starts if layer == 2 else cfg.learning_starts,
-            train_freq=cfg.train_freq,
-            gradient_steps=cfg.gradient_steps,
-            buffer_size=cfg.buffer_size,
-            policy_kwargs={"net_arch": list(cfg.net_arch)},
-            tensorboard_log=str(out / "tb"),
-            seed=cfg.seed + layer,
-            device="cpu",
-            verbose=0,
-        )
+        model = spec.algo(env=env, **spec.model_kwargs)
+        if spec.attach is not None:
+            spec.attach(model)
         start_steps = 0
         rows = []
-        if layer == 2:
-            _grasp_averse(model, cfg.grasp_bias)
-    lower_hashes = {k: params_hash(m) for k, m in lower.items() if k in (1, 2)}
-    best = _Best(folder, layer, start_steps if ckpt is not None else None)
+        if spec.init is not None:
+            spec.init(model)
+    frozen_hashes = {k: params_hash(m) for k, m in spec.frozen.items()}
+    best = _Best(folder, spec.index, start_steps if ckpt is not None else None)
+    before, pipeline_total = spec.pipeline
+    t0 = time.perf_counter()
 
     def validate(m, steps: int, wall_s: float) -> dict:
-        res = evaluate_layer(eval_env, frozen(m), scenes, layer)
+        res = evaluate_layer(eval_env, frozen(m), scenes, spec.index)
         row = {
             "steps": steps,
             "success": res["success"],
@@ -323,19 +426,34 @@ def train_layer(
         rows.append(row)
         _write_curve(curve_path, rows)
         best.offer(m, row)
+        trained = steps - start_steps
+        line = (
+            f"{spec.label}: step {steps}/{total}, validation success {row['success']:.2f}, "
+            f"return {row['return']:.3g}"
+        )
+        if trained > 0 and wall_s > 0:
+            rate = trained / wall_s
+            line += (
+                f", {rate:.0f} steps/s, ETA {_duration((total - steps) / rate)}"
+                f" (pipeline {_duration((pipeline_total - before - steps) / rate)})"
+            )
+        (tqdm.write if bar is not None else print)(line)
+        sys.stdout.flush()
         return row
 
     class Curve(BaseCallback):
         def _on_step(self) -> bool:
+            if bar is not None:
+                bar.update(1)
             if self.num_timesteps % cfg.eval_every == 0:
                 row = validate(self.model, self.num_timesteps, time.perf_counter() - t0)
                 self.logger.record("eval/success", row["success"])
                 self.logger.record("eval/return", row["return"])
             return True
 
+    bar = None
     if not rows:
         validate(model, 0, 0.0)
-    t0 = time.perf_counter()
 
     class Checkpoint(BaseCallback):
         """Model + replay buffer every ``checkpoint_every`` steps, taken at the end of the
@@ -357,38 +475,52 @@ def train_layer(
     callbacks = CallbackList([Checkpoint(), Curve()])
     remaining = total - start_steps
     if remaining > 0:
-        with STOP.armed():
-            model.learn(
-                remaining,
-                callback=callbacks,
-                reset_num_timesteps=ckpt is None,
-                tb_log_name=f"layer{layer}",
-                progress_bar=progress,
+        if progress and sys.stderr.isatty():
+            bar = tqdm(
+                total=total, initial=start_steps, desc=spec.label, unit="step", smoothing=0.05
             )
+        try:
+            with STOP.armed():
+                model.learn(
+                    remaining,
+                    callback=callbacks,
+                    reset_num_timesteps=ckpt is None,
+                    tb_log_name=spec.name,
+                )
+        finally:
+            if bar is not None:
+                bar.close()
+                bar = None
         if STOP.requested:
             path = _save_checkpoint(model, folder / "checkpoints")
             raise TrainingInterrupted(
-                f"train: stopped by {STOP.signal_name} in layer {layer} at step "
+                f"train: stopped by {STOP.signal_name} in {spec.label} at step "
                 f"{model.num_timesteps}; checkpoint {path.name} written, continue with --resume"
             )
     train_s = time.perf_counter() - t0
     if rows[-1]["steps"] != model.num_timesteps:  # the last model is always a candidate
-        validate(model, model.num_timesteps, train_s)
+        row = validate(model, model.num_timesteps, train_s)
+        if remaining > 0:  # the last validation reaches TensorBoard too
+            model.logger.record("eval/success", row["success"])
+            model.logger.record("eval/return", row["return"])
+            model.logger.dump(model.num_timesteps)
     _save_atomic(model, folder / "final.zip")
     _save_checkpoint(model, folder / "checkpoints")  # where --extend continues from
-    for k, h in lower_hashes.items():
-        if params_hash(lower[k]) != h:
-            raise RuntimeError(f"frozen layer {k} changed while training layer {layer}")
+    for k, h in frozen_hashes.items():
+        if params_hash(spec.frozen[k]) != h:
+            raise RuntimeError(f"frozen model {k} changed while training {spec.label}")
     selected = rows[-1]
     if cfg.select_best and best.row is not None:
         selected = best.row
-        model = SAC.load(best.path, device="cpu")
+        model = spec.algo.load(best.path, device="cpu")
+        if spec.attach is not None:
+            spec.attach(model)
     _save_atomic(model, folder / "model.zip")
     save_policy(model.policy, folder / "policy")  # policy.pt + policy.json: the files that ship
     final = rows[-1]["success"]
     reach = next((int(r["steps"]) for r in rows if r["success"] >= 0.9 * final), None)
     record = {
-        "layer": layer,
+        "stage": spec.name,
         "steps": total,
         "final_success": final,
         "final_return": rows[-1]["return"],
@@ -399,7 +531,7 @@ def train_layer(
         "steps_to_90pct_of_final": reach,
         "train_seconds": train_s,
         "env_steps_per_s": remaining / train_s if remaining > 0 and train_s > 0 else None,
-        "frozen_layer_hashes": lower_hashes,
+        "frozen_layer_hashes": frozen_hashes,
         "params_hash": params_hash(model),
     }
     tmp = done.with_name(done.name + ".tmp")

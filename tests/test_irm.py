@@ -223,7 +223,7 @@ def test_irm_killed_at_random_instants_then_rerun_builds_the_same_map(tmp_path, 
     (ref_file,) = ref_dir.glob("irm-*.npz")
     ref = load_irm(ref_file)
     rng = np.random.default_rng(20261213 + sig)
-    interrupted = 0
+    interrupted = clean_stops = 0
     for k, instant in enumerate(rng.uniform(0.5, 3.0, size=2)):
         d = tmp_path / f"run{k}"
         p = subprocess.Popen(
@@ -237,8 +237,13 @@ def test_irm_killed_at_random_instants_then_rerun_builds_the_same_map(tmp_path, 
         p.send_signal(sig)
         _, err = p.communicate(timeout=60)
         interrupted += p.returncode != 0
-        if sig == signal.SIGTERM and p.returncode != 0:  # 0: it had finished already
+        finished = [load_irm(f) for f in d.glob("irm-*.npz")]  # whatever is there is whole
+        if sig == signal.SIGTERM and p.returncode == -sig:
+            # Only in the instant between the command's last line and the interpreter's exit.
+            assert finished, err
+        elif sig == signal.SIGTERM and p.returncode != 0:  # 0: it had finished already
             assert p.returncode == 130, err
+            clean_stops += 1
             assert err.strip().splitlines()[-1].startswith("drake-mm irm: interrupted")
             assert "Traceback" not in err
             deadline = time.monotonic() + 10
@@ -249,8 +254,6 @@ def test_irm_killed_at_random_instants_then_rerun_builds_the_same_map(tmp_path, 
                     break
                 assert time.monotonic() < deadline, "irm workers outlived SIGTERM"
                 time.sleep(0.1)
-        for f in d.glob("irm-*.npz"):  # whatever is there is a whole map
-            load_irm(f)
         again = subprocess.run(_irm_command(str(d)), capture_output=True, text=True)
         assert again.returncode == 0, again.stderr
         (f,) = d.glob("irm-*.npz")
@@ -259,3 +262,4 @@ def test_irm_killed_at_random_instants_then_rerun_builds_the_same_map(tmp_path, 
             np.testing.assert_array_equal(getattr(got, name), getattr(ref, name))
         assert not list(d.glob(".*.tmp")), "a temporary file was left behind"
     assert interrupted, "no instant fell inside the run: the test checked nothing"
+    assert clean_stops or sig == signal.SIGKILL, "no SIGTERM fell inside the build"
