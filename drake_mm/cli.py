@@ -479,6 +479,8 @@ def cmd_evaluate(args) -> int:
         workers=args.workers,
         policies=_policy_flags(args.policy),
         trust_pickle=args.trust_pickle,
+        engine=args.engine,
+        address=args.address,
     )
     summary = evaluate(cfg, scenario, args.out, progress=not args.quiet)
     from drake_mm.evaluation import table_markdown
@@ -542,7 +544,20 @@ def build_parser() -> argparse.ArgumentParser:
         help="paper (default), none, or a number: the scale of the paper's noise",
     )
     ev.add_argument("--no-replan", action="store_true", help="switch re-planning off")
-    ev.add_argument("--workers", type=_positive_int, default=1, help="processes (use the cores)")
+    ev.add_argument(
+        "--workers",
+        type=_positive_int,
+        default=1,
+        help="processes (use the cores), or Ray actors with --engine ray",
+    )
+    ev.add_argument(
+        "--engine",
+        default="local",
+        choices=["local", "ray"],
+        help="local (default: this process or --workers processes) or ray (--workers actors "
+        "on a local Ray cluster, or on --address); the rows are the same",
+    )
+    ev.add_argument("--address", help="with --engine ray: join this Ray cluster")
     ev.add_argument("--out", help="output folder (required unless --list-methods)")
     ev.add_argument("--quiet", action="store_true", help="no progress bars")
     _add_policy_flags(ev)

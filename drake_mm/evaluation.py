@@ -46,6 +46,9 @@ class EvaluationConfig:
         policies: Policy folder per method name (methods that take one); others use their
             shipped policy.
         trust_pickle: Let learned methods load SB3 ``.zip`` policies (pickle) of those folders.
+        engine: ``local`` (this process, or ``workers`` processes) or ``ray`` (``workers``
+            Ray actors on a local cluster, or the cluster at ``address``). Every engine gives
+            the same rows: each episode depends on its method and scene only.
     """
 
     methods: list[str]
@@ -56,6 +59,8 @@ class EvaluationConfig:
     workers: int = 1
     policies: dict[str, str] = dc.field(default_factory=dict)
     trust_pickle: bool = False
+    engine: str = "local"
+    address: str | None = None
 
 
 def known_methods() -> list[str]:
@@ -129,6 +134,53 @@ def _init(scenario, scale, replan, specs, policies, trust_pickle=False) -> None:
 def _work(item: tuple[str, Scene]) -> dict:
     assert _RUNNER is not None
     return _RUNNER.run(*item)
+
+
+class _RayEpisodes:
+    """A Ray actor holding one runner (built once, like a pool worker)."""
+
+    def __init__(self, *init):
+        import torch
+
+        torch.set_num_threads(1)
+        _init(*init)
+
+    def run(self, items: list) -> list[dict]:
+        return [_work(item) for item in items]
+
+
+def _ray_rows(cfg: EvaluationConfig, init: tuple, items: list):
+    """Rows of ``items`` from ``cfg.workers`` Ray actors, yielded in the order of ``items``."""
+    from drake_mm.distributed import start_ray
+
+    ray = start_ray(cfg.address)
+    actor = ray.remote(num_cpus=1)(_RayEpisodes)
+    actors = [actor.remote(*init) for _ in range(cfg.workers)]
+    chunks = [items[i : i + 8] for i in range(0, len(items), 8)]
+    pending: dict = {}
+    free = list(actors)
+    done: dict[int, list[dict]] = {}
+    nxt = 0
+    try:
+        for k, chunk in enumerate(chunks):
+            if not free:
+                ready, _ = ray.wait(list(pending), num_returns=1)
+                j, a = pending.pop(ready[0])
+                done[j] = ray.get(ready[0])
+                free.append(a)
+            a = free.pop()
+            pending[a.run.remote(chunk)] = (k, a)
+            while nxt in done:
+                yield from done.pop(nxt)
+                nxt += 1
+        for ref, (j, _) in pending.items():
+            done[j] = ray.get(ref)
+        while nxt in done:
+            yield from done.pop(nxt)
+            nxt += 1
+    finally:
+        for a in actors:
+            ray.kill(a)
 
 
 def _stats(values: list[float]) -> dict:
@@ -275,6 +327,11 @@ def evaluate(
         raise ValueError(f"--episodes must be >= 1, got {cfg.episodes}")
     if cfg.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {cfg.workers}")
+    from drake_mm.distributed import check_engine
+
+    check_engine(cfg.engine)
+    if cfg.address and cfg.engine != "ray":
+        raise ValueError("--address joins a Ray cluster; add --engine ray")
     for name in cfg.policies:
         spec = get_method(name)
         if name not in methods:
@@ -309,7 +366,11 @@ def evaluate(
     rows: list[dict] = []
     init = (scenario, scale, cfg.replan, specs, dict(cfg.policies), cfg.trust_pickle)
     try:
-        if cfg.workers == 1:
+        if cfg.engine == "ray":
+            for row in _ray_rows(cfg, init, items):
+                rows.append(row)
+                bars[row["method"]].update()
+        elif cfg.workers == 1:
             _init(*init)
             results = map(_work, items)
             for row in results:

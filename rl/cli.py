@@ -55,10 +55,10 @@ def train_config(args):
         if args.checkpoint_every < 1:
             raise CliError("--checkpoint-every must be a positive number of steps")
         cfg.checkpoint_every = args.checkpoint_every
-    for flag in ("eval_every", "eval_episodes"):
+    for flag in ("eval_every", "eval_episodes", "learning_starts"):
         value = getattr(args, flag, None)
         if value is not None:
-            if value < 1:
+            if value < (0 if flag == "learning_starts" else 1):
                 raise CliError(f"--{flag.replace('_', '-')} must be a positive integer")
             setattr(cfg, flag, value)
     return cfg
@@ -125,6 +125,72 @@ def cmd_train(args) -> int:
                 f"{rec['env_steps_per_s'] or 0:.0f} env steps/s"
             )
     print(f"wrote {args.out}/train.json")
+    return 0
+
+
+def cmd_sweep(args) -> int:
+    from drake_mm.distributed import check_engine
+    from rl.sweep import SWEEP_METHODS, parse_seeds, sweep
+
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    unknown = [m for m in methods if m not in SWEEP_METHODS]
+    if unknown or not methods:
+        raise CliError(f"sweep: --methods takes {', '.join(SWEEP_METHODS)}; got {args.methods!r}")
+    if len(set(methods)) != len(methods):
+        raise CliError(f"sweep: --methods names a method twice: {args.methods!r}")
+    try:
+        seeds = parse_seeds(args.seeds)
+        check_engine(args.engine)
+    except ValueError as e:
+        raise CliError(f"sweep: {e}") from None
+    if args.address and args.engine != "ray":
+        raise CliError("sweep: --address joins a Ray cluster; add --engine ray")
+    if args.cpus_per_trial < 1:
+        raise CliError(f"sweep: --cpus-per-trial must be >= 1, got {args.cpus_per_trial}")
+    args.seed = 0
+    cfg = train_config(args)  # checks the budget flags once, before any trial starts
+    _scenario(args)  # and the scenario
+    from drake_mm.evaluation import check_out_dir
+
+    check_out_dir(Path(args.out))
+    common: list[str] = []
+    for flag in (
+        "steps_per_layer",
+        "checkpoint_every",
+        "eval_every",
+        "eval_episodes",
+        "learning_starts",
+    ):
+        value = getattr(args, flag)
+        if value is not None:
+            common += [f"--{flag.replace('_', '-')}", str(value)]
+    for flag in ("scenario_file", "scenario_name", "scenario_text"):
+        value = getattr(args, flag)
+        if value is not None:
+            common += [f"--{flag.replace('_', '-')}", str(value)]
+    per_method = {m: list(common) for m in methods}
+    if args.bpnet_samples is not None:
+        for m in ("ours", "ours-3j"):
+            if m in per_method:
+                per_method[m] += ["--bpnet-samples", str(args.bpnet_samples)]
+    record = sweep(
+        methods,
+        seeds,
+        Path(args.out),
+        engine=args.engine,
+        address=args.address,
+        cpus_per_trial=args.cpus_per_trial,
+        train_flags=per_method,
+        steps_per_layer=cfg.steps_per_layer,
+    )
+    failed = [n for n, t in record["trials"].items() if t["status"] not in ("ok", "done before")]
+    for m, per_seed in record["final_success"].items():
+        values = ", ".join(f"seed {s}: {v['final_success']:.2f}" for s, v in per_seed.items())
+        print(f"{m}: final validation success {values}")
+    print(f"wrote {args.out}/sweep.json, curves.csv, fig5.png")
+    if failed:
+        print(f"drake-mm sweep: {len(failed)} trial(s) did not finish: {', '.join(failed)}")
+        return 1
     return 0
 
 
@@ -258,6 +324,12 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     tr.add_argument(
         "--eval-episodes", type=int, help="validation scenes per validation (default 50)"
     )
+    tr.add_argument(
+        "--learning-starts",
+        type=int,
+        help="steps of random exploration before SAC's first update (default 1000; "
+        "layer 2 of ours starts at once)",
+    )
     tr.add_argument("--seed", type=seed_int, default=0)
     tr.add_argument(
         "--arm-joints",
@@ -287,6 +359,32 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     )
     _add_scenario_flags(tr)
     tr.set_defaults(func=cmd_train)
+
+    sw = sub.add_parser(
+        "sweep",
+        help="train every (method, seed) as one trial, on Ray or one after another; "
+        "curves over seeds and the paper's Fig. 5",
+    )
+    sw.add_argument(
+        "--methods", default="ours,hrl,cl", help="ours, ours-3j, hrl, cl (default ours,hrl,cl)"
+    )
+    sw.add_argument("--seeds", default="0-4", help="training seeds: 0-4, or 0,2,7 (default 0-4)")
+    sw.add_argument(
+        "--engine",
+        default="ray",
+        help="ray (default: a local Ray cluster, or --address) or local (one after another)",
+    )
+    sw.add_argument("--address", help="join this Ray cluster (auto, HOST:PORT, ray://HOST:PORT)")
+    sw.add_argument("--cpus-per-trial", type=int, default=1, help="CPUs per trial (default 1)")
+    sw.add_argument("--steps-per-layer", help="train's budget: N for every layer, or N1,N2,N3")
+    sw.add_argument("--checkpoint-every", type=int, help="train's checkpoint interval (steps)")
+    sw.add_argument("--eval-every", type=int, help="train's validation interval (steps)")
+    sw.add_argument("--eval-episodes", type=int, help="train's validation scenes")
+    sw.add_argument("--learning-starts", type=int, help="train's random steps before learning")
+    sw.add_argument("--bpnet-samples", type=int, help="train's BP-Net pairs (ours only)")
+    sw.add_argument("--out", required=True, help="sweep folder (shared by every Ray node)")
+    _add_scenario_flags(sw)
+    sw.set_defaults(func=cmd_sweep)
 
     spo = sub.add_parser("show-policy", help="animate one episode of the layered policy")
     spo.add_argument("--seed", type=seed_int, default=0)

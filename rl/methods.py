@@ -76,6 +76,55 @@ def load_checked(mc: MethodContext, default: Path, arm_joints: int, name: str):
     return policy
 
 
+class SingleMethod(PolicyMethod):
+    """HRL or CL: one trained policy over the full action (``rl.baselines.SinglePolicy``),
+    its grasp decisions carried out as made (the paper's baselines have no grasp check)."""
+
+    def __init__(self, mc: MethodContext, method: str):
+        import torch
+
+        from rl.envs import PreGraspEnv
+
+        torch.set_num_threads(1)
+        self.policy = load_single(mc, method)
+        self.env = PreGraspEnv(
+            mc.scenario, noise_scale=mc.noise_scale, arm_joints=self.policy.arm_joints
+        )
+        self.name = method
+
+
+def load_single(mc: MethodContext, method: str):
+    """The HRL / CL policy of ``mc.policy`` (default: the shipped one), with a hint when the
+    shipped one is missing."""
+    from rl.baselines import SinglePolicy
+    from rl.errors import CheckpointError
+    from rl.policy import RESULTS
+
+    folder = Path(mc.policy) if mc.policy else RESULTS / f"policy-{method}"
+    if not folder.is_dir():
+        raise CheckpointError(
+            f"no {method} policy at {folder}; train one (`drake-mm train --method {method} "
+            f"--out DIR`) and pass --policy {method}=DIR"
+        )
+    return SinglePolicy(folder, method, trust_pickle=mc.trust_pickle)
+
+
+def build_hrl(mc: MethodContext) -> SingleMethod:
+    return SingleMethod(mc, "hrl")
+
+
+def check_hrl(mc: MethodContext) -> None:
+    load_single(mc, "hrl")
+
+
+def build_cl(mc: MethodContext) -> SingleMethod:
+    return SingleMethod(mc, "cl")
+
+
+def check_cl(mc: MethodContext) -> None:
+    load_single(mc, "cl")
+
+
 def _folders():
     from rl.policy import DEFAULT_POLICY, DEFAULT_POLICY_3J
 
@@ -126,4 +175,20 @@ OURS_3J = MethodSpec(
     check_ours_3j,
     takes_policy=True,
     rank=1,
+)
+HRL = MethodSpec(
+    "hrl",
+    "learning baseline: one hybrid-action SAC policy over all actions (results/policy-hrl)",
+    build_hrl,
+    check_hrl,
+    takes_policy=True,
+    rank=20,
+)
+CL = MethodSpec(
+    "cl",
+    "learning baseline: one policy, actions introduced in three boosted stages (results/policy-cl)",
+    build_cl,
+    check_cl,
+    takes_policy=True,
+    rank=21,
 )

@@ -323,7 +323,7 @@ def _layer_spec(layer: int, out: Path, scenario: Scenario, cfg: TrainConfig, low
         make_env=lambda: _make_layer_env(layer, scenario, cfg, lower),
         algo=SAC,
         model_kwargs=kwargs,
-        label=f"ours layer {layer}",
+        label=f"{'ours-3j' if cfg.arm_joints == 3 else 'ours'} layer {layer}",
         frozen={str(k): m for k, m in lower.items() if k in (1, 2)},
         init=(lambda m: _grasp_averse(m, cfg.grasp_bias)) if layer == 2 else None,
         pipeline=(sum(cfg.steps_per_layer[: layer - 1]), total),
@@ -851,6 +851,9 @@ def train_pipeline(
             layer, out, scenario, cfg, lower, resume, progress, extend
         )
         _write_manifest(out, command, cfg, src, records)
+        from rl.baselines import write_run_curve
+
+        write_run_curve(out, "ours")  # every layer on one axis of environment steps
     manifest = _write_manifest(out, command, cfg, src, records)
     from rl.plots import plot_curves
 

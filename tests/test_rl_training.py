@@ -265,7 +265,7 @@ def test_sigterm_writes_a_checkpoint_and_resume_finishes(tmp_path, capsys):
 
     train_mod.evaluate_layer = signalling
     try:
-        with pytest.raises(TrainingInterrupted, match=r"SIGTERM in layer 1 at step 30\d"):
+        with pytest.raises(TrainingInterrupted, match=r"SIGTERM in ours layer 1 at step 30\d"):
             train_pipeline(tmp_path, scenario, cfg, layers=(1,), progress=False)
     finally:
         train_mod.evaluate_layer = real
