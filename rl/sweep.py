@@ -153,7 +153,8 @@ def sweep(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     flags = train_flags or {}
-    trials = [Trial(m, s, out / m / f"seed{s}") for m in methods for s in seeds]
+    # Seed by seed (every method of seed 0 first): partial results cover every method.
+    trials = [Trial(m, s, out / m / f"seed{s}") for s in seeds for m in methods]
     status: dict[str, dict] = {}
     todo = []
     for t in trials:

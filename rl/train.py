@@ -9,7 +9,7 @@ Output folder layout (``--out DIR``)::
                                    them runs no code, see rl/policy_io.py)
     DIR/layer{k}/final.zip         the last model of the run (resumable)
     DIR/layer{k}/curve.csv         validation success, return, grasp time vs environment steps
-    DIR/layer{k}/checkpoints/      model + replay buffer every ``checkpoint_every`` steps
+    DIR/layer{k}/checkpoints/      model + replay buffer every ``checkpoint_every`` steps (3 kept)
     DIR/layer{k}/done.json         written when the layer finished (resume skips it)
     DIR/bpnet/                     BP-Net weights, standardisation and training history
     DIR/tb/                        TensorBoard logs
@@ -551,7 +551,19 @@ def _save_checkpoint(model, d: Path) -> Path:
     tmp.replace(buf)
     path = d / f"sac_{n}_steps.zip"
     _save_atomic(model, path)
+    _prune_checkpoints(d)
     return path
+
+
+KEEP_CHECKPOINTS = 3  # the newest complete pairs kept (a damaged newest falls back to older)
+
+
+def _prune_checkpoints(d: Path, keep: int = KEEP_CHECKPOINTS) -> None:
+    """Deletes all but the newest ``keep`` complete checkpoints (each replay buffer is ~25 MB
+    at the default budget)."""
+    for zip_path, buf, _ in _checkpoints(d)[keep:]:
+        zip_path.unlink(missing_ok=True)
+        buf.unlink(missing_ok=True)
 
 
 class TrainingInterrupted(Exception):  # noqa: N818 (a stop, not an error)
