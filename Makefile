@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.drake-mm-installed
 
-.PHONY: demo test test-all check bench reliability clean
+.PHONY: demo test test-all check bench bench-sweep reliability clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -35,6 +35,9 @@ check: $(STAMP)  ## lint, format check and type check
 
 bench: $(STAMP)  ## benchmarks, printed as ratios against the references
 	$(PY) benchmarks/run_all.py
+
+bench-sweep: $(STAMP)  ## sweep throughput: 1 and 2 Ray trials vs one train run
+	$(PY) benchmarks/sweep_throughput.py
 
 reliability: $(STAMP)  ## fault, fuzz and bad-input tests by group -> RELIABILITY.md
 	$(PY) benchmarks/reliability.py
