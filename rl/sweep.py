@@ -300,14 +300,17 @@ def plot_fig5(
         rs = [r for r in rows if r["method"] == m]
         if not rs:
             continue
-        x = np.array([r["global_steps"] for r in rs]) / 1000
         n = max(r["seeds"] for r in rs)
-        label = f"{m} ({n} seed{'s' if n > 1 else ''})"
-        for ax, key in ((ax_s, "success"), (ax_r, "return")):
-            lo = [r[f"{key}_min"] for r in rs]
-            hi = [r[f"{key}_max"] for r in rs]
-            ax.fill_between(x, lo, hi, color=COLOURS.get(m, "grey"), alpha=0.2, lw=0)
-            ax.plot(x, [r[f"{key}_mean"] for r in rs], "-", color=COLOURS.get(m), label=label)
+        label: str | None = f"{m} ({n} seed{'s' if n > 1 else ''})"
+        for stage in dict.fromkeys(r["stage"] for r in rs):  # one segment per stage
+            seg = [r for r in rs if r["stage"] == stage]
+            x = np.array([r["global_steps"] for r in seg]) / 1000
+            for ax, key in ((ax_s, "success"), (ax_r, "return")):
+                lo = [r[f"{key}_min"] for r in seg]
+                hi = [r[f"{key}_max"] for r in seg]
+                ax.fill_between(x, lo, hi, color=COLOURS.get(m, "grey"), alpha=0.2, lw=0)
+                ax.plot(x, [r[f"{key}_mean"] for r in seg], "-", color=COLOURS.get(m), label=label)
+            label = None
     if steps_per_layer:
         edges = np.cumsum(steps_per_layer)[:-1] / 1000
         for i, e in enumerate(edges):
@@ -322,7 +325,7 @@ def plot_fig5(
                 va="bottom",
                 color="grey",
             )
-    ax_s.set_ylabel("validation success")
+    ax_s.set_ylabel("validation success\n(stage 1: reach IK; then: grasp)")
     ax_s.set_ylim(-0.02, 1.0)
     ax_r.set_ylabel("validation return (scaled)")
     ax_r.set_xlabel(
