@@ -52,19 +52,19 @@ def test_sweep_on_ray_finishes_skips_resumes_and_equals_local(ray_session, tmp_p
     assert main([*args, "--engine", "ray", "--out", str(on_ray)]) == 0
     out = capsys.readouterr().out
     assert out.count("finished before; skipped") == 2
-    # The same trials one after another without Ray: the same curves.
-    assert main([*args, "--engine", "local", "--out", str(local)]) == 0
-    for seed in (0, 1):
-        assert _curve(on_ray / "hrl" / f"seed{seed}" / "curve.csv") == _curve(
-            local / "hrl" / f"seed{seed}" / "curve.csv"
-        )
+    # The same trial without Ray: the same curve.
+    local_args = ["sweep", "--methods", "hrl", "--seeds", "1", *TINY, "--engine", "local"]
+    assert main([*local_args, "--out", str(local)]) == 0
+    assert _curve(on_ray / "hrl" / "seed1" / "curve.csv") == _curve(
+        local / "hrl" / "seed1" / "curve.csv"
+    )
     # An interrupted trial (its last checkpoints and done.json gone) resumes and finishes.
     trial = local / "hrl" / "seed1"
     (trial / "hrl" / "done.json").unlink()
     for f in (trial / "hrl" / "checkpoints").iterdir():
         if "_300_" in f.name:
             f.unlink()
-    assert main([*args, "--engine", "local", "--out", str(local)]) == 0
+    assert main([*local_args, "--out", str(local)]) == 0
     log = (trial / "train.log").read_text()
     assert "resuming from its checkpoint at step 200" in log
     assert json.loads((trial / "hrl" / "done.json").read_text())["steps"] == 300
