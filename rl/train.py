@@ -499,11 +499,11 @@ def train_stage(
             )
     train_s = time.perf_counter() - t0
     if rows[-1]["steps"] != model.num_timesteps:  # the last model is always a candidate
-        row = validate(model, model.num_timesteps, train_s)
-        if remaining > 0:  # the last validation reaches TensorBoard too
-            model.logger.record("eval/success", row["success"])
-            model.logger.record("eval/return", row["return"])
-            model.logger.dump(model.num_timesteps)
+        validate(model, model.num_timesteps, train_s)
+    if remaining > 0:  # the last validation reaches TensorBoard too (SB3 dumps per episode)
+        model.logger.record("eval/success", rows[-1]["success"])
+        model.logger.record("eval/return", rows[-1]["return"])
+        model.logger.dump(model.num_timesteps)
     _save_atomic(model, folder / "final.zip")
     _save_checkpoint(model, folder / "checkpoints")  # where --extend continues from
     for k, h in frozen_hashes.items():

@@ -162,13 +162,24 @@ def test_cl_stages_change_at_the_configured_steps_and_keep_earlier_stages_frozen
     assert (tmp_path / "curves.png").stat().st_size > 10_000
 
 
-def test_hrl_gets_all_layers_steps_and_its_policy_file_acts_like_the_model(tmp_path):
+def test_hrl_gets_all_layers_steps_and_its_policy_file_acts_like_the_model(tmp_path, capsys):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
     from rl.baselines import SinglePolicy
 
     cfg = _tiny("hrl")
     assert stage_budgets("hrl", cfg.steps_per_layer) == [360]
     manifest = train_baseline("hrl", tmp_path, Scenario(), cfg, progress=False)
     assert manifest["results"]["hrl"]["steps"] == 360
+    # A plain line per validation (what a log file shows), the last one with the ETA fields.
+    lines = [ln for ln in capsys.readouterr().out.splitlines() if "validation success" in ln]
+    assert [ln.split(",")[0] for ln in lines] == [f"hrl: step {k}/360" for k in range(0, 361, 60)]
+    assert "steps/s, ETA" in lines[-1] and "pipeline" in lines[-1]
+    # Every validation reaches TensorBoard, the last one included.
+    (run,) = (tmp_path / "tb").iterdir()
+    events = EventAccumulator(str(run))
+    events.Reload()
+    assert [e.step for e in events.Scalars("eval/success")][-1] == 360
     model = HybridSAC.load(tmp_path / "hrl" / "model.zip", device="cpu")
     policy = SinglePolicy(tmp_path, "hrl")  # policy.pt + policy.json, no pickle
     obs = np.stack([model.observation_space.sample() for _ in range(50)])
