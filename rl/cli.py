@@ -194,6 +194,40 @@ def cmd_sweep(args) -> int:
     return 0
 
 
+def cmd_report(args) -> int:
+    import shlex
+
+    import torch
+
+    from rl.report import report
+
+    torch.set_num_threads(1)
+    for flag in ("episodes", "study_episodes", "fig6_episodes", "workers"):
+        if getattr(args, flag) < 1:
+            raise CliError(f"report: --{flag.replace('_', '-')} must be >= 1")
+    from rl.policy import RESULTS
+
+    learning = Path(args.learning) if args.learning else RESULTS / "learning"
+    if args.learning and not learning.is_dir():
+        raise CliError(f"report: --learning {learning} is not a folder")
+    command = "drake-mm " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    path = report(
+        Path(args.out),
+        _scenario(args),
+        episodes=args.episodes,
+        seed=args.seed,
+        study_episodes=args.study_episodes,
+        fig6_episodes=args.fig6_episodes,
+        learning=learning,
+        workers=args.workers,
+        quick=args.quick,
+        command=command,
+        progress=not args.quiet,
+    )
+    print(f"wrote {path}")
+    return 0
+
+
 def cmd_show_policy(args) -> int:
     import torch
 
@@ -385,6 +419,32 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     sw.add_argument("--out", required=True, help="sweep folder (shared by every Ray node)")
     _add_scenario_flags(sw)
     sw.set_defaults(func=cmd_sweep)
+
+    rp = sub.add_parser(
+        "report",
+        help="regenerate the paper's evaluation (Table I, Figs. 5-7, a noise study) beside "
+        "the paper's numbers, with the claims that hold and those that do not",
+    )
+    rp.add_argument("--episodes", type=int, default=2000, help="Table I scenes (default 2000)")
+    rp.add_argument("--seed", type=seed_int, default=0, help="scene seed (default 0)")
+    rp.add_argument(
+        "--study-episodes",
+        type=int,
+        default=200,
+        help="scenes per point of Fig. 7 and the noise study (default 200)",
+    )
+    rp.add_argument("--fig6-episodes", type=int, default=500, help="Fig. 6 episodes (default 500)")
+    rp.add_argument(
+        "--learning",
+        default=None,
+        help="a drake-mm sweep folder for Fig. 5 (default results/learning)",
+    )
+    rp.add_argument("--workers", type=int, default=2, help="evaluation processes (default 2)")
+    rp.add_argument("--quick", action="store_true", help="the same pipeline on a few scenes")
+    rp.add_argument("--quiet", action="store_true", help="no progress bars")
+    rp.add_argument("--out", required=True)
+    _add_scenario_flags(rp)
+    rp.set_defaults(func=cmd_report)
 
     spo = sub.add_parser("show-policy", help="animate one episode of the layered policy")
     spo.add_argument("--seed", type=seed_int, default=0)

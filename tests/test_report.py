@@ -1,0 +1,91 @@
+"""``drake-mm report``: every section and figure, verdicts computed from the numbers, and the
+noise scale 0 equal to ground truth."""
+
+import copy
+import csv
+import json
+import re
+
+from drake_mm.cli import main
+from rl.report import CLAIMS, judge
+
+
+def test_quick_report_has_every_section_figure_and_claim(tmp_path):
+    out = tmp_path / "report"
+    assert main(["report", "--quick", "--quiet", "--out", str(out)]) == 0
+    text = (out / "report.md").read_text()
+    for heading in ("## Table I", "## Fig. 5", "## Fig. 6", "## Fig. 7", "## Noise study",
+                    "## What holds and what does not"):  # fmt: skip
+        assert heading in text
+    pngs = re.findall(r"!\[[^]]*\]\(([^)]+\.png)\)", text)
+    assert {"fig5.png", "fig6/fig6.png", "fig7.png", "noise_study.png"} <= set(pngs)
+    for png in pngs:
+        assert (out / png).stat().st_size > 10_000, png
+    for folder in ("table1", "fig7_none", "fig7_paper", "noise_0_replan", "noise_4_noreplan"):
+        assert (out / folder / "summary.json").exists() and (out / folder / "episodes.csv").exists()
+    claims = json.loads((out / "numbers.json").read_text())["claims"]
+    assert len(claims) == len(CLAIMS)
+    for c in CLAIMS:
+        assert c.quote in text
+    assert "| BOUND |" in text and "33.95" in text  # the paper's PBP total beside ours
+
+
+def _numbers() -> dict:
+    row = {"success": 1.0, "total": 20.0}
+    return {
+        "table": {m: dict(row, total=t) for m, t in
+                  (("ours", 20.0), ("pbp", 30.0), ("mdi", 29.0), ("mni", 31.0), ("mnmm", 25.0))},
+        "fig7": {"none": {"pbp": dict(row), "ours": dict(row, total=22.0),
+                          "mnmm": dict(row, total=21.0)},
+                 "paper": {"pbp": dict(row), "ours": dict(row), "mnmm": dict(row, success=0.2)}},
+        "learning": {"hrl": {"final_success_mean": 0.0, "max_success": 0.0, "seeds_finished": 5},
+                     "cl": {"final_success_mean": 0.0, "max_success": 0.0, "seeds_finished": 5,
+                            "stage1_final_success_mean": 0.9},
+                     "ours": {"final_success_mean": 0.9, "max_success": 1.0, "seeds_finished": 5}},
+        "fig6": {"with": 0.1, "without": 0.3},
+    }  # fmt: skip
+
+
+def test_every_verdict_follows_its_numbers():
+    base = _numbers()
+    verdicts = {c["quote"]: c["verdict"] for c in judge(base)}
+    assert set(verdicts.values()) == {"held"}, verdicts
+    flips = [
+        (("table", "ours", "total"), 26.0),
+        (("learning", "hrl", "max_success"), 0.1),
+        (("learning", "cl", "stage1_final_success_mean"), 0.5),
+        (("learning", "ours", "final_success_mean"), 0.0),
+        (("learning", "hrl", "final_success_mean"), 0.2),
+        (("learning", "cl", "final_success_mean"), 0.2),
+        (("fig6", "with"), 0.5),
+        (("fig7", "paper", "pbp", "success"), 0.5),
+        (("fig7", "none", "ours", "success"), 0.99),
+        (("fig7", "none", "mnmm", "total"), 23.0),
+        (("fig7", "paper", "mnmm", "success"), 0.9),
+    ]
+    flipped = set()
+    for keys, value in flips:
+        n = copy.deepcopy(base)
+        d = n
+        for k in keys[:-1]:
+            d = d[k]
+        d[keys[-1]] = value
+        changed = [c["quote"] for c in judge(n) if c["verdict"] == "not held"]
+        assert len(changed) >= 1, keys
+        flipped.update(changed)
+    assert flipped == set(verdicts)  # every claim can fail
+    empty = {c["verdict"] for c in judge({})}
+    assert empty == {"not measured"}
+
+
+def test_noise_scale_zero_equals_ground_truth_row_for_row(tmp_path):
+    common = ["evaluate", "--methods", "ours,mnmm,mdi", "--episodes", "3", "--seed", "4", "--quiet"]
+    assert main([*common, "--noise", "0", "--out", str(tmp_path / "zero")]) == 0
+    assert main([*common, "--noise", "none", "--out", str(tmp_path / "none")]) == 0
+
+    def rows(d):
+        with open(d / "episodes.csv") as f:
+            reader = csv.DictReader(f)
+            return [{k: v for k, v in r.items() if k != "plan_compute_s"} for r in reader]
+
+    assert rows(tmp_path / "zero") == rows(tmp_path / "none")
