@@ -205,3 +205,26 @@ def test_resume_of_an_interrupted_hrl_run_finishes_it(tmp_path):
     rec = manifest["results"]["hrl"]
     assert rec["steps"] == 360
     assert rec["env_steps_per_s"] is not None  # it trained the remaining 120 steps
+
+
+@pytest.mark.slow
+def test_a_short_hrl_run_improves_over_the_untrained_policy_on_fixed_scenes(tmp_path):
+    """6000 steps of HRL raise the validation return on the fixed validation scenes above the
+    untrained policy's (the dense approach term of eq. (2) is learnable; the paper's claim is
+    about success, which stays 0)."""
+    cfg = TrainConfig(
+        steps_per_layer=[2000, 2000, 2000],
+        learning_starts=500,
+        batch_size=64,
+        eval_every=6000,
+        eval_episodes=10,
+        checkpoint_every=6000,
+        select_best=False,
+        seed=1,
+        method="hrl",
+    )
+    train_baseline("hrl", tmp_path, Scenario(), cfg, progress=False)
+    with open(tmp_path / "hrl" / "curve.csv") as f:
+        rows = list(__import__("csv").DictReader(f))
+    assert [int(r["steps"]) for r in rows] == [0, 6000]
+    assert float(rows[-1]["return"]) > float(rows[0]["return"]) + 5.0
