@@ -469,7 +469,22 @@ def cmd_evaluate(args) -> int:
     if not args.out:
         raise CliError("drake-mm evaluate: the following arguments are required: --out")
     scenario = _scenario(args)
-    methods = args.methods.split(",") if args.methods else list(registered_methods())
+    if args.methods:
+        methods = args.methods.split(",")
+    else:  # every registered method that can run here (a learned one needs its policy)
+        from drake_mm.evaluation import noise_scale
+        from drake_mm.methods import MethodContext
+
+        methods = []
+        for name, spec in registered_methods().items():
+            try:
+                if spec.check is not None:
+                    mc = MethodContext(scenario, noise_scale(args.noise), True, None)
+                    spec.check(mc)
+            except DrakeMmError as e:
+                print(f"drake-mm evaluate: leaving out {name}: {e}", file=sys.stderr)
+                continue
+            methods.append(name)
     cfg = EvaluationConfig(
         methods=methods,
         episodes=args.episodes,
@@ -531,7 +546,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev = sub.add_parser("evaluate", help="paired evaluation of methods on the same scenes")
     ev.add_argument(
         "--methods",
-        help="comma-separated registered method names (default: all; see --list-methods)",
+        help="comma-separated registered method names (default: every registered method "
+        "whose policy is available; see --list-methods)",
     )
     ev.add_argument(
         "--list-methods", action="store_true", help="print the registered methods and exit"
