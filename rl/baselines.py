@@ -33,23 +33,11 @@ import numpy as np
 from gymnasium import spaces
 
 from drake_mm.config import Scenario
-from rl.envs import PreGraspEnv
+from rl.envs import TERMS, PreGraspEnv
 
-METHODS = ("ours", "ours-3j", "hrl", "cl")
-STAGE_TERMS = {
-    1: ("approach", "collision", "ik", "time"),  # eq. (2)
-    2: ("approach", "collision", "ik", "time", "grasp_ik", "no_grasp"),  # + eq. (4)
-    3: (
-        "approach",
-        "collision",
-        "ik",
-        "time",
-        "grasp_ik",
-        "no_grasp",
-        "arm_grasp",
-        "arm_collision",
-    ),  # + eq. (6)
-}
+# The extrinsic terms of eqs. (2), (4), (6), in the order rl.envs.TERMS lists them.
+STAGE_TERMS = {1: TERMS[:4], 2: TERMS[:6], 3: TERMS[:8]}
+assert STAGE_TERMS[3][-4:] == ("grasp_ik", "no_grasp", "arm_grasp", "arm_collision")
 STAGE_ACTIONS = {1: "a_base", 2: "a_base + a_grasp", 3: "a_base + a_arm + a_grasp"}
 
 
@@ -308,7 +296,6 @@ class SinglePolicy:
 
 
 __all__ = [
-    "METHODS",
     "STAGE_TERMS",
     "SinglePolicy",
     "StageEnv",
