@@ -12,6 +12,17 @@ where T_nav is the closed-form path time linearised at the seed (exact inside th
 to first order) and the manipulability is UR's closed-form |det J| (equal to Drake's Yoshikawa
 measure, see the tests). The pre-grasp pose is the grasp pose moved back by
 ``planners.mnmm_pregrasp_offset`` along the approach direction.
+
+Two solvers of the same problem, comparable in one process (``MnmmPlanner(ctx, fast=...)``):
+
+* ``fast=True`` (the default, what the registered method ``mnmm`` runs; ~30 ms a plan on a
+  shared 2-core machine, about 10x faster than the reference, see ``benchmarks/run_all.py
+  --only mnmm``): the reference's seeds, found with numpy, and the program over each seed's
+  trust region solved by enumeration with the exact path time where the program linearises
+  it; of the candidates (the seeds included) the best whose IK set survives one standard
+  deviation of the noise model on the estimate. See :mod:`optimization.planners.mnmm_fast`.
+* ``fast=False``: the reference, one SNOPT program per seed (~300-500 ms a plan), kept for the
+  benchmark and for ``tests/test_mnmm_fast.py``, which compares the two on the same scenes.
 """
 
 import dataclasses as dc
@@ -26,6 +37,7 @@ from drake_mm.se2 import planar_to_matrix
 from drake_mm.ur_kinematics import analytic_ik, ur_manipulability, wrap_to_pi
 from optimization.navigation import plan_path
 from optimization.planners.base import Plan, PlanningContext, Timer, rtr_time
+from optimization.planners.mnmm_fast import FastMnmm
 
 TRUST_XY = 0.10
 TRUST_YAW = 0.25
@@ -43,14 +55,24 @@ class MnmmProgram:
 
 
 class MnmmPlanner:
+    """MNMM.
+
+    Args:
+        ctx: Planning context.
+        fast: Solve with the vectorised fast path (default) instead of the reference SNOPT
+            programs; see the module docstring.
+    """
+
     name = "mnmm"
 
-    def __init__(self, ctx: PlanningContext):
+    def __init__(self, ctx: PlanningContext, fast: bool = True):
         self.ctx = ctx
+        self.fast = fast
         st = ctx.station
         self._context = st.diagram.CreateDefaultContext()
         self._plant_context = st.plant.GetMyMutableContextFromRoot(self._context)
         self._checker = CollisionChecker(st)
+        self.fast_path = FastMnmm(ctx, np.array([TRUST_XY, TRUST_XY, TRUST_YAW])) if fast else None
 
     # -- program --------------------------------------------------------------------------------
     def pregrasp_pose(self, object_pose: np.ndarray, grasp: int) -> RigidTransform:
@@ -119,6 +141,29 @@ class MnmmPlanner:
         return best
 
     def plan(self, start: np.ndarray, object_estimate: np.ndarray) -> Plan | None:
+        """A plan from the start pose for an object estimate (both (x, y, theta) in W), or None
+        when no seed has a feasible pre-grasp pose."""
+        if self.fast_path is not None:
+            return self._plan_fast(
+                self.fast_path, np.asarray(start, float), np.asarray(object_estimate, float)
+            )
+        return self._plan_reference(start, object_estimate)
+
+    def _plan_fast(
+        self, fast: FastMnmm, start: np.ndarray, object_estimate: np.ndarray
+    ) -> Plan | None:
+        st = self.ctx.station
+        w = st.scenario.planners.mnmm_manipulability_weight
+        with Timer() as t:
+            found = fast.plan(start, object_estimate, st.scenario.planners.mnmm_seeds)
+            if found is None:
+                return None
+            c, count = found
+            path = plan_path(st, start, c.base)
+            obj = path.time - w * float(ur_manipulability(c.q))
+        return Plan(self.name, c.base, path, c.q, count, obj, t.seconds)
+
+    def _plan_reference(self, start: np.ndarray, object_estimate: np.ndarray) -> Plan | None:
         st, irm = self.ctx.station, self.ctx.irm
         sc = st.scenario
         w = sc.planners.mnmm_manipulability_weight
