@@ -1,7 +1,8 @@
 """drake-mm benchmarks, each printed as a ratio against a reference run side by side.
 
-Run ``make bench`` (or ``python benchmarks/run_all.py [--quick]``). Single-threaded numpy is
-enforced so "one core" means one core. Figures are recorded in BENCHMARKS.md.
+Run ``make bench`` (or ``python benchmarks/run_all.py [--quick] [--only ik,mnmm,...]``).
+Single-threaded numpy is enforced so "one core" means one core. Figures are recorded in
+BENCHMARKS.md.
 """
 
 import os
@@ -261,28 +262,118 @@ def bench_env(quick: bool) -> list[tuple[str, float, str]]:
     ]
 
 
+class _TimedPlanner:
+    """A planner whose plan() calls are timed in wall and CPU seconds (lists of floats)."""
+
+    def __init__(self, planner):
+        self.planner, self.name = planner, planner.name
+        self.wall: list[float] = []
+        self.cpu: list[float] = []
+
+    def plan(self, start, object_estimate):
+        w0, c0 = time.perf_counter(), time.process_time()
+        plan = self.planner.plan(start, object_estimate)
+        self.wall.append(time.perf_counter() - w0)
+        self.cpu.append(time.process_time() - c0)
+        return plan
+
+
+def bench_mnmm(quick: bool) -> list[tuple[str, float, str]]:
+    """MNMM's fast path against the reference SNOPT programs, in one process on the same
+    scenes, in the evaluation's setting (paper noise, re-planning); the two alternate scene by
+    scene so that a change of the machine's load hits both."""
+    from drake_mm.config import Scenario
+    from drake_mm.noise import PoseNoiseModel
+    from drake_mm.scenes import sample_scenes
+    from drake_mm.station import make_station
+    from drake_mm.stepped import SteppedScene
+    from optimization.executor import Executor
+    from optimization.irm import load_or_build_irm
+    from optimization.planners import PlanningContext
+    from optimization.planners.mnmm import MnmmPlanner
+
+    scenario = Scenario()
+    station = make_station(scenario)
+    ctx = PlanningContext.create(station, load_or_build_irm(scenario, progress=False))
+    noise = PoseNoiseModel.from_config(scenario.noise)
+    executor = Executor(ctx, SteppedScene(station, noise), replan=True)
+    n = 20 if quick else 100
+    scenes = sample_scenes(scenario.sampler, n, seed=1)
+    planners = {
+        "fast": _TimedPlanner(MnmmPlanner(ctx)),
+        "reference": _TimedPlanner(MnmmPlanner(ctx, fast=False)),
+    }
+    episodes: dict[str, list] = {k: [] for k in planners}
+    for scene in scenes:
+        for k, planner in planners.items():
+            episodes[k].append(executor.run(planner, scene))
+    both = [i for i in range(n) if all(episodes[k][i].success for k in planners)]
+    total = {k: float(np.mean([episodes[k][i].total_time for i in both])) for k in planners}
+    success = {k: sum(e.success for e in episodes[k]) for k in planners}
+    wall = {k: 1e3 * float(np.median(p.wall)) for k, p in planners.items()}
+    cpu = {k: 1e3 * float(np.median(p.cpu)) for k, p in planners.items()}
+    mean = {k: 1e3 * float(np.mean(p.wall)) for k, p in planners.items()}
+    plans = {k: len(p.wall) for k, p in planners.items()}
+    print(
+        f"\nMNMM plan, {n} scenes (paper noise, re-planning): fast path {wall['fast']:.1f} ms "
+        f"median (target <= 50 ms), reference SNOPT programs {wall['reference']:.0f} ms: "
+        f"{wall['reference'] / wall['fast']:.1f}x faster (CPU time {cpu['fast']:.1f} ms vs "
+        f"{cpu['reference']:.0f} ms, {cpu['reference'] / cpu['fast']:.1f}x; "
+        f"{plans['fast']} vs {plans['reference']} plans with the re-plans; mean "
+        f"{mean['fast']:.1f} ms vs {mean['reference']:.0f} ms, "
+        f"{mean['reference'] / mean['fast']:.1f}x)"
+    )
+    print(
+        f"  success: fast {success['fast']}/{n}, reference {success['reference']}/{n}; mean total "
+        f"time on the {len(both)} scenes both solve: fast {total['fast']:.2f} s, reference "
+        f"{total['reference']:.2f} s ({100 * (total['fast'] / total['reference'] - 1):+.2f} %)"
+    )
+    return [
+        ("MNMM plan, fast path (median wall time)", wall["fast"], "ms"),
+        ("MNMM plan, reference SNOPT programs (median wall time)", wall["reference"], "ms"),
+        ("MNMM plan, fast path (mean wall time)", mean["fast"], "ms"),
+        ("MNMM plan, reference SNOPT programs (mean wall time)", mean["reference"], "ms"),
+        ("MNMM plan, fast path (median CPU time)", cpu["fast"], "ms"),
+        ("MNMM plan, reference SNOPT programs (median CPU time)", cpu["reference"], "ms"),
+        (f"MNMM success, fast path (of {n})", success["fast"], "episodes"),
+        (f"MNMM success, reference (of {n})", success["reference"], "episodes"),
+        ("MNMM total time, fast path (scenes both solve)", total["fast"], "s (mean)"),
+        ("MNMM total time, reference (scenes both solve)", total["reference"], "s (mean)"),
+    ]
+
+
+BENCHMARKS = {
+    "ik": bench_ik,
+    "ik-set": bench_ik_set,
+    "step": bench_step,
+    "env": bench_env,
+    "irm": bench_irm,
+    "mnmm": bench_mnmm,
+}
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="smaller sizes (CI smoke run)")
+    p.add_argument(
+        "--only",
+        default=",".join(BENCHMARKS),
+        help=f"comma-separated benchmarks to run (default all: {','.join(BENCHMARKS)})",
+    )
     args = p.parse_args()
+    names = [b.strip() for b in args.only.split(",") if b.strip()]
+    unknown = [b for b in names if b not in BENCHMARKS]
+    if unknown:
+        p.error(f"unknown benchmark(s) {', '.join(unknown)}; known: {', '.join(BENCHMARKS)}")
     print(
         f"python {platform.python_version()} on {platform.machine()}, "
         f"{os.cpu_count()} cores visible, numpy threads = 1"
     )
-    rows = (
-        bench_ik(args.quick)
-        + bench_ik_set(args.quick)
-        + bench_step(args.quick)
-        + bench_env(args.quick)
-        + bench_irm(args.quick)
-    )
+    rows = [row for b in names for row in BENCHMARKS[b](args.quick)]
     print("\n| benchmark | value | unit |\n|---|---:|---|")
     for name, value, unit in rows:
-        print(
-            f"| {name} | {value:,.3f} | {unit} |"
-            if unit == "ms"
-            else f"| {name} | {value:,.0f} | {unit} |"
-        )
+        fmt = {"ms": ",.3f", "s (mean)": ",.2f"}.get(unit, ",.0f")
+        print(f"| {name} | {value:{fmt}} | {unit} |")
 
 
 if __name__ == "__main__":
