@@ -93,7 +93,7 @@ def test_table_clearance_never_rejects_what_scenegraph_accepts(planning, random_
         assert checker.minimum_distance(max(margin, 1e-3)) < max(margin, 1e-9), n
 
 
-def testik_nonempty_is_the_ik_set_test(planning):
+def test_ik_nonempty_is_the_ik_set_test(planning):
     fast = MnmmPlanner(planning).fast_path
     assert fast is not None
     rng = np.random.default_rng(4)
@@ -106,6 +106,22 @@ def testik_nonempty_is_the_ik_set_test(planning):
         assert list(fast.ik_nonempty(base, ests)) == expected
         positives += sum(expected)
     assert 20 < positives < 150  # both answers occur
+
+
+def test_table_test_changes_speed_not_plans(planning):
+    """The table test only skips SceneGraph queries that would fail: without it (as for a
+    table it cannot model) the plans are the same, given the same candidates (no limit on the
+    SceneGraph checks, which the table test otherwise saves for candidates that may pass)."""
+    with_test, without = MnmmPlanner(planning), MnmmPlanner(planning)
+    assert with_test.fast_path is not None and without.fast_path is not None
+    with_test.fast_path.checks = without.fast_path.checks = 10**6
+    without.fast_path.table = None
+    for scene in sample_scenes(planning.station.scenario.sampler, 3, seed=13):
+        start, est = np.array(scene.base_pose), np.array(scene.object_pose)
+        a, b = with_test.plan(start, est), without.plan(start, est)
+        assert a is not None and b is not None
+        np.testing.assert_array_equal(a.base_goal, b.base_goal)
+        np.testing.assert_array_equal(a.q_pregrasp, b.q_pregrasp)
 
 
 def test_fast_is_the_registered_mnmm(planning):

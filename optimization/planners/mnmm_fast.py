@@ -353,7 +353,10 @@ class FastMnmm:
         self.refinements, self.checks = refinements, checks
         self._grid, self._fine = _grid(*grid), _grid(*fine)
         self.checker = CollisionChecker(st)
-        self.table = TableClearance(st)
+        try:
+            self.table: TableClearance | None = TableClearance(st)
+        except ValueError:  # another table: SceneGraph alone decides (slower, same plans)
+            self.table = None
         # IRM cells share their positions over the yaws: the screen works per position.
         self._xy, self._cell_pos = np.unique(irm.poses[:, :2], axis=0, return_inverse=True)
         self._cell_pos = self._cell_pos.ravel()  # (M,) position of each cell
@@ -427,7 +430,7 @@ class FastMnmm:
         q, ok = analytic_ik((X_AW[:, None] @ X_WF[None]).reshape(-1, 4, 4))
         q, ok = q.reshape(n, G, 8, 6), ok.reshape(n, G, 8)
         nz = np.nonzero(ok)
-        near = self.table.too_close(bases[nz[0]], q[nz], self.d_min)
+        near = self._too_close(bases[nz[0]], q[nz])
         ok[tuple(i[near] for i in nz)] = False
         return q, ok
 
@@ -453,6 +456,12 @@ class FastMnmm:
             ranked = grasps[np.argsort(-ur_manipulability(sols), kind="stable")]
             order = self._grasp_order[i] = list(dict.fromkeys(int(g) for g in ranked))
         return order
+
+    def _too_close(self, bases: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """The table test (:class:`TableClearance`) of configurations, shape (N,)."""
+        if self.table is None:
+            return np.zeros(len(bases), bool)
+        return self.table.too_close(bases, q, self.d_min)
 
     def _clear(self, base: np.ndarray, q: np.ndarray, est: np.ndarray) -> bool:
         """Whether the configuration keeps d_min from everything (SceneGraph)."""
@@ -521,7 +530,7 @@ class FastMnmm:
             ks = np.repeat(active, [len(n) for n, _ in parts])
             ns = np.concatenate([n for n, _ in parts])
             bs = np.concatenate([b for _, b in parts])
-            near = self.table.too_close(bases[ks, ns], q[ks, ns, bs], self.d_min)
+            near = self._too_close(bases[ks, ns], q[ks, ns, bs])
             for k, i, j in zip(ks[~near], ns[~near], bs[~near]):
                 if out[k] is not None or checks[k] >= self.checks:
                     continue
