@@ -101,7 +101,9 @@ def test_list_methods_prints_every_registered_method(capsys):
     assert main(["evaluate", "--list-methods"]) == 0
     lines = capsys.readouterr().out.splitlines()
     names = [ln.split()[0] for ln in lines]
-    assert names == ["ours", "ours-3j", "ours-nocheck", "pbp", "mdi", "mni", "mnmm", "BOUND"]
+    assert names == [
+        *("ours", "ours-3j", "ours-nocheck", "pbp", "mdi", "mni", "mnmm", "hrl", "cl", "BOUND")
+    ]
     assert all(len(ln.split()) > 2 for ln in lines)  # a description on every line
 
 
