@@ -320,6 +320,20 @@ def cmd_export_policy(args) -> int:
     if not args.folder:
         raise CliError("export-policy: give the folder of SB3 zips to convert (or --onnx OUT)")
     folder = Path(args.folder)
+    if args.method in ("hrl", "cl"):
+        from rl.baselines import stage_names
+        from rl.hybrid import HybridSAC
+
+        for name in stage_names(args.method):
+            zip_path = folder / name / f"{args.model}.zip"
+            if not zip_path.exists():
+                raise CliError(f"export-policy: {zip_path} is missing")
+            # SB3's pickle-based loader: only for folders you trust (your own training run).
+            model = HybridSAC.load(zip_path, device="cpu")
+            print(f"wrote {save_policy(model.policy, folder / name / 'policy')}")
+        return 0
+    if args.model != "model":
+        raise CliError("export-policy: --model final is for --method hrl or cl")
     for k in (1, 2, 3):
         layer = folder / f"layer{k}"
         # SB3's pickle-based loader (model.zip, else policy.zip): only for folders you trust.
@@ -485,6 +499,18 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "policy.pt + policy.json)",
     )
     ex.add_argument("--policy", help="policy folder for --onnx (default: the shipped ours)")
+    ex.add_argument(
+        "--method",
+        choices=["ours", "hrl", "cl"],
+        default="ours",
+        help="the folder's layout: ours (layer1..3, default), hrl (hrl/) or cl (stage1..3/)",
+    )
+    ex.add_argument(
+        "--model",
+        choices=["model", "final"],
+        default="model",
+        help="convert the kept model.zip (default) or the last model final.zip (hrl, cl)",
+    )
     ex.add_argument("--onnx", metavar="OUTDIR", help="write layer{1,2,3}.onnx + composite.json")
     _add_scenario_flags(ex)
     ex.set_defaults(func=cmd_export_policy)

@@ -154,12 +154,12 @@ def evaluate_layer(layer_env, policy, scenes: list[Scene], layer: int) -> dict:
     }
 
 
-def selection_key(layer: int, row: dict) -> tuple[float, float]:
+def selection_key(layer: int, row: dict) -> tuple[float, ...]:
     """Validation ranking of a checkpoint (larger is better): success first, then the return
     (layers 1, 2) or the negated mean grasp time (layer 3)."""
-    if layer == 3:
+    if layer == 3:  # ties (e.g. no success at all) go to the larger return
         manip = row.get("manip_time")
-        return (row["success"], -manip if manip is not None else -np.inf)
+        return (row["success"], -manip if manip is not None else -np.inf, row["return"])
     return (row["success"], row["return"])
 
 
