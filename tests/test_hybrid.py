@@ -228,3 +228,20 @@ def test_a_short_hrl_run_improves_over_the_untrained_policy_on_fixed_scenes(tmp_
         rows = list(__import__("csv").DictReader(f))
     assert [int(r["steps"]) for r in rows] == [0, 6000]
     assert float(rows[-1]["return"]) > float(rows[0]["return"]) + 5.0
+
+
+def test_export_policy_converts_a_baselines_last_model(tmp_path):
+    from drake_mm.cli import main
+    from rl.baselines import SinglePolicy
+
+    train_baseline("hrl", tmp_path, Scenario(), _tiny("hrl"), progress=False)
+    for f in (tmp_path / "hrl").glob("policy.*"):
+        f.unlink()
+    assert main(["export-policy", str(tmp_path), "--method", "hrl", "--model", "final"]) == 0
+    final = HybridSAC.load(tmp_path / "hrl" / "final.zip", device="cpu")
+    obs = np.stack([final.observation_space.sample() for _ in range(20)])
+    policy = SinglePolicy(tmp_path, "hrl")
+    np.testing.assert_allclose(
+        np.stack([policy.act(o) for o in obs]), final.predict(obs, deterministic=True)[0], atol=1e-6
+    )
+    assert main(["export-policy", str(tmp_path), "--method", "cl"]) == 2  # no stage folders
