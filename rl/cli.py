@@ -182,8 +182,13 @@ def cmd_sweep(args) -> int:
         cpus_per_trial=args.cpus_per_trial,
         train_flags=per_method,
         steps_per_layer=cfg.steps_per_layer,
+        collect_only=args.collect_only,
     )
-    failed = [n for n, t in record["trials"].items() if t["status"] not in ("ok", "done before")]
+    failed = [
+        n
+        for n, t in record["trials"].items()
+        if t["status"] not in ("ok", "done before", "not finished")
+    ]
     for m, per_seed in record["final_success"].items():
         values = ", ".join(f"seed {s}: {v['final_success']:.2f}" for s, v in per_seed.items())
         print(f"{m}: final validation success {values}")
@@ -430,6 +435,11 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     sw.add_argument("--eval-episodes", type=int, help="train's validation scenes")
     sw.add_argument("--learning-starts", type=int, help="train's random steps before learning")
     sw.add_argument("--bpnet-samples", type=int, help="train's BP-Net pairs (ours only)")
+    sw.add_argument(
+        "--collect-only",
+        action="store_true",
+        help="run no trial: write curves.csv, fig5.png and sweep.json from what exists",
+    )
     sw.add_argument("--out", required=True, help="sweep folder (shared by every Ray node)")
     _add_scenario_flags(sw)
     sw.set_defaults(func=cmd_sweep)

@@ -135,6 +135,7 @@ def sweep(
     train_flags: dict[str, list[str]] | None = None,
     steps_per_layer: list[int] | None = None,
     progress: bool = True,
+    collect_only: bool = False,
 ) -> dict:
     """Runs (or resumes, or skips) every trial, then aggregates; returns ``sweep.json``'s
     content.
@@ -142,6 +143,8 @@ def sweep(
     Args:
         train_flags: Extra ``train`` flags per method (budget, validation, scenario).
         steps_per_layer: The budget the trials use (for Fig. 5's stage transitions).
+        collect_only: Run no trial; only write curves.csv, fig5.png and sweep.json from what
+            the trials have written so far (unfinished ones marked ``not finished``).
     """
     from tqdm import tqdm
 
@@ -161,6 +164,8 @@ def sweep(
         if trial_done(t.folder, t.method):
             status[t.name] = {"status": "done before", "returncode": 0, "wall_s": 0.0}
             print(f"{t.name}: finished before; skipped")
+        elif collect_only:
+            status[t.name] = {"status": "not finished", "returncode": None, "wall_s": 0.0}
         else:
             todo.append(t)
     t0 = time.perf_counter()

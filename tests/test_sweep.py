@@ -129,3 +129,16 @@ def test_evaluate_on_ray_equals_local_row_for_row(ray_session, tmp_path):
 
     assert rows(tmp_path / "ray") == rows(tmp_path / "local")
     assert len(rows(tmp_path / "local")) == 12
+
+
+def test_collect_only_runs_nothing_and_writes_what_exists(tmp_path):
+    args = ["sweep", "--methods", "hrl", "--seeds", "0", *TINY, "--engine", "local"]
+    assert main([*args, "--out", str(tmp_path)]) == 0
+    (tmp_path / "curves.csv").unlink()
+    collect = ["sweep", "--methods", "hrl", "--seeds", "0-1", *TINY, "--collect-only"]
+    assert main([*collect, "--out", str(tmp_path)]) == 0
+    rec = json.loads((tmp_path / "sweep.json").read_text())
+    assert rec["trials"]["hrl/seed0"]["status"] == "done before"
+    assert rec["trials"]["hrl/seed1"]["status"] == "not finished"
+    assert not (tmp_path / "hrl" / "seed1").exists()
+    assert (tmp_path / "curves.csv").exists() and (tmp_path / "fig5.png").exists()
