@@ -12,6 +12,7 @@ import pytest
 from drake_mm.collision import CollisionChecker
 from drake_mm.noise import PoseNoiseModel
 from drake_mm.scenes import sample_scenes
+from drake_mm.station import ARM_LINKS
 from drake_mm.stepped import SteppedScene
 from drake_mm.ur_kinematics import ur_manipulability
 from optimization.executor import Executor
@@ -64,15 +65,7 @@ def test_table_clearance_kinematics_is_drakes(planning, random_configs):
     tc, checker = TableClearance(st), CollisionChecker(st)
     bases, q = random_configs
     X = tc.link_poses(bases[:20], q[:20])  # (20, 7, 4, 4)
-    names = [
-        "ur_base",
-        "shoulder_link",
-        "upper_arm_link",
-        "forearm_link",
-        "wrist_1_link",
-        "wrist_2_link",
-        "wrist_3_link",
-    ]
+    names = ARM_LINKS
     for n in range(20):
         checker.set_positions(st.full_q(bases[n], q[n]))
         for k, name in enumerate(names):
