@@ -184,8 +184,10 @@ class _FrozenCritic:
 
 
 def load_stage_model(folder: Path, method: str, name: str, models: dict):
-    """A trained stage's selected model (``model.zip``, the run's own file) with its prior
-    re-attached from the stages below (already in ``models``)."""
+    """A trained stage's selected model (``model.zip``) with its prior re-attached from the
+    stages below (already in ``models``). SB3's zip goes through pickle: this reads only the
+    files the training run itself wrote into ``folder`` (as resuming does); policies for acting
+    load from ``policy.pt`` / ``policy.json`` (:class:`SinglePolicy`)."""
     from rl.errors import CheckpointError
     from rl.hybrid import HybridSAC, PriorQ
 

@@ -348,6 +348,30 @@ def cmd_export_policy(args) -> int:
     return 0
 
 
+def add_budget_flags(p: argparse.ArgumentParser) -> None:
+    """The budget and validation flags of ``train`` (``sweep`` passes them to its trials)."""
+    p.add_argument("--steps-per-layer", help="N for every layer, or N1,N2,N3")
+    p.add_argument(
+        "--checkpoint-every",
+        type=int,
+        help="environment steps between checkpoints (model + replay buffer; default 5000); "
+        "SIGINT / SIGTERM also write one before stopping",
+    )
+    p.add_argument("--bpnet-samples", type=int, help="BP-Net training pairs (default 200000)")
+    p.add_argument(
+        "--eval-every", type=int, help="environment steps between validations (default 2000)"
+    )
+    p.add_argument(
+        "--eval-episodes", type=int, help="validation scenes per validation (default 50)"
+    )
+    p.add_argument(
+        "--learning-starts",
+        type=int,
+        help="steps of random exploration before SAC's first update (default 1000; "
+        "layer 2 of ours starts at once)",
+    )
+
+
 def add_commands(sub: argparse._SubParsersAction) -> None:
     """Adds ``train``, ``show-policy``, ``fig6`` and ``export-policy`` to the ``drake-mm``
     subcommands."""
@@ -363,26 +387,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         help="what to train (default ours; ours-3j = --arm-joints 3)",
     )
     tr.add_argument("--layers", default="1,2,3", help="layers of ours to train (default 1,2,3)")
-    tr.add_argument("--steps-per-layer", help="N for every layer, or N1,N2,N3")
-    tr.add_argument(
-        "--checkpoint-every",
-        type=int,
-        help="environment steps between checkpoints (model + replay buffer; default 5000); "
-        "SIGINT / SIGTERM also write one before stopping",
-    )
-    tr.add_argument("--bpnet-samples", type=int, help="BP-Net training pairs (default 200000)")
-    tr.add_argument(
-        "--eval-every", type=int, help="environment steps between validations (default 2000)"
-    )
-    tr.add_argument(
-        "--eval-episodes", type=int, help="validation scenes per validation (default 50)"
-    )
-    tr.add_argument(
-        "--learning-starts",
-        type=int,
-        help="steps of random exploration before SAC's first update (default 1000; "
-        "layer 2 of ours starts at once)",
-    )
+    add_budget_flags(tr)
     tr.add_argument("--seed", type=seed_int, default=0)
     tr.add_argument(
         "--arm-joints",
@@ -429,12 +434,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     )
     sw.add_argument("--address", help="join this Ray cluster (auto, HOST:PORT, ray://HOST:PORT)")
     sw.add_argument("--cpus-per-trial", type=int, default=1, help="CPUs per trial (default 1)")
-    sw.add_argument("--steps-per-layer", help="train's budget: N for every layer, or N1,N2,N3")
-    sw.add_argument("--checkpoint-every", type=int, help="train's checkpoint interval (steps)")
-    sw.add_argument("--eval-every", type=int, help="train's validation interval (steps)")
-    sw.add_argument("--eval-episodes", type=int, help="train's validation scenes")
-    sw.add_argument("--learning-starts", type=int, help="train's random steps before learning")
-    sw.add_argument("--bpnet-samples", type=int, help="train's BP-Net pairs (ours only)")
+    add_budget_flags(sw)  # passed on to every trial's train
     sw.add_argument(
         "--collect-only",
         action="store_true",

@@ -21,8 +21,8 @@ def plot_curves(run: str | Path, out: str | Path | None = None) -> Path:
     if (run / "train.json").exists():
         try:
             method = json.loads((run / "train.json").read_text())["config"].get("method", "ours")
-        except (OSError, ValueError, KeyError):
-            pass
+        except (OSError, ValueError, KeyError) as e:
+            print(f"{run / 'train.json'}: unreadable ({e}); plotting its curves as layers of ours")
     fig, (ax_s, ax_r, ax_m) = plt.subplots(3, 1, figsize=(8, 8.5), sharex=True)
     offset = 0
     colours = {1: "tab:blue", 2: "tab:orange", 3: "tab:green"}

@@ -79,8 +79,8 @@ def _die_with_parent() -> None:  # pragma: no cover (runs in the child before ex
         import ctypes
 
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except OSError:
-        pass
+    except OSError:  # no glibc (not Linux): the trial then outlives a killed worker
+        return
 
 
 def run_trial(command: list[str], folder: str) -> dict:
