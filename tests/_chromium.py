@@ -1,7 +1,9 @@
 """Headless Chromium (Debian's ``chromium``) for the recording tests: screenshots of a page at
 an animation time, and the page's DOM after its scripts ran."""
 
+import os
 import shutil
+import signal
 import subprocess
 import tempfile
 from pathlib import Path
@@ -15,7 +17,12 @@ FLAGS = [
     "--disable-background-networking",
     "--disable-component-update",
     "--disable-sync",
+    "--disable-dev-shm-usage",
 ]
+#: Headless Chromium now and then hangs at start-up on a loaded machine (seen once in CI, on
+#: a page that loads in ~2 s here); a hung browser is killed with its whole process group and
+#: started again, at most this many times in all.
+ATTEMPTS = 3
 WIDTH, HEIGHT = 1280, 720
 
 
@@ -31,11 +38,29 @@ def chromium() -> str:
     )
 
 
-def _run(args: list[str], timeout: float = 120) -> str:
-    with tempfile.TemporaryDirectory() as profile:
-        cmd = [chromium(), *FLAGS, f"--user-data-dir={profile}", *args]
-        done = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, check=True)
-    return done.stdout
+def _run(args: list[str], timeout: float = 90) -> str:
+    for attempt in range(1, ATTEMPTS + 1):
+        with tempfile.TemporaryDirectory() as profile:
+            cmd = [chromium(), *FLAGS, f"--user-data-dir={profile}", *args]
+            proc = subprocess.Popen(
+                cmd,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+                start_new_session=True,
+            )
+            try:
+                out, err = proc.communicate(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.communicate()
+                if attempt == ATTEMPTS:
+                    raise
+                continue
+        if proc.returncode != 0:
+            raise subprocess.CalledProcessError(proc.returncode, cmd, out, err)
+        return out
+    raise AssertionError("unreachable")
 
 
 def screenshot(page: Path, t: float, out: Path) -> Path:
@@ -51,6 +76,10 @@ def screenshot(page: Path, t: float, out: Path) -> Path:
     return out
 
 
-def dom(page: Path) -> str:
-    """The page's DOM after its scripts ran (offline: a file:// URL, no server)."""
-    return _run(["--virtual-time-budget=12000", "--dump-dom", f"file://{Path(page).resolve()}"])
+def dom(page: Path, t: float) -> str:
+    """The page's DOM after its scripts ran, paused at animation time ``t`` (s) (offline: a
+    file:// URL, no server). Paused, because a playing page renders every frame in software
+    and headless Chromium's virtual clock then runs ~10x slower than the wall clock."""
+    return _run(
+        ["--virtual-time-budget=12000", "--dump-dom", f"file://{Path(page).resolve()}#t={t}"]
+    )

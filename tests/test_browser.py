@@ -55,7 +55,7 @@ def test_recording_plays_in_a_real_browser(name, tmp_path):
     assert main([*argv, "--html", str(html)]) == 0
     cfg = _page_config(html.read_text())
     # Loaded offline, every script ran and nothing went to the console as an error.
-    dom = browser.dom(html)
+    dom = browser.dom(html, 0.5 * cfg["duration"])
     assert '<div id="drake-mm-status">ready; errors: 0</div>' in dom, dom[-2000:]
     assert re.search(r'<pre id="drake-mm-errors"></pre>', dom)
     duration = cfg["duration"]

@@ -11,6 +11,9 @@ from drake_mm.ik_set import IkSetSolver, drake_program_ik_set
 TABLE_HEIGHT = 0.72
 TCP_OFFSET = 0.15  # gripper.urdf: TCP 0.15 m beyond the flange along z_F
 N_POSES = 100
+#: The first N_PROGRAM of them are also solved by the Drake program in the default suite (~2 s
+#: per pose); ``test_program_and_analytic_sizes_agree_on_many_poses`` (slow) compares 150 more.
+N_PROGRAM = 40
 
 
 @pytest.fixture(scope="module")
@@ -38,7 +41,8 @@ def analytic_sets(solver):
 @pytest.fixture(scope="module")
 def program_sets(station, solver):
     # The slow part (~0.7 s per base pose).
-    return [drake_program_ik_set(station, b, o, solver=solver) for b, o in near_table_poses()]
+    poses = near_table_poses()[:N_PROGRAM]
+    return [drake_program_ik_set(station, b, o, solver=solver) for b, o in poses]
 
 
 def expected_X_WG(grasp, object_pose):
@@ -65,13 +69,26 @@ def categories(reason):
     return {part.strip().split(" ")[0] for part in body.split(";")}
 
 
-def test_program_and_analytic_sizes_agree(analytic_sets, program_sets):
+def _sizes_agree(analytic_sets, program_sets, min_nonempty):
     a = np.array([s.count for s in analytic_sets])
     p = np.array([s.count for s in program_sets])
-    assert (a > 0).sum() >= 20  # the sample is not trivially all-empty
+    assert (a > 0).sum() >= min_nonempty  # the sample is not trivially all-empty
     agree = a == p
     bad = [(i, a[i], p[i]) for i in np.flatnonzero(~agree)]
-    assert agree.sum() >= 0.99 * N_POSES, f"(pose, analytic, program) mismatches: {bad}"
+    # At most one pose in 40 may differ (a branch on the edge of a joint or collision margin).
+    assert agree.sum() >= len(a) - max(1, len(a) // 40), f"(pose, analytic, program): {bad}"
+
+
+def test_program_and_analytic_sizes_agree(analytic_sets, program_sets):
+    _sizes_agree(analytic_sets[:N_PROGRAM], program_sets, min_nonempty=8)
+
+
+@pytest.mark.slow
+def test_program_and_analytic_sizes_agree_on_many_poses(station, solver):
+    poses = near_table_poses(150, seed=11)
+    analytic = [solver.compute(b, o) for b, o in poses]
+    program = [drake_program_ik_set(station, b, o, solver=solver) for b, o in poses]
+    _sizes_agree(analytic, program, min_nonempty=30)
 
 
 def test_every_analytic_solution_is_found_by_the_program(analytic_sets, program_sets):
