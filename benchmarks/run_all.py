@@ -342,6 +342,41 @@ def bench_mnmm(quick: bool) -> list[tuple[str, float, str]]:
     ]
 
 
+def bench_eval(quick: bool) -> list[tuple[str, float, str]]:
+    """The evaluation of the five methods of Table I (the planners and ``ours``) on 2000 paired
+    scenes with 2 workers, as ``drake-mm evaluate`` runs it, against the same evaluation with
+    MNMM on its reference SNOPT programs (``planners.mnmm_solver: snopt``, the implementation
+    before the fast path), one after the other in this process."""
+    from drake_mm.config import load_scenario
+    from drake_mm.evaluation import EvaluationConfig, evaluate
+
+    n = 200 if quick else 2000
+    methods = ["pbp", "mdi", "mni", "mnmm", "ours"]
+    cfg = EvaluationConfig(methods=methods, episodes=n, seed=0, workers=2)
+    wall, success, total = {}, {}, {}
+    for label, text in (("fast", None), ("reference", "planners: {mnmm_solver: snopt}")):
+        scenario = load_scenario(None, None, text)
+        t0 = time.perf_counter()
+        summary = evaluate(cfg, scenario, progress=False)
+        wall[label] = time.perf_counter() - t0
+        success[label] = summary["methods"]["mnmm"]["success_rate"]
+        total[label] = summary["methods"]["mnmm"]["total_time"]["mean"]
+    print(
+        f"\nevaluation, {n} paired scenes x {len(methods)} methods ({', '.join(methods)}), "
+        f"2 workers: {wall['fast'] / 60:.1f} min (target <= 5 min for 2000), with MNMM's "
+        f"reference SNOPT programs {wall['reference'] / 60:.1f} min: "
+        f"{wall['reference'] / wall['fast']:.2f}x faster; MNMM success "
+        f"{100 * success['fast']:.2f} % vs {100 * success['reference']:.2f} %, mean total time "
+        f"{total['fast']:.2f} s vs {total['reference']:.2f} s"
+    )
+    return [
+        (f"evaluate {n} x 5 methods, 2 workers, MNMM fast path", wall["fast"], "s"),
+        (f"evaluate {n} x 5 methods, 2 workers, MNMM reference", wall["reference"], "s"),
+        ("MNMM success in that evaluation, fast path", 100 * success["fast"], "%"),
+        ("MNMM success in that evaluation, reference", 100 * success["reference"], "%"),
+    ]
+
+
 BENCHMARKS = {
     "ik": bench_ik,
     "ik-set": bench_ik_set,
@@ -349,6 +384,7 @@ BENCHMARKS = {
     "env": bench_env,
     "irm": bench_irm,
     "mnmm": bench_mnmm,
+    "eval": bench_eval,
 }
 
 
@@ -372,7 +408,7 @@ def main() -> None:
     rows = [row for b in names for row in BENCHMARKS[b](args.quick)]
     print("\n| benchmark | value | unit |\n|---|---:|---|")
     for name, value, unit in rows:
-        fmt = {"ms": ",.3f", "s (mean)": ",.2f"}.get(unit, ",.0f")
+        fmt = {"ms": ",.3f", "s (mean)": ",.2f", "s": ",.1f", "%": ".2f"}.get(unit, ",.0f")
         print(f"| {name} | {value:{fmt}} | {unit} |")
 
 

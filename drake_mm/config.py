@@ -181,6 +181,9 @@ class PlannerConfig:
         mnmm_pregrasp_offset: Pre-grasp TCP pose = grasp pose moved back along the approach (m).
         mnmm_seeds: IRM cells used as seeds of the MNMM program.
         mnmm_min_distance: Clearance the pre-grasp configuration keeps from everything (m).
+        mnmm_solver: How MNMM solves its program: ``fast`` (vectorised scoring of the IRM
+            cells and a polish, ~30 ms a plan) or ``snopt`` (the reference SNOPT programs,
+            ~10x slower; same success, total time within ~2 %, see ``make bench``).
         max_replans: Re-plans allowed after arrival checks fail (paper: 3).
         replan: Whether the executor re-checks and re-plans on arrival at all.
         max_steps: Step budget of one executed episode.
@@ -193,6 +196,7 @@ class PlannerConfig:
     mnmm_pregrasp_offset: float = 0.10
     mnmm_seeds: int = 3
     mnmm_min_distance: float = 0.03
+    mnmm_solver: str = "fast"
     max_replans: int = 3
     replan: bool = True
     max_steps: int = 80
@@ -232,6 +236,10 @@ class Scenario:
     navigation: NavigationConfig = dc.field(default_factory=NavigationConfig)
     planners: PlannerConfig = dc.field(default_factory=PlannerConfig)
     rewards: RewardConfig = dc.field(default_factory=RewardConfig)
+
+
+#: Values of ``planners.mnmm_solver``.
+MNMM_SOLVERS = ("fast", "snopt")
 
 
 def _non_finite(obj, path: str = "") -> tuple[str, object] | None:
@@ -325,6 +333,11 @@ def _validate(s: Scenario) -> Scenario:
     need(s.planners.pbp_count >= 1, "scenario: planners.pbp_count must be >= 1")
     need(s.planners.max_steps >= 1, "scenario: planners.max_steps must be >= 1")
     need(s.planners.mnmm_seeds >= 1, "scenario: planners.mnmm_seeds must be >= 1")
+    need(
+        s.planners.mnmm_solver in MNMM_SOLVERS,
+        f"scenario: planners.mnmm_solver must be one of {', '.join(MNMM_SOLVERS)}, got "
+        f"{s.planners.mnmm_solver!r}",
+    )
     for key in ("pbp_radius",):
         need(getattr(s.planners, key) > 0, f"scenario: planners.{key} must be > 0")
     for key in (

@@ -25,10 +25,27 @@ Policy = Callable[[np.ndarray], np.ndarray]
 
 
 def frozen(model) -> Policy:
-    """A deterministic, non-learning view of an SB3 model (its parameters are not touched)."""
+    """A deterministic, non-learning view of an SB3 model or bare policy (its parameters are
+    not touched): the action ``model.predict(obs, deterministic=True)`` returns, computed
+    without ``predict``'s per-call overhead (it re-sets the training mode of every submodule
+    and converts the observation through SB3's generic preprocessing each call, 2/3 of a
+    learned episode's time); ``tests/test_rl_layers.py`` checks the two are equal."""
+    import torch
+
+    policy = getattr(model, "policy", model)  # an algorithm (SAC, HybridSAC) or its policy
+    low, high = policy.action_space.low, policy.action_space.high
+    n_obs = int(np.prod(policy.observation_space.shape))
 
     def act(obs: np.ndarray) -> np.ndarray:
-        action, _ = model.predict(np.asarray(obs, np.float32), deterministic=True)
+        if policy.training:  # once, or again after a training step switched it back
+            policy.set_training_mode(False)
+        x = np.asarray(obs, np.float32).reshape(1, n_obs)
+        with torch.no_grad():
+            a = policy._predict(torch.as_tensor(x, device=policy.device), deterministic=True)
+        action = a.cpu().numpy().reshape(policy.action_space.shape)
+        action = (
+            policy.unscale_action(action) if policy.squash_output else np.clip(action, low, high)
+        )
         return np.asarray(action, dtype=float)
 
     return act

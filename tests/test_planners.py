@@ -118,3 +118,24 @@ def test_replanning_never_exceeds_three(planning, method):
     assert all(len(e.plans) == e.replans + 1 or e.failure for e in eps)
     if method != "pbp":
         assert sum(e.replans for e in eps) > 0
+
+
+def test_smallest_is_the_head_of_a_stable_argsort():
+    from optimization.planners.base import smallest
+
+    rng = np.random.default_rng(0)
+    for n, k in [(1000, 48), (50, 48), (48, 48), (10, 64), (5000, 1)]:
+        x = rng.integers(0, 20, n).astype(float)  # many ties, also at the k-th value
+        np.testing.assert_array_equal(smallest(x, k), np.argsort(x, kind="stable")[:k])
+        y = rng.normal(size=n)
+        np.testing.assert_array_equal(smallest(y, k), np.argsort(y, kind="stable")[:k])
+
+
+def test_scalar_wrap_angle_equals_the_array_path():
+    from drake_mm.se2 import wrap_angle
+
+    rng = np.random.default_rng(1)
+    x = np.concatenate([rng.uniform(-60, 60, 20000), np.arange(-20, 21) * np.pi, [0.0, -0.0]])
+    scalar = np.array([wrap_angle(float(v)) for v in x])
+    np.testing.assert_array_equal(scalar, wrap_angle(x))
+    assert np.all((scalar >= -np.pi) & (scalar < np.pi))

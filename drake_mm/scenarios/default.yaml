@@ -63,6 +63,7 @@ default:
     mnmm_pregrasp_offset: 0.1
     mnmm_seeds: 3
     mnmm_min_distance: 0.03
+    mnmm_solver: fast
     max_replans: 3
     replan: true
     max_steps: 80

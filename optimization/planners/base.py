@@ -71,6 +71,17 @@ def rtr_time(start: np.ndarray, goals: np.ndarray, v_max: float, omega_max: floa
     )
 
 
+def smallest(x: np.ndarray, k: int) -> np.ndarray:
+    """Indices of the ``k`` smallest entries of ``x`` in increasing order, ties by index:
+    ``np.argsort(x, kind="stable")[:k]`` without sorting all of ``x``."""
+    x = np.asarray(x)
+    if k >= len(x):
+        return np.argsort(x, kind="stable")
+    kth = np.partition(x, k - 1)[k - 1]
+    cand = np.flatnonzero(x <= kth)
+    return cand[np.argsort(x[cand], kind="stable")][:k]
+
+
 def best_by_exact_time(
     ctx: PlanningContext,
     start: np.ndarray,
@@ -84,7 +95,7 @@ def best_by_exact_time(
     The ``k`` best by ``screen_cost`` (a cheap estimate of time - bonus) are re-scored with the
     closed-form collision-free path. Returns (index, path, objective) or None.
     """
-    order = np.argsort(screen_cost)[:k]
+    order = smallest(screen_cost, k)
     best: tuple[int, Path, float] | None = None
     for i in order:
         path = plan_path(ctx.station, start, candidates[i])

@@ -13,7 +13,8 @@ to first order) and the manipulability is UR's closed-form |det J| (equal to Dra
 measure, see the tests). The pre-grasp pose is the grasp pose moved back by
 ``planners.mnmm_pregrasp_offset`` along the approach direction.
 
-Two solvers of the same problem, comparable in one process (``MnmmPlanner(ctx, fast=...)``):
+Two solvers of the same problem, comparable in one process (``MnmmPlanner(ctx, fast=...)``,
+or in the evaluation through the scenario key ``planners.mnmm_solver: fast | snopt``):
 
 * ``fast=True`` (the default, what the registered method ``mnmm`` runs; ~30 ms a plan on a
   shared 2-core machine, about 10x faster than the reference, see ``benchmarks/run_all.py
@@ -22,7 +23,7 @@ Two solvers of the same problem, comparable in one process (``MnmmPlanner(ctx, f
   it; of the candidates (the seeds included) the best whose IK set survives one standard
   deviation of the noise model on the estimate. See :mod:`optimization.planners.mnmm_fast`.
 * ``fast=False``: the reference, one SNOPT program per seed (~300-500 ms a plan), kept for the
-  benchmark and for ``tests/test_mnmm_fast.py``, which compares the two on the same scenes.
+  benchmarks and for ``tests/test_mnmm_fast.py``, which compares the two on the same scenes.
 """
 
 import dataclasses as dc
@@ -59,16 +60,19 @@ class MnmmPlanner:
 
     Args:
         ctx: Planning context.
-        fast: Solve with the vectorised fast path (default) instead of the reference SNOPT
-            programs; see the module docstring.
+        fast: Solve with the vectorised fast path instead of the reference SNOPT programs
+            (see the module docstring); None (default): as the scenario's
+            ``planners.mnmm_solver`` says (``fast`` unless changed).
     """
 
     name = "mnmm"
 
-    def __init__(self, ctx: PlanningContext, fast: bool = True):
+    def __init__(self, ctx: PlanningContext, fast: bool | None = None):
         self.ctx = ctx
-        self.fast = fast
         st = ctx.station
+        if fast is None:
+            fast = st.scenario.planners.mnmm_solver == "fast"
+        self.fast = fast
         self._context = st.diagram.CreateDefaultContext()
         self._plant_context = st.plant.GetMyMutableContextFromRoot(self._context)
         self._checker = CollisionChecker(st)
