@@ -123,6 +123,19 @@ def test_fast_is_the_registered_mnmm(planning):
     assert not MnmmPlanner(planning, fast=False).fast
 
 
+def test_the_scenario_picks_the_solver_and_names_a_bad_one(planning):
+    from drake_mm.config import ScenarioError, load_scenario
+    from drake_mm.station import make_station
+    from optimization.planners import PlanningContext
+
+    sc = load_scenario(None, None, "planners: {mnmm_solver: snopt}")
+    ctx = PlanningContext.create(make_station(sc), planning.irm)
+    assert not make_planner("mnmm", ctx).fast
+    assert make_planner("mnmm", planning).fast  # the default scenario: fast
+    with pytest.raises(ScenarioError, match=r"planners\.mnmm_solver must be one of fast, snopt"):
+        load_scenario(None, None, "planners: {mnmm_solver: ipopt}")
+
+
 def test_fast_plan_is_consistent_and_deterministic(planning):
     st = planning.station
     w = st.scenario.planners.mnmm_manipulability_weight
