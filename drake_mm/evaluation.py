@@ -15,6 +15,8 @@ import json
 import math
 import multiprocessing as mp
 import os
+import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -310,6 +312,37 @@ def check_out_dir(out: Path) -> Path:
     return out
 
 
+class LogProgress:
+    """Progress for a log (stderr not a terminal, where tqdm's bars would be cursor codes):
+    one plain line each time another tenth of the episodes is done, with the elapsed time and
+    an ETA for the whole evaluation."""
+
+    def __init__(self, total: int, label: str, stream=None, parts: int = 10):
+        self.total, self.label, self.parts = total, label, parts
+        self.stream = sys.stderr if stream is None else stream
+        self.done, self.part, self.t0 = 0, 0, time.perf_counter()
+
+    def update(self, n: int = 1) -> None:
+        self.done += n
+        part = self.done * self.parts // self.total
+        if part <= self.part:
+            return
+        self.part = part
+        elapsed = time.perf_counter() - self.t0
+        eta = elapsed * (self.total - self.done) / self.done
+        print(
+            f"{self.label}: {self.done}/{self.total} episodes ({100 * self.done // self.total} %),"
+            f" {_clock(elapsed)} elapsed, ETA {_clock(eta)}",
+            file=self.stream,
+            flush=True,
+        )
+
+
+def _clock(seconds: float) -> str:
+    m, s = divmod(round(seconds), 60)
+    return f"{m // 60}:{m % 60:02d}:{s:02d}" if m >= 60 else f"{m}:{s:02d}"
+
+
 def evaluate(
     cfg: EvaluationConfig, scenario: Scenario, out: Path | None = None, progress: bool = True
 ) -> dict:
@@ -348,40 +381,48 @@ def evaluate(
     scenes = sample_scenes(scenario.sampler, cfg.episodes, cfg.seed)
     bound_spec = get_bound()
     bounds = None
+    bars_on = progress and sys.stderr.isatty()
     if bound_spec is not None:
         bound_of = bound_spec.build(scenario)
-        bounds = [bound_of(sc) for sc in tqdm(scenes, desc="bound", disable=not progress)]
+        bounds = [bound_of(sc) for sc in tqdm(scenes, desc="bound", disable=not bars_on)]
     items = [(m, s) for s in scenes for m in methods]
     bars = {
         m: tqdm(
             total=len(scenes),
             desc=f"{m:>8}",
             unit="episode",
-            disable=not progress,
+            disable=not bars_on,
             position=i,
             leave=True,
         )
         for i, m in enumerate(methods)
     }
+    log = LogProgress(len(items), f"evaluate {','.join(methods)}") if progress else None
+
+    def count(row: dict) -> None:
+        bars[row["method"]].update()
+        if log is not None and not bars_on:
+            log.update()
+
     rows: list[dict] = []
     init = (scenario, scale, cfg.replan, specs, dict(cfg.policies), cfg.trust_pickle)
     try:
         if cfg.engine == "ray":
             for row in _ray_rows(cfg, init, items):
                 rows.append(row)
-                bars[row["method"]].update()
+                count(row)
         elif cfg.workers == 1:
             _init(*init)
             results = map(_work, items)
             for row in results:
                 rows.append(row)
-                bars[row["method"]].update()
+                count(row)
         else:
             ctx = mp.get_context("spawn")
             with ctx.Pool(cfg.workers, initializer=_init, initargs=init) as pool:
                 for row in pool.imap(_work, items, chunksize=4):
                     rows.append(row)
-                    bars[row["method"]].update()
+                    count(row)
     finally:
         for b in bars.values():
             b.close()

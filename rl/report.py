@@ -41,6 +41,9 @@ PAPER_TABLE = {
 PAPER_ROW_OF = {"ours-3j": "ours", "ours-nocheck": "ours"}  # the paper's "Ours"
 NOISE_SCALES = (0.0, 0.5, 1.0, 2.0, 4.0)
 BASELINES = ("pbp", "mdi", "mni", "mnmm")
+#: The methods of the paper's Fig. 7 besides PBP (its "all the other methods"): the planners
+#: and Ours (here both arm layers). HRL, CL and the ``ours-nocheck`` ablation are not in it.
+FIG7_OTHERS = ("ours", "ours-3j", "mdi", "mni", "mnmm")
 
 
 @dc.dataclass(frozen=True)
@@ -133,11 +136,11 @@ def _all_perfect_on_ground_truth(n: dict):
     gt = _get(n, "fig7", "none")
     if not gt:
         return None, "not measured"
-    rates = {m: r["success"] for m, r in gt.items() if m != "pbp"}
+    rates = {m: r["success"] for m, r in gt.items() if m in FIG7_OTHERS}
     if not rates:
         return None, "not measured"
     text = ", ".join(f"{m} {100 * v:.1f} %" for m, v in rates.items())
-    return all(v == 1.0 for v in rates.values()), text
+    return all(v == 1.0 for v in rates.values()), text + " (the paper's Fig. 7 methods)"
 
 
 def _mnmm_beats_ours_on_ground_truth(n: dict):
@@ -508,6 +511,11 @@ def _plot_noise(noise: dict, methods: list[str], path: Path) -> None:
     plt.close(fig)
 
 
+def _pm(mean, std) -> str:
+    """``mean ± std``, or a dash without successful episodes."""
+    return "–" if _fmt(mean) == "–" else f"{_fmt(mean)} ± {_fmt(std)}"
+
+
 def _fmt(v, digits=2, pct=False) -> str:
     if v is None or (isinstance(v, float) and math.isnan(v)):
         return "–"
@@ -539,8 +547,8 @@ def _markdown(
         if m in ("hrl", "cl"):
             paper = ("–", "–", "–", "0 (not in Table I)")
         lines.append(
-            f"| {m} | {_fmt(r['nav'])} ± {_fmt(r['nav_std'])} | {paper[0]} | {_fmt(r['manip'])} ± "
-            f"{_fmt(r['manip_std'])} | {paper[1]} | {_fmt(r['total'])} | {paper[2]} | "
+            f"| {m} | {_pm(r['nav'], r['nav_std'])} | {paper[0]} | "
+            f"{_pm(r['manip'], r['manip_std'])} | {paper[1]} | {_fmt(r['total'])} | {paper[2]} | "
             f"{_fmt(r['success'], 2, True)} | {paper[3]} | {_fmt(r['ratio'], 3)} |"
         )
     if bound:

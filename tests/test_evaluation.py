@@ -2,6 +2,7 @@
 
 import csv
 import json
+import re
 
 import pytest
 
@@ -216,3 +217,14 @@ def test_missing_policy_is_a_clear_error_before_any_work(tmp_path, capsys):
     err = capsys.readouterr().err
     assert rc == 2 and "policy folder not found" in err and "none" in err
     assert not (tmp_path / "o").exists()
+
+
+def test_progress_in_a_log_is_plain_lines_with_an_eta(irm, capsys):
+    cfg = EvaluationConfig(["pbp", "mdi"], episodes=5, seed=3, workers=1)
+    evaluate(cfg, Scenario(), None, progress=True)  # pytest's stderr is not a terminal
+    err = capsys.readouterr().err
+    assert "\r" not in err and "\x1b" not in err  # no bars: they are cursor codes in a log
+    lines = [ln for ln in err.splitlines() if ln.startswith("evaluate pbp,mdi:")]
+    assert len(lines) == 10  # one per tenth of the 10 episodes
+    assert lines[-1].startswith("evaluate pbp,mdi: 10/10 episodes (100 %),")
+    assert all(re.search(r"\d+:\d\d elapsed, ETA \d+:\d\d$", ln) for ln in lines)

@@ -89,3 +89,14 @@ def test_noise_scale_zero_equals_ground_truth_row_for_row(tmp_path):
             return [{k: v for k, v in r.items() if k != "plan_compute_s"} for r in reader]
 
     assert rows(tmp_path / "zero") == rows(tmp_path / "none")
+
+
+def test_the_ground_truth_claim_covers_the_papers_fig7_methods_only():
+    quote = next(c.quote for c in CLAIMS if c.quote.startswith("all the other methods"))
+    n = _numbers()
+    # HRL, CL and the ours-nocheck ablation are not among the paper's "all the other methods".
+    for m in ("hrl", "cl", "ours-nocheck"):
+        n["fig7"]["none"][m] = {"success": 0.0, "total": None}
+    assert {c["quote"]: c["verdict"] for c in judge(n)}[quote] == "held"
+    n["fig7"]["none"]["ours-3j"] = {"success": 0.995, "total": 29.0}  # the paper's own Ours
+    assert {c["quote"]: c["verdict"] for c in judge(n)}[quote] == "not held"
