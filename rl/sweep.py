@@ -288,6 +288,9 @@ def aggregate(out: Path, methods: list[str], seeds: list[int]) -> list[dict]:
 
 
 COLOURS = {"ours": "#0072B2", "ours-3j": "#56B4E9", "hrl": "#D55E00", "cl": "#009E73"}
+#: Line style and marker per method, so that curves lying on each other (HRL's and CL's
+#: success at 0) stay apart by eye.
+STYLES = {"ours": ("-", "o"), "ours-3j": ("-", "s"), "hrl": ("--", "^"), "cl": (":", "D")}
 
 
 def plot_fig5(
@@ -314,7 +317,17 @@ def plot_fig5(
                 lo = [r[f"{key}_min"] for r in seg]
                 hi = [r[f"{key}_max"] for r in seg]
                 ax.fill_between(x, lo, hi, color=COLOURS.get(m, "grey"), alpha=0.2, lw=0)
-                ax.plot(x, [r[f"{key}_mean"] for r in seg], "-", color=COLOURS.get(m), label=label)
+                ls, marker = STYLES.get(m, ("-", "."))
+                ax.plot(
+                    x,
+                    [r[f"{key}_mean"] for r in seg],
+                    ls=ls,
+                    marker=marker,
+                    ms=3.5,
+                    lw=1.6,
+                    color=COLOURS.get(m),
+                    label=label,
+                )
             label = None
     if steps_per_layer:
         edges = np.cumsum(steps_per_layer)[:-1] / 1000
