@@ -394,6 +394,7 @@ def evaluate(
             disable=not bars_on,
             position=i,
             leave=True,
+            mininterval=0.5,  # one bar per method: each refresh redraws them all
         )
         for i, m in enumerate(methods)
     }
