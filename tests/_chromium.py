@@ -19,9 +19,9 @@ FLAGS = [
     "--disable-sync",
     "--disable-dev-shm-usage",
 ]
-#: Headless Chromium now and then hangs at start-up on a loaded machine (seen once in CI, on
-#: a page that loads in ~2 s here); a hung browser is killed with its whole process group and
-#: started again, at most this many times in all.
+#: A browser that has not answered within the timeout (seen once in CI, while it read the DOM
+#: of a playing page, see :func:`dom`) is killed with its whole process group and started
+#: again, at most this many times in all.
 ATTEMPTS = 3
 WIDTH, HEIGHT = 1280, 720
 
