@@ -75,8 +75,9 @@ def _sizes_agree(analytic_sets, program_sets, min_nonempty):
     assert (a > 0).sum() >= min_nonempty  # the sample is not trivially all-empty
     agree = a == p
     bad = [(i, a[i], p[i]) for i in np.flatnonzero(~agree)]
-    # At most one pose in 40 may differ (a branch on the edge of a joint or collision margin).
-    assert agree.sum() >= len(a) - max(1, len(a) // 40), f"(pose, analytic, program): {bad}"
+    # At most one pose in 100 (and at least one allowed) may differ: a branch on the edge of a
+    # joint or collision margin. The same one-in-a-hundred allowance as before the split.
+    assert agree.sum() >= len(a) - max(1, len(a) // 100), f"(pose, analytic, program): {bad}"
 
 
 def test_program_and_analytic_sizes_agree(analytic_sets, program_sets):
