@@ -29,7 +29,11 @@ model along each of x, y and yaw (seven IK sets: the IK the grasp motion needs a
 robust to the estimate's error); otherwise the step drives on with the same a_base and the arm
 held still, and ``info["grasp_vetoed"]`` is True. With ``stall_grasp`` as well, a base that
 has stopped approaching (moved less than ``STALL_DISTANCE`` in its last step) grasps where that
-check passes, whatever pi_grasp says (``info["grasp_on_stall"]``). Neither uses ground truth.
+check passes, whatever pi_grasp says (``info["grasp_on_stall"]``). With ``eager_grasp`` (the
+shipped ``ours``), the robot grasps at the first base pose where that check passes, whatever
+pi_grasp says (``info["grasp_eager"]``): driving on from there costs a whole control step and
+the arm gains nothing it could not do in the grasp motion itself. None of these uses ground
+truth.
 """
 
 import dataclasses as dc
@@ -106,6 +110,7 @@ class StepInfo:
     manip_time: float | None
     grasp_vetoed: bool = False
     grasp_on_stall: bool = False
+    grasp_eager: bool = False
 
 
 class PreGraspEnv(gym.Env):
@@ -121,6 +126,7 @@ class PreGraspEnv(gym.Env):
             is robustly non-empty (see the module docstring).
         stall_grasp: With ``grasp_check``, grasp where the base has stopped and the check
             passes.
+        eager_grasp: With ``grasp_check``, grasp wherever the check passes.
     """
 
     metadata = {"render_modes": []}  # noqa: RUF012 (gymnasium's convention)
@@ -133,6 +139,7 @@ class PreGraspEnv(gym.Env):
         arm_joints: int = 6,
         grasp_check: bool = False,
         stall_grasp: bool = False,
+        eager_grasp: bool = False,
     ):
         super().__init__()
         self.arm_joints = arm_joint_indices(arm_joints)
@@ -146,6 +153,9 @@ class PreGraspEnv(gym.Env):
         self.shaping = shaping
         self.grasp_check = bool(grasp_check)
         self.stall_grasp = bool(stall_grasp)
+        self.eager_grasp = bool(eager_grasp)
+        if (self.stall_grasp or self.eager_grasp) and not self.grasp_check:
+            raise ValueError("stall_grasp and eager_grasp need grasp_check=True")
         self._stalled = False
         self.horizon = self.scenario.control.horizon
         hi = np.r_[10.0, 10.0, 1.0, 1.0, np.full(n, 2 * np.pi)].astype(np.float32)
@@ -242,12 +252,14 @@ class PreGraspEnv(gym.Env):
         terms = dict.fromkeys(TERMS, 0.0)
         manip_time: float | None = None
         success = vetoed = False
-        stalled = False
+        stalled = eager = False
         if grasp and self.grasp_check:
             vetoed = not self.grasp_is_robust()
             grasp = not vetoed
         elif self.grasp_check and self.stall_grasp and self._stalled and self.grasp_is_robust():
             grasp = stalled = True  # the base has stopped where the grasp is robust: take it
+        elif self.grasp_check and self.eager_grasp and self.grasp_is_robust():
+            grasp = eager = True  # robust here: every further step only adds time
         if grasp:
             # The grasp decision ends the episode where the robot stands; no motion this step.
             sols = self.ik_solutions(sim.base_pose, sim.object_pose)
@@ -290,7 +302,17 @@ class PreGraspEnv(gym.Env):
         if truncated:
             terms["no_grasp"] = rw.no_grasp_penalty
         info = StepInfo(
-            terms, int(n_ik), collided, cats, grasp, success, sim.time, manip_time, vetoed, stalled
+            terms,
+            int(n_ik),
+            collided,
+            cats,
+            grasp,
+            success,
+            sim.time,
+            manip_time,
+            vetoed,
+            stalled,
+            eager,
         )
         self.last_info = info
         reward = rw.scale * sum(terms.values())

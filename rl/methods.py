@@ -16,8 +16,9 @@ class PolicyMethod:
         arm_joints: The number of arm joints this method's pi_arm must command.
         name: Method name written into the rows.
         grasp_check: Carry out pi_grasp's decision only where the IK set for the object
-            estimate is robustly non-empty, and grasp where the base has stopped and it is
-            (:class:`rl.envs.PreGraspEnv`, ``grasp_check`` and ``stall_grasp``).
+            estimate is robustly non-empty, and grasp at the first base pose where it is
+            (:class:`rl.envs.PreGraspEnv`, ``grasp_check``, ``stall_grasp`` and
+            ``eager_grasp``).
     """
 
     def __init__(
@@ -40,6 +41,7 @@ class PolicyMethod:
             arm_joints=arm_joints,
             grasp_check=grasp_check,
             stall_grasp=grasp_check,
+            eager_grasp=grasp_check,
         )
         self.name = name
 
@@ -153,8 +155,8 @@ def check_ours_3j(mc: MethodContext) -> None:
 
 OURS = MethodSpec(
     "ours",
-    "layered RL, pi_arm pre-positions all six joints, grasp checked by IK on the estimate "
-    "(shipped: results/policy)",
+    "layered RL, pi_arm pre-positions all six joints, grasps where IK on the estimate is "
+    "robust (shipped: results/policy)",
     build_ours,
     check_ours,
     takes_policy=True,

@@ -319,3 +319,29 @@ def test_a_stopped_base_grasps_where_the_check_passes():
     for _ in range(2):
         _, _, _, _, info = env.step(_a(env, 1.0, 0.0, grasp=-1.0))
         assert not info["grasp_on_stall"]
+
+
+def test_eager_grasp_takes_the_first_pose_where_the_check_passes():
+    """Driving straight at the object with pi_grasp saying no: the eager env grasps at the
+    first base pose where the robust check (tested above) passes, and not one step earlier."""
+    for noise in (0.0, 1.0):
+        env = _env_at((-1.9, 0.0, 0.0), noise=noise)
+        env.grasp_check = env.eager_grasp = True
+        robust_before = []
+        for _ in range(env.horizon):
+            robust_before.append(env.grasp_is_robust())
+            _, _, term, trunc, info = env.step(_a(env, 0.0, 0.0, grasp=-1.0))
+            if term or trunc:
+                break
+        assert info["grasp_eager"] and info["grasped"] and info["success"], info
+        # The check failed at every earlier pose (the base drove on) and passed at this one.
+        assert robust_before[-1] and not any(robust_before[:-1])
+        assert len(robust_before) > 1  # it started out of reach
+        assert info["manip_time"] >= 0
+
+
+def test_grasp_rules_need_the_check():
+    with pytest.raises(ValueError, match="grasp_check"):
+        PreGraspEnv(eager_grasp=True)
+    with pytest.raises(ValueError, match="grasp_check"):
+        PreGraspEnv(stall_grasp=True)

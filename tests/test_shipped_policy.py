@@ -25,9 +25,11 @@ def test_shipped_policies_succeed_on_fresh_scenes(shipped):
     assert policy.arm_joints == n
     scenario = Scenario()
     scenes = sample_scenes(scenario.sampler, 150, FRESH_SEED)
-    # As registered: ``ours`` (six joints) with the grasp check, ``ours-3j`` as in the paper.
+    # As registered: ``ours`` (six joints) with the eager grasp check, ``ours-3j`` as in the paper.
     check = n == 6
-    env = PreGraspEnv(scenario, 1.0, arm_joints=n, grasp_check=check, stall_grasp=check)
+    env = PreGraspEnv(
+        scenario, 1.0, arm_joints=n, grasp_check=check, stall_grasp=check, eager_grasp=check
+    )
     rows = [run_policy_episode(env, policy, s) for s in scenes]
     success = np.mean([r["success"] for r in rows])
     # The target for ours is 97 % on fresh scenes. Measured: ours 100 % on these 150
