@@ -398,9 +398,11 @@ def train_stage(
     if resume and ckpt is None:
         print(f"{spec.label}: no checkpoint to resume from; training it from step 0")
     curve_path = folder / "curve.csv"
+    wall_before = 0.0  # wall time of the earlier invocations (a resume continues the clock)
     if ckpt is not None:
         model, start_steps = ckpt
         rows = [r for r in _read_curve(curve_path) if r["steps"] <= start_steps]
+        wall_before = float(rows[-1]["wall_s"]) if rows else 0.0
     else:
         model = spec.algo(env=env, **spec.model_kwargs)
         if spec.attach is not None:
@@ -421,7 +423,7 @@ def train_stage(
             "success": res["success"],
             "return": res["return"],
             "manip_time": res["manip_time"],
-            "wall_s": wall_s,
+            "wall_s": wall_before + wall_s,
         }
         rows.append(row)
         _write_curve(curve_path, rows)

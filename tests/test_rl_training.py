@@ -278,6 +278,9 @@ def test_sigterm_writes_a_checkpoint_and_resume_finishes(tmp_path, capsys):
     train_pipeline(tmp_path, scenario, cfg, layers=(1,), resume=True, progress=False)
     assert re.search(r"resuming from its checkpoint at step 30\d", capsys.readouterr().out)
     assert load_layer(tmp_path / "layer1" / "final.zip").num_timesteps == 900
+    # The curve's clock goes on across the resume (wall time of both invocations).
+    walls = [r["wall_s"] for r in _read_curve(tmp_path / "layer1" / "curve.csv")]
+    assert len(walls) >= 4 and walls == sorted(walls) and walls[-1] > walls[1] > 0
 
 
 def test_resume_refuses_another_configuration_and_skips_a_damaged_checkpoint(tmp_path, capsys):
