@@ -43,8 +43,14 @@ def collect(
         {"p_OT": (E, BACK + 1, 3), "p_OT_tucked": (E, 3), "p_OT_target": (E, 3),
          "grasp_time": (E, BACK + 1), "episodes": int, "used": E}
     """
+    import sys
+
     from tqdm import tqdm
 
+    from drake_mm.evaluation import LogProgress
+
+    bars = progress and sys.stderr.isatty()  # a log gets plain lines with an ETA instead
+    log = LogProgress(episodes, "fig6") if progress and not bars else None
     env = PreGraspEnv(scenario, noise_scale=noise_scale, arm_joints=policy.arm_joints)
     kin = Kinematics(env.station)
     st = env.station
@@ -53,7 +59,7 @@ def collect(
     tucked = np.asarray(arm.tucked, float)
     out: dict[str, list] = {"p_OT": [], "p_OT_tucked": [], "p_OT_target": [], "grasp_time": []}
     for scene in tqdm(
-        sample_scenes(scenario.sampler, episodes, seed), desc="fig6", disable=not progress
+        sample_scenes(scenario.sampler, episodes, seed), desc="fig6", disable=not bars
     ):
         obs, _ = env.reset(options={"scene": scene})
         arms = [env.scene.q_arm.copy()]
@@ -63,6 +69,8 @@ def collect(
             arms.append(env.scene.q_arm.copy())
             if term or trunc:
                 break
+        if log is not None:
+            log.update()
         if not info["success"]:
             continue
         arms = arms[:-1]  # the grasp step moves nothing: arms[-1] is the arm at T_M

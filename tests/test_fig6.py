@@ -58,3 +58,11 @@ def test_fig6_writes_the_png_and_its_numbers(policy, tmp_path):
     saved = json.loads((tmp_path / "fig6.json").read_text())
     assert saved == json.loads(json.dumps(rec))
     assert saved["policies"]["a"]["grasp_time_s"] == saved["policies"]["b"]["grasp_time_s"]
+
+
+def test_progress_in_a_log_is_plain_lines(policy, capsys):
+    collect(policy, Scenario(), 10, seed=4, progress=True)  # pytest's stderr is no terminal
+    err = capsys.readouterr().err
+    assert "\r" not in err and "\x1b" not in err
+    lines = [ln for ln in err.splitlines() if ln.startswith("fig6:")]
+    assert len(lines) == 10 and lines[-1].startswith("fig6: 10/10 episodes (100 %)")
