@@ -474,12 +474,23 @@ def _plot_fig7(fig7: dict, methods: list[str], path: Path) -> None:
         ]
         ax_s.bar(x + (k - 0.5) * 0.38, s, 0.38, label=label, color=COLOURS[k])
         ax_t.bar(x + (k - 0.5) * 0.38, t, 0.38, label=label, color=COLOURS[k])
+        for i, v in enumerate(s):  # a zero-height bar is invisible: say 0
+            if v == 0:
+                ax_s.text(x[i] + (k - 0.5) * 0.38, 1, "0", ha="center", va="bottom", fontsize=7)
     for ax, ylabel in ((ax_s, "success (%)"), (ax_t, "total time of successes (s)")):
         ax.set_xticks(x, methods, rotation=30, ha="right")
         ax.set_ylabel(ylabel)
-        ax.legend(fontsize=8)
+    # One legend above both panels: inside them it covers the tallest bars.
+    fig.legend(
+        *ax_s.get_legend_handles_labels(),
+        loc="upper center",
+        ncol=2,
+        fontsize=9,
+        bbox_to_anchor=(0.5, 0.93),
+        frameon=False,
+    )
     fig.suptitle("Fig. 7: without re-planning, ground truth vs noisy object pose estimates")
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 0.88))
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
