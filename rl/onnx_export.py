@@ -98,12 +98,14 @@ def composite_spec(folder: Path, scenario, n_arm: int) -> dict:
         },
         "control_period_s": sc.control.dt,
         "grasp_check": (
-            "method 'ours' carries out a grasp only if the IK set at the current base pose is "
-            "non-empty for the object estimate and for the estimate moved by "
+            "method 'ours' grasps at the first base pose where the IK set is non-empty for "
+            "the object estimate and for the estimate moved by "
             f"+-{GRASP_CHECK_SIGMAS} noise standard deviations along x, y and yaw (sigma_xy = "
-            f"{sc.noise.position_per_m} * d, sigma_yaw = {sc.noise.yaw_per_m} * d); a vetoed "
-            "step drives with v, omega and holds the arm (qdot = 0); a base that moved less "
-            f"than {STALL_DISTANCE} m in its last step grasps where the check passes"
+            f"{sc.noise.position_per_m} * d, sigma_yaw = {sc.noise.yaw_per_m} * d), whatever "
+            "the grasp decision says (the check runs before each step; a base that moved less "
+            f"than {STALL_DISTANCE} m in its last step counts the same); a grasp decision "
+            "where the check fails is vetoed: that step drives with v, omega and holds the "
+            "arm (qdot = 0)"
         ),
     }
 
