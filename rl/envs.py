@@ -256,10 +256,11 @@ class PreGraspEnv(gym.Env):
         if grasp and self.grasp_check:
             vetoed = not self.grasp_is_robust()
             grasp = not vetoed
-        elif self.grasp_check and self.stall_grasp and self._stalled and self.grasp_is_robust():
-            grasp = stalled = True  # the base has stopped where the grasp is robust: take it
-        elif self.grasp_check and self.eager_grasp and self.grasp_is_robust():
-            grasp = eager = True  # robust here: every further step only adds time
+        elif (self.eager_grasp or (self.stall_grasp and self._stalled)) and self.grasp_is_robust():
+            # Robust here: the base has stopped (stall), or every further step only adds time.
+            grasp = True
+            stalled = self.stall_grasp and self._stalled
+            eager = not stalled
         if grasp:
             # The grasp decision ends the episode where the robot stands; no motion this step.
             sols = self.ik_solutions(sim.base_pose, sim.object_pose)
