@@ -113,11 +113,19 @@ def _ours_beats_learning(n: dict):
     return all(ours > v for v in others.values()), f"final success ours {100 * ours:.0f} %, {text}"
 
 
+# "Much closer": the shaped arm must end at most this fraction of the unshaped distance.
+MUCH_CLOSER = 0.9
+
+
 def _shaping_closer(n: dict):
     a, b = _get(n, "fig6", "with"), _get(n, "fig6", "without")
     if a is None or b is None:
         return None, "not measured"
-    return a < b, f"TCP to target at T_M: {a:.3f} m with r_arm^s, {b:.3f} m without"
+    return a <= MUCH_CLOSER * b, (
+        f"TCP to target at T_M: {a:.3f} m with r_arm^s, {b:.3f} m without "
+        f"({100 * (1 - a / b):.0f} % closer; 'much closer' taken as ≥ "
+        f"{100 * (1 - MUCH_CLOSER):.0f} %)"
+    )
 
 
 def _pbp_unaffected(n: dict):

@@ -78,6 +78,15 @@ def test_every_verdict_follows_its_numbers():
     assert empty == {"not measured"}
 
 
+def test_much_closer_needs_a_margin_not_just_a_smaller_distance():
+    quote = next(c.quote for c in CLAIMS if "much" in c.quote and "closer" in c.quote)
+    n = _numbers()
+    n["fig6"] = {"with": 0.637, "without": 0.666}  # 4 % closer: smaller, but not "much"
+    assert {c["quote"]: c["verdict"] for c in judge(n)}[quote] == "not held"
+    n["fig6"] = {"with": 0.54, "without": 1.04}
+    assert {c["quote"]: c["verdict"] for c in judge(n)}[quote] == "held"
+
+
 def test_noise_scale_zero_equals_ground_truth_row_for_row(tmp_path):
     common = ["evaluate", "--methods", "ours,mnmm,mdi", "--episodes", "3", "--seed", "4", "--quiet"]
     assert main([*common, "--noise", "0", "--out", str(tmp_path / "zero")]) == 0
