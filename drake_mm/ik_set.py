@@ -186,6 +186,13 @@ class IkSetSolver:
             )
         return IkSet(base_pose, object_pose, self.X_WA(base_pose), grasps)
 
+    def in_collision(self, base_pose, object_pose, q_arm) -> bool:
+        """Whether the robot at a base pose and arm configuration collides with anything, the
+        object placed at ``object_pose`` (collision filters of the station apply)."""
+        self._set_scene(base_pose, object_pose)
+        self.checker.set_arm(np.asarray(q_arm, dtype=float))
+        return self.checker.in_collision()
+
     def count(self, base_pose, object_pose=(0.0, 0.0, 0.0)) -> int:
         """|IK| of a base pose (no reasons kept)."""
         return self.compute(base_pose, object_pose, reasons=False).count

@@ -32,8 +32,21 @@ has stopped approaching (moved less than ``STALL_DISTANCE`` in its last step) gr
 check passes, whatever pi_grasp says (``info["grasp_on_stall"]``). With ``eager_grasp`` (the
 shipped ``ours``), the robot grasps at the first base pose where that check passes, whatever
 pi_grasp says (``info["grasp_eager"]``): driving on from there costs a whole control step and
-the arm gains nothing it could not do in the grasp motion itself. None of these uses ground
-truth.
+the arm gains nothing it could not do in the grasp motion itself. With ``final_servo`` as
+well, the step after which that check is predicted to pass (the base pose the commanded
+(v, omega) reaches, with the current estimate) is the last one, so pi_arm's command on it is
+replaced by a servo toward the fastest IK solution for the estimate at that pose: the joint
+velocities that reach it in one step (within the velocity limits), scaled by the largest of
+``SERVO_FRACTIONS`` whose straight joint path, sampled at the collision substeps along the
+base's path, is collision free with the object at the estimate and at each of its +-2 sigma
+shifts (``info["arm_servo"]``: the fraction used, 0 where none is free or none is needed).
+pi_arm was trained to pre-position the arm during the drive; on the last step the robot knows
+where it will stop, so the arm can head for the grasp itself. With ``base_lookahead`` as well,
+a step whose (v, omega) would not reach a base pose where the check passes, while another
+command of the ``LOOKAHEAD_GRID`` would (along a base path that is collision free with the arm
+held, for the estimate and its shifts), takes that command instead, the one nearest to
+pi_base's in normalised action space (``info["base_lookahead"]``): pi_base slows down in front
+of the table where one more step would already do. None of these uses ground truth.
 """
 
 import dataclasses as dc
@@ -48,7 +61,7 @@ from drake_mm.noise import PoseNoiseModel
 from drake_mm.scenes import sample_scene
 from drake_mm.se2 import compose, relative
 from drake_mm.station import make_station
-from drake_mm.stepped import SteppedScene
+from drake_mm.stepped import SteppedScene, integrate_unicycle
 from drake_mm.timing import gap_to_solutions, grasp_time
 
 ENV_ID = "drake_mm/PreGrasp-v0"
@@ -81,6 +94,8 @@ TERMS = (
 
 GRASP_CHECK_SIGMAS = 2.0  # margin of the grasp check, in noise standard deviations
 STALL_DISTANCE = 0.01  # m in one control step: the base has stopped approaching
+SERVO_FRACTIONS = (1.0, 0.75, 0.5, 0.25)  # of the last-step servo, tried largest first
+LOOKAHEAD_GRID = (9, 13)  # normalised (a_v, a_omega) values in [-1, 1] the lookahead tries
 _REACH = 1.45  # base-centre distance to the object beyond which |IK| = 0 (IRM radius_max)
 
 
@@ -111,6 +126,8 @@ class StepInfo:
     grasp_vetoed: bool = False
     grasp_on_stall: bool = False
     grasp_eager: bool = False
+    arm_servo: float = 0.0
+    base_lookahead: bool = False
 
 
 class PreGraspEnv(gym.Env):
@@ -127,6 +144,10 @@ class PreGraspEnv(gym.Env):
         stall_grasp: With ``grasp_check``, grasp where the base has stopped and the check
             passes.
         eager_grasp: With ``grasp_check``, grasp wherever the check passes.
+        final_servo: With ``eager_grasp``, servo the arm toward the grasp on the step after
+            which the check is predicted to pass.
+        base_lookahead: With ``final_servo``, drive to a pose where the check passes when one
+            is reachable in one step and pi_base's command does not reach one.
     """
 
     metadata = {"render_modes": []}  # noqa: RUF012 (gymnasium's convention)
@@ -140,6 +161,8 @@ class PreGraspEnv(gym.Env):
         grasp_check: bool = False,
         stall_grasp: bool = False,
         eager_grasp: bool = False,
+        final_servo: bool = False,
+        base_lookahead: bool = False,
     ):
         super().__init__()
         self.arm_joints = arm_joint_indices(arm_joints)
@@ -154,8 +177,14 @@ class PreGraspEnv(gym.Env):
         self.grasp_check = bool(grasp_check)
         self.stall_grasp = bool(stall_grasp)
         self.eager_grasp = bool(eager_grasp)
+        self.final_servo = bool(final_servo)
         if (self.stall_grasp or self.eager_grasp) and not self.grasp_check:
             raise ValueError("stall_grasp and eager_grasp need grasp_check=True")
+        self.base_lookahead = bool(base_lookahead)
+        if self.final_servo and not self.eager_grasp:
+            raise ValueError("final_servo needs eager_grasp=True")
+        if self.base_lookahead and not self.final_servo:
+            raise ValueError("base_lookahead needs final_servo=True")
         self._stalled = False
         self.horizon = self.scenario.control.horizon
         hi = np.r_[10.0, 10.0, 1.0, 1.0, np.full(n, 2 * np.pi)].astype(np.float32)
@@ -189,9 +218,9 @@ class PreGraspEnv(gym.Env):
         """The latest noisy object pose estimate, in W."""
         return compose(self.scene.base_pose, self._obs_pose)
 
-    def grasp_is_robust(self, sigmas: float = GRASP_CHECK_SIGMAS) -> bool:
-        """Whether the IK set here is non-empty for the object estimate and for the estimate
-        moved by +-``sigmas`` noise standard deviations along x, y and yaw (base frame)."""
+    def estimate_and_shifts(self, sigmas: float = GRASP_CHECK_SIGMAS) -> list[np.ndarray]:
+        """The object estimate in W, then the estimate moved by +-``sigmas`` noise standard
+        deviations along x, y and yaw of the current base frame (up to 7 poses)."""
         est = self._obs_pose
         s_xy, s_yaw = self.scene.noise.sigmas(np.hypot(est[0], est[1]))
         shifts = [np.zeros(3)]
@@ -200,7 +229,67 @@ class PreGraspEnv(gym.Env):
                 for sign in (-1.0, 1.0):
                     shifts.append(sign * sigmas * s * np.eye(3)[axis])
         base = self.scene.base_pose
-        return all(len(self.ik_solutions(base, compose(base, est + d))) > 0 for d in shifts)
+        return [compose(base, est + d) for d in shifts]
+
+    def grasp_is_robust(self, sigmas: float = GRASP_CHECK_SIGMAS, base_pose=None) -> bool:
+        """Whether the IK set at a base pose (default: here) is non-empty for the object
+        estimate and for each of its shifts (:meth:`estimate_and_shifts`)."""
+        base = self.scene.base_pose if base_pose is None else np.asarray(base_pose, float)
+        return all(len(self.ik_solutions(base, o)) > 0 for o in self.estimate_and_shifts(sigmas))
+
+    def lookahead_command(self, v: float, omega: float) -> tuple[float, float] | None:
+        """The one-step base lookahead (module docstring): (v, omega) reaching a pose where the
+        check passes, or None if pi_base's command does, or none of the grid does."""
+        sim, sc = self.scene, self.scenario
+        est = self._obs_pose
+        if np.hypot(est[0], est[1]) > _REACH + sc.base.v_max * sim.dt:
+            return None
+        start = sim.base_pose.copy()
+        if self.grasp_is_robust(base_pose=integrate_unicycle(start, v, omega, sim.dt)):
+            return None
+        a_v0, a_w0 = 2.0 * v / sc.base.v_max - 1.0, omega / sc.base.omega_max
+        n_v, n_w = LOOKAHEAD_GRID
+        grid = np.array([(a, b) for a in np.linspace(-1, 1, n_v) for b in np.linspace(-1, 1, n_w)])
+        order = np.argsort((grid[:, 0] - a_v0) ** 2 + (grid[:, 1] - a_w0) ** 2, kind="stable")
+        objects = self.estimate_and_shifts()
+        times = sim.dt * np.arange(1, sim.substeps + 1) / sim.substeps
+        q = sim.q_arm.copy()
+        for a_v, a_w in grid[order]:
+            v_c, w_c = (a_v + 1.0) / 2.0 * sc.base.v_max, a_w * sc.base.omega_max
+            if not self.grasp_is_robust(base_pose=integrate_unicycle(start, v_c, w_c, sim.dt)):
+                continue
+            path = [integrate_unicycle(start, v_c, w_c, t) for t in times]
+            if not any(self.solver.in_collision(p, o, q) for o in objects for p in path):
+                return float(v_c), float(w_c)
+        return None
+
+    def servo_command(self, v: float, omega: float) -> tuple[np.ndarray, float] | None:
+        """The last-step arm servo (module docstring): (qdot (6,), fraction), or None if the
+        check is not predicted to pass after this step, or no fraction's path is free."""
+        sim, st = self.scene, self.station
+        start = sim.base_pose.copy()
+        pred = integrate_unicycle(start, v, omega, sim.dt)
+        if not self.grasp_is_robust(base_pose=pred):
+            return None
+        objects = self.estimate_and_shifts()
+        sols = self.ik_solutions(pred, objects[0])
+        q0 = sim.q_arm.copy()
+        target = grasp_time(q0, sols, self.v_arm, self.a_arm, st.arm_lower, st.arm_upper).target
+        j = list(self.arm_joints)
+        full = np.zeros(6)
+        full[j] = np.clip((target - q0)[j] / sim.dt, -self.v_arm[j], self.v_arm[j])
+        times = sim.dt * np.arange(1, sim.substeps + 1) / sim.substeps
+        poses = [integrate_unicycle(start, v, omega, t) for t in times]
+        for fraction in SERVO_FRACTIONS:
+            qdot = fraction * full
+            qs = [np.clip(q0 + qdot * t, st.arm_lower, st.arm_upper) for t in times]
+            if not any(
+                self.solver.in_collision(pose, obj, q)
+                for obj in objects
+                for pose, q in zip(poses, qs)
+            ):
+                return qdot, fraction
+        return None
 
     def _obs(self) -> np.ndarray:
         o = np.r_[obs_from_pose(self._obs_pose), self.scene.q_arm[list(self.arm_joints)]]
@@ -253,6 +342,7 @@ class PreGraspEnv(gym.Env):
         manip_time: float | None = None
         success = vetoed = False
         stalled = eager = False
+        servo, lookahead = 0.0, False
         if grasp and self.grasp_check:
             vetoed = not self.grasp_is_robust()
             grasp = not vetoed
@@ -278,6 +368,14 @@ class PreGraspEnv(gym.Env):
             self._obs_pose = sim.observe()
         else:
             # A vetoed grasp drives on with a_base and holds the arm where pi_arm put it.
+            if self.base_lookahead and not vetoed:
+                base_command = self.lookahead_command(v, omega)
+                if base_command is not None:
+                    (v, omega), lookahead = base_command, True
+            if self.final_servo:
+                command = self.servo_command(v, omega)
+                if command is not None:
+                    qdot, servo = command
             before = sim.base_pose.copy()
             r = sim.step(v, omega, np.zeros(6) if vetoed else qdot)
             moved = sim.base_pose - before
@@ -314,6 +412,8 @@ class PreGraspEnv(gym.Env):
             vetoed,
             stalled,
             eager,
+            servo,
+            lookahead,
         )
         self.last_info = info
         reward = rw.scale * sum(terms.values())

@@ -19,6 +19,9 @@ class PolicyMethod:
             estimate is robustly non-empty, and grasp at the first base pose where it is
             (:class:`rl.envs.PreGraspEnv`, ``grasp_check``, ``stall_grasp`` and
             ``eager_grasp``).
+        final_servo: With ``grasp_check``, also servo the arm toward the grasp on the step
+            after which the check is predicted to pass, and look one step ahead for a base
+            command that reaches such a pose (``final_servo``, ``base_lookahead``).
     """
 
     def __init__(
@@ -28,6 +31,7 @@ class PolicyMethod:
         arm_joints: int,
         name: str,
         grasp_check: bool = False,
+        final_servo: bool = False,
     ):
         import torch
 
@@ -42,6 +46,8 @@ class PolicyMethod:
             grasp_check=grasp_check,
             stall_grasp=grasp_check,
             eager_grasp=grasp_check,
+            final_servo=final_servo,
+            base_lookahead=final_servo,
         )
         self.name = name
 
@@ -134,7 +140,7 @@ def _folders():
 
 
 def build_ours(mc: MethodContext) -> PolicyMethod:
-    return PolicyMethod(mc, _folders()[0], 6, "ours", grasp_check=True)
+    return PolicyMethod(mc, _folders()[0], 6, "ours", grasp_check=True, final_servo=True)
 
 
 def build_ours_nocheck(mc: MethodContext) -> PolicyMethod:

@@ -65,7 +65,13 @@ def export_layer(policy, path: Path) -> Path:
 
 def composite_spec(folder: Path, scenario, n_arm: int) -> dict:
     """The glue of the three graphs, for a robot-side implementation."""
-    from rl.envs import GRASP_CHECK_SIGMAS, STALL_DISTANCE, arm_joint_indices
+    from rl.envs import (
+        GRASP_CHECK_SIGMAS,
+        LOOKAHEAD_GRID,
+        SERVO_FRACTIONS,
+        STALL_DISTANCE,
+        arm_joint_indices,
+    )
 
     sc = scenario
     return {
@@ -106,6 +112,23 @@ def composite_spec(folder: Path, scenario, n_arm: int) -> dict:
             f"than {STALL_DISTANCE} m in its last step counts the same); a grasp decision "
             "where the check fails is vetoed: that step drives with v, omega and holds the "
             "arm (qdot = 0)"
+        ),
+        "final_servo": (
+            "method 'ours', on a step after which that check is predicted to pass at the base "
+            "pose (v, omega) reaches in one control period, replaces qdot by "
+            "f * clip((q* - q) / control_period_s, -rad_per_s, rad_per_s), q* the IK solution "
+            "for the estimate at that pose with the shortest grasp time (nearest 2 pi-"
+            f"equivalent), f the largest of {list(SERVO_FRACTIONS)} whose straight joint path "
+            "is collision free along the base path with the object at the estimate and at "
+            "its shifts; the arm's other commands are kept where none is"
+        ),
+        "base_lookahead": (
+            "method 'ours', on a step whose (v, omega) does not reach a base pose where that "
+            "check passes, takes the command of the grid a_v, a_omega in "
+            f"linspace(-1, 1, {LOOKAHEAD_GRID[0]}) x linspace(-1, 1, {LOOKAHEAD_GRID[1]}) "
+            "nearest to pi_base's (Euclidean, normalised) whose end pose passes it and whose "
+            "base path (arm held) is collision free for the estimate and its shifts, if any; "
+            "only where the estimate is within reach + v_max * control_period_s"
         ),
     }
 

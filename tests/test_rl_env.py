@@ -9,8 +9,9 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 from drake_mm.config import Scenario
 from drake_mm.ik_set import IkSetSolver
 from drake_mm.scenes import Scene
+from drake_mm.stepped import integrate_unicycle
 from drake_mm.timing import grasp_time, toppra_joint_motion_time
-from rl.envs import ENV_ID, PreGraspEnv, obs_from_pose
+from rl.envs import ENV_ID, LOOKAHEAD_GRID, SERVO_FRACTIONS, PreGraspEnv, obs_from_pose
 from rl.registration import LAYER_ENV_IDS, register_envs
 
 
@@ -340,8 +341,111 @@ def test_eager_grasp_takes_the_first_pose_where_the_check_passes():
         assert info["manip_time"] >= 0
 
 
+def _servo_env(pose, noise, servo=True, lookahead=False):
+    env = _env_at(pose, noise=noise)
+    env.grasp_check = env.eager_grasp = True
+    env.final_servo, env.base_lookahead = servo, lookahead
+    return env
+
+
+def _path_collides(env, v, w, qdot) -> bool:
+    """Whether the straight arm path under (v, w, qdot) from here collides, at the collision
+    substeps, with the object at the estimate or at any of its shifts (checked on a separate
+    solver of the same station)."""
+    sim, solver = env.scene, IkSetSolver(env.station)
+    for k in range(1, sim.substeps + 1):
+        t = sim.dt * k / sim.substeps
+        pose = integrate_unicycle(sim.base_pose, v, w, t)
+        q = np.clip(sim.q_arm + qdot * t, env.station.arm_lower, env.station.arm_upper)
+        if any(solver.in_collision(pose, o, q) for o in env.estimate_and_shifts()):
+            return True
+    return False
+
+
+@pytest.mark.parametrize("noise", [0.0, 1.0])
+def test_final_servo_heads_for_the_grasp_on_the_predicted_last_step(noise):
+    """Driving straight in with pi_arm still: on the step after which the robust check is
+    predicted to pass, the arm moves toward the fastest IK solution for the estimate at the
+    predicted pose (the largest free fraction of the one-step servo), and on no other step;
+    the episode then grasps sooner after the base stops than without the servo."""
+    env = _servo_env((-1.9, 0.0, 0.0), noise)
+    st, sim = env.station, env.scene
+    v = 0.5 * env.scenario.base.v_max  # a_v = 0
+    servoed = 0
+    for _ in range(env.horizon):
+        q0 = sim.q_arm.copy()
+        pred = integrate_unicycle(sim.base_pose, v, 0.0, sim.dt)
+        predicted = not env.grasp_is_robust() and env.grasp_is_robust(base_pose=pred)
+        expected = None
+        if predicted:
+            sols = env.ik_solutions(pred, env.estimate_and_shifts()[0])
+            target = grasp_time(q0, sols, env.v_arm, env.a_arm, st.arm_lower, st.arm_upper).target
+            full = np.clip((target - q0) / sim.dt, -env.v_arm, env.v_arm)
+            free = [f for f in SERVO_FRACTIONS if not _path_collides(env, v, 0.0, f * full)]
+            if free:
+                expected = (max(free), q0 + max(free) * full * sim.dt)
+        _, _, term, trunc, info = env.step(_a(env, 0.0, 0.0, grasp=-1.0))
+        if term or trunc:
+            break
+        if expected is None:
+            assert info["arm_servo"] == 0.0 and np.array_equal(sim.q_arm, q0)
+        else:
+            servoed += 1
+            assert info["arm_servo"] == expected[0]
+            np.testing.assert_allclose(sim.q_arm, expected[1], atol=1e-12)
+    assert servoed >= 1 and info["grasp_eager"] and info["success"], info
+    plain = _servo_env((-1.9, 0.0, 0.0), noise, servo=False)
+    for _ in range(plain.horizon):
+        _, _, term, trunc, plain_info = plain.step(_a(plain, 0.0, 0.0, grasp=-1.0))
+        if term or trunc:
+            break
+    assert plain_info["nav_time"] == info["nav_time"]  # the same drive, the arm apart
+    assert info["manip_time"] < plain_info["manip_time"]
+
+
+def test_base_lookahead_takes_the_nearest_command_that_reaches_a_robust_pose():
+    """From a standstill in front of the object, pi_base says "stop": the lookahead drives
+    to the grid command nearest to "stop" whose end pose passes the check (brute force over
+    the whole grid here), and the next step grasps; a command that already reaches such a
+    pose, or a base far away, is left alone."""
+    env = _servo_env((-1.3, 0.0, 0.0), 1.0, lookahead=True)
+    sim, sc = env.scene, env.scenario
+    assert not env.grasp_is_robust()
+    start = sim.base_pose.copy()
+    ok = []
+    for a_v in np.linspace(-1, 1, LOOKAHEAD_GRID[0]):
+        for a_w in np.linspace(-1, 1, LOOKAHEAD_GRID[1]):
+            vc, wc = (a_v + 1) / 2 * sc.base.v_max, a_w * sc.base.omega_max
+            end = integrate_unicycle(start, vc, wc, sim.dt)
+            if env.grasp_is_robust(base_pose=end) and not _path_collides(env, vc, wc, np.zeros(6)):
+                ok.append(((a_v + 1) ** 2 + a_w**2, end))
+    assert ok, "the scene must have a robust pose within one step"
+    best = min(ok, key=lambda x: x[0])[1]
+    _, _, term, _, info = env.step(_a(env, -1.0, 0.0, grasp=-1.0))
+    assert info["base_lookahead"] and not term
+    np.testing.assert_allclose(sim.base_pose, best, atol=1e-12)
+    _, _, term, _, info = env.step(_a(env, -1.0, 0.0, grasp=-1.0))
+    assert term and info["grasp_eager"] and info["success"]
+    # Full speed ahead already reaches a robust pose from here: the command is kept.
+    env = _servo_env((-1.3, 0.0, 0.0), 0.0, lookahead=True)
+    end = integrate_unicycle(env.scene.base_pose, sc.base.v_max, 0.0, env.scene.dt)
+    assert env.grasp_is_robust(base_pose=end)
+    _, _, _, _, info = env.step(_a(env, 1.0, 0.0, grasp=-1.0))
+    assert not info["base_lookahead"]
+    np.testing.assert_allclose(env.scene.base_pose, end, atol=1e-12)
+    # Far from the table no command is changed.
+    env = _servo_env((-3.5, 0.0, 0.0), 1.0, lookahead=True)
+    _, _, _, _, info = env.step(_a(env, -1.0, 0.0, grasp=-1.0))
+    assert not info["base_lookahead"]
+    np.testing.assert_allclose(env.scene.base_pose, (-3.5, 0.0, 0.0), atol=1e-12)
+
+
 def test_grasp_rules_need_the_check():
     with pytest.raises(ValueError, match="grasp_check"):
         PreGraspEnv(eager_grasp=True)
     with pytest.raises(ValueError, match="grasp_check"):
         PreGraspEnv(stall_grasp=True)
+    with pytest.raises(ValueError, match="eager_grasp"):
+        PreGraspEnv(grasp_check=True, final_servo=True)
+    with pytest.raises(ValueError, match="final_servo"):
+        PreGraspEnv(grasp_check=True, eager_grasp=True, base_lookahead=True)
