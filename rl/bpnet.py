@@ -9,6 +9,7 @@ in the base frame then, and the object pose in the base frame at the grasp. Hidd
 
 import dataclasses as dc
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +21,11 @@ from rl.envs import obs_from_pose, pose_from_obs
 from rl.errors import CheckpointError
 
 HIDDEN = (128, 512, 4096, 512, 128)
+
+
+def _bar_rate() -> dict:
+    """tqdm refresh options: live in a terminal, a line a minute in a log file."""
+    return {} if sys.stderr.isatty() else {"mininterval": 60.0, "maxinterval": 120.0}
 
 
 def _mlp() -> nn.Sequential:
@@ -111,7 +117,8 @@ class BpNet:
         const = float(((Ys[val] - Ys[tr].mean(0)) ** 2).mean())
         hist = BpNetHistory([], [], const)
         gen = torch.Generator().manual_seed(seed)
-        for _ in tqdm(range(epochs), desc="BP-Net", unit="epoch", disable=not progress):
+        bar = tqdm(range(epochs), desc="BP-Net", unit="epoch", disable=not progress, **_bar_rate())
+        for _ in bar:
             self.net.train()
             perm = torch.as_tensor(tr)[torch.randperm(len(tr), generator=gen)]
             total = 0.0
@@ -232,7 +239,9 @@ def collect_pairs(
     X: list[np.ndarray] = []
     Y: list[np.ndarray] = []
     episodes = successes = 0
-    bar = tqdm(total=n_samples, desc="BP-Net data", unit="pair", disable=not progress)
+    bar = tqdm(
+        total=n_samples, desc="BP-Net data", unit="pair", disable=not progress, **_bar_rate()
+    )
     limit = max_episodes if max_episodes is not None else 10 * n_samples
     while len(X) < n_samples:
         if episodes >= limit:
