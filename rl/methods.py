@@ -147,6 +147,10 @@ def build_ours_nocheck(mc: MethodContext) -> PolicyMethod:
     return PolicyMethod(mc, _folders()[0], 6, "ours-nocheck")
 
 
+def build_ours_eager(mc: MethodContext) -> PolicyMethod:
+    return PolicyMethod(mc, _folders()[0], 6, "ours-eager", grasp_check=True)
+
+
 def check_ours(mc: MethodContext) -> None:
     load_checked(mc, _folders()[0], 6, "ours")
 
@@ -162,7 +166,7 @@ def check_ours_3j(mc: MethodContext) -> None:
 OURS = MethodSpec(
     "ours",
     "layered RL, pi_arm pre-positions all six joints, grasps where IK on the estimate is "
-    "robust (shipped: results/policy)",
+    "robust, last-step arm servo and one-step base lookahead (shipped: results/policy)",
     build_ours,
     check_ours,
     takes_policy=True,
@@ -175,6 +179,15 @@ OURS_NOCHECK = MethodSpec(
     check_ours,
     takes_policy=True,
     rank=2,
+)
+OURS_EAGER = MethodSpec(
+    "ours-eager",
+    "the policy of ours with the grasp check and eager grasp only: no last-step arm servo, "
+    "no base lookahead (ablation)",
+    build_ours_eager,
+    check_ours,
+    takes_policy=True,
+    rank=3,
 )
 OURS_3J = MethodSpec(
     "ours-3j",

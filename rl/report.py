@@ -38,11 +38,13 @@ PAPER_TABLE = {
     "mnmm": (25.86, 8.66, 10.29, 2.82, 36.15, 90.07),
     "ours": (13.05, 3.93, 8.30, 0.21, 21.35, 96.02),
 }
-PAPER_ROW_OF = {"ours-3j": "ours", "ours-nocheck": "ours"}  # the paper's "Ours"
+# Rows compared with the paper's "Ours".
+PAPER_ROW_OF = {"ours-3j": "ours", "ours-nocheck": "ours", "ours-eager": "ours"}
 NOISE_SCALES = (0.0, 0.5, 1.0, 2.0, 4.0)
 BASELINES = ("pbp", "mdi", "mni", "mnmm")
 #: The methods of the paper's Fig. 7 besides PBP (its "all the other methods"): the planners
-#: and Ours (here both arm layers). HRL, CL and the ``ours-nocheck`` ablation are not in it.
+#: and Ours (here both arm layers). HRL, CL and the ``ours-nocheck`` / ``ours-eager``
+#: ablations are not in it.
 FIG7_OTHERS = ("ours", "ours-3j", "mdi", "mni", "mnmm")
 
 

@@ -89,7 +89,7 @@ def test_summary_schema_and_paired_rows(tmp_path, irm):
 
 def test_unknown_method_is_a_clear_error(capsys):
     with pytest.raises(
-        ValueError, match="registered: ours, ours-3j, ours-nocheck, pbp, mdi, mni, mnmm"
+        ValueError, match="registered: ours, ours-3j, ours-nocheck, ours-eager, pbp, mdi, mni, mnmm"
     ):
         check_methods(["pbp", "ours2"])
     rc = main(["evaluate", "--methods", "pbp,nope", "--episodes", "2", "--out", "/tmp/x"])
@@ -103,7 +103,8 @@ def test_list_methods_prints_every_registered_method(capsys):
     lines = capsys.readouterr().out.splitlines()
     names = [ln.split()[0] for ln in lines]
     assert names == [
-        *("ours", "ours-3j", "ours-nocheck", "pbp", "mdi", "mni", "mnmm", "hrl", "cl", "BOUND")
+        *("ours", "ours-3j", "ours-nocheck", "ours-eager", "pbp", "mdi", "mni", "mnmm", "hrl"),
+        *("cl", "BOUND"),
     ]
     assert all(len(ln.split()) > 2 for ln in lines)  # a description on every line
 

@@ -104,7 +104,7 @@ def test_the_ground_truth_claim_covers_the_papers_fig7_methods_only():
     quote = next(c.quote for c in CLAIMS if c.quote.startswith("all the other methods"))
     n = _numbers()
     # HRL, CL and the ours-nocheck ablation are not among the paper's "all the other methods".
-    for m in ("hrl", "cl", "ours-nocheck"):
+    for m in ("hrl", "cl", "ours-nocheck", "ours-eager"):
         n["fig7"]["none"][m] = {"success": 0.0, "total": None}
     assert {c["quote"]: c["verdict"] for c in judge(n)}[quote] == "held"
     n["fig7"]["none"]["ours-3j"] = {"success": 0.995, "total": 29.0}  # the paper's own Ours
