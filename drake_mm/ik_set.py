@@ -186,6 +186,20 @@ class IkSetSolver:
             )
         return IkSet(base_pose, object_pose, self.X_WA(base_pose), grasps)
 
+    def reachable(self, base_poses, object_pose=(0.0, 0.0, 0.0)) -> np.ndarray:
+        """For each of N base poses (N, 3), whether any grasp has an analytic IK branch within
+        the joint limits: a necessary condition for a non-empty IK set (collisions are not
+        checked), computed for all poses in one vectorised call. Shape (N,), bool."""
+        poses = np.asarray(base_poses, dtype=float).reshape(-1, 3)
+        X_WF = self.X_WO(object_pose) @ self._X_OF  # (G, 4, 4)
+        X_AW = np.linalg.inv(np.stack([self.X_WA(p) for p in poses]))  # (N, 4, 4)
+        X_AF = X_AW[:, None] @ X_WF[None]  # (N, G, 4, 4)
+        q, valid = analytic_ik(X_AF.reshape(-1, 4, 4))
+        st = self.station
+        with np.errstate(invalid="ignore"):
+            ok = valid & np.all((q >= st.arm_lower) & (q <= st.arm_upper), axis=-1)
+        return ok.reshape(len(poses), -1).any(axis=1)
+
     def in_collision(self, base_pose, object_pose, q_arm) -> bool:
         """Whether the robot at a base pose and arm configuration collides with anything, the
         object placed at ``object_pose`` (collision filters of the station apply)."""

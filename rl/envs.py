@@ -42,11 +42,13 @@ base's path, is collision free with the object at the estimate and at each of it
 shifts (``info["arm_servo"]``: the fraction used, 0 where none is free or none is needed).
 pi_arm was trained to pre-position the arm during the drive; on the last step the robot knows
 where it will stop, so the arm can head for the grasp itself. With ``base_lookahead`` as well,
-a step whose (v, omega) would not reach a base pose where the check passes, while another
-command of the ``LOOKAHEAD_GRID`` would (along a base path that is collision free with the arm
-held, for the estimate and its shifts), takes that command instead, the one nearest to
-pi_base's in normalised action space (``info["base_lookahead"]``): pi_base slows down in front
-of the table where one more step would already do. None of these uses ground truth.
+a step from which some command of the ``LOOKAHEAD_GRID`` or pi_base's own (v, omega) reaches a
+base pose where the check passes (a grid command also along a base path that is collision free
+with the arm held, for the estimate and its shifts) takes, of those, the command that leaves
+the least grasp time after a full one-step servo toward that pose (pi_base's on ties;
+``info["base_lookahead"]`` where it is not pi_base's): pi_base slows down in front of the
+table where one more step would already do, and parks where its own arm is not heading.
+None of these uses ground truth.
 """
 
 import dataclasses as dc
@@ -95,7 +97,7 @@ TERMS = (
 GRASP_CHECK_SIGMAS = 2.0  # margin of the grasp check, in noise standard deviations
 STALL_DISTANCE = 0.01  # m in one control step: the base has stopped approaching
 SERVO_FRACTIONS = (1.0, 0.75, 0.5, 0.25)  # of the last-step servo, tried largest first
-LOOKAHEAD_GRID = (9, 13)  # normalised (a_v, a_omega) values in [-1, 1] the lookahead tries
+LOOKAHEAD_GRID = (3, 5)  # normalised (a_v, a_omega) values in [-1, 1] the lookahead tries
 _REACH = 1.45  # base-centre distance to the object beyond which |IK| = 0 (IRM radius_max)
 
 
@@ -146,8 +148,8 @@ class PreGraspEnv(gym.Env):
         eager_grasp: With ``grasp_check``, grasp wherever the check passes.
         final_servo: With ``eager_grasp``, servo the arm toward the grasp on the step after
             which the check is predicted to pass.
-        base_lookahead: With ``final_servo``, drive to a pose where the check passes when one
-            is reachable in one step and pi_base's command does not reach one.
+        base_lookahead: With ``final_servo``, drive to the pose where the check passes that
+            is reachable in one step and leaves the servoed arm the least grasp time.
     """
 
     metadata = {"render_modes": []}  # noqa: RUF012 (gymnasium's convention)
@@ -194,6 +196,7 @@ class PreGraspEnv(gym.Env):
         arm = self.scenario.arm
         self.v_arm, self.a_arm = arm.velocity_limits(), arm.acceleration_limits()
         self._obs_pose = np.zeros(3)
+        self._shifts_cache: tuple | None = None
         self._ik_here = 0  # |IK| for the true object at the current base pose
         self._ik_before = 0  # ... and at the base pose one step earlier
         self.last_info: StepInfo | None = None
@@ -221,15 +224,19 @@ class PreGraspEnv(gym.Env):
     def estimate_and_shifts(self, sigmas: float = GRASP_CHECK_SIGMAS) -> list[np.ndarray]:
         """The object estimate in W, then the estimate moved by +-``sigmas`` noise standard
         deviations along x, y and yaw of the current base frame (up to 7 poses)."""
-        est = self._obs_pose
+        est, base = self._obs_pose, self.scene.base_pose
+        key = (sigmas, *est, *base)
+        if self._shifts_cache is not None and self._shifts_cache[0] == key:
+            return self._shifts_cache[1]
         s_xy, s_yaw = self.scene.noise.sigmas(np.hypot(est[0], est[1]))
         shifts = [np.zeros(3)]
         for axis, s in ((0, s_xy), (1, s_xy), (2, s_yaw)):
             if s > 0:
                 for sign in (-1.0, 1.0):
                     shifts.append(sign * sigmas * s * np.eye(3)[axis])
-        base = self.scene.base_pose
-        return [compose(base, est + d) for d in shifts]
+        poses = [compose(base, est + d) for d in shifts]
+        self._shifts_cache = (key, poses)
+        return poses
 
     def grasp_is_robust(self, sigmas: float = GRASP_CHECK_SIGMAS, base_pose=None) -> bool:
         """Whether the IK set at a base pose (default: here) is non-empty for the object
@@ -237,31 +244,52 @@ class PreGraspEnv(gym.Env):
         base = self.scene.base_pose if base_pose is None else np.asarray(base_pose, float)
         return all(len(self.ik_solutions(base, o)) > 0 for o in self.estimate_and_shifts(sigmas))
 
+    def servo_left(self, end_pose, objects) -> float:
+        """Grasp time (s) the full one-step servo toward ``end_pose`` would leave (path
+        collisions ignored), for the estimate (``objects[0]``) and the current arm."""
+        sim, st = self.scene, self.station
+        sols = self.ik_solutions(end_pose, objects[0])
+        q = sim.q_arm
+        lim = (self.v_arm, self.a_arm, st.arm_lower, st.arm_upper)
+        target = grasp_time(q, sols, *lim).target
+        j = list(self.arm_joints)
+        q_end = q.copy()
+        q_end[j] += np.clip((target - q)[j] / sim.dt, -self.v_arm[j], self.v_arm[j]) * sim.dt
+        return grasp_time(q_end, sols, *lim).time
+
     def lookahead_command(self, v: float, omega: float) -> tuple[float, float] | None:
-        """The one-step base lookahead (module docstring): (v, omega) reaching a pose where the
-        check passes, or None if pi_base's command does, or none of the grid does."""
+        """The one-step base lookahead (module docstring): the (v, omega) to take instead of
+        pi_base's, or None to keep pi_base's."""
         sim, sc = self.scene, self.scenario
         est = self._obs_pose
         if np.hypot(est[0], est[1]) > _REACH + sc.base.v_max * sim.dt:
             return None
         start = sim.base_pose.copy()
-        if self.grasp_is_robust(base_pose=integrate_unicycle(start, v, omega, sim.dt)):
-            return None
-        a_v0, a_w0 = 2.0 * v / sc.base.v_max - 1.0, omega / sc.base.omega_max
         n_v, n_w = LOOKAHEAD_GRID
         grid = np.array([(a, b) for a in np.linspace(-1, 1, n_v) for b in np.linspace(-1, 1, n_w)])
-        order = np.argsort((grid[:, 0] - a_v0) ** 2 + (grid[:, 1] - a_w0) ** 2, kind="stable")
+        # pi_base's own command first: it is kept on ties.
+        v_c = np.r_[v, (grid[:, 0] + 1.0) / 2.0 * sc.base.v_max]
+        w_c = np.r_[omega, grid[:, 1] * sc.base.omega_max]
+        ends = np.array([integrate_unicycle(start, a, b, sim.dt) for a, b in zip(v_c, w_c)])
         objects = self.estimate_and_shifts()
+        # Necessary for the check, for every command at once: an IK branch for the estimate.
+        candidates = np.flatnonzero(self.solver.reachable(ends, objects[0]))
         times = sim.dt * np.arange(1, sim.substeps + 1) / sim.substeps
         q = sim.q_arm.copy()
-        for a_v, a_w in grid[order]:
-            v_c, w_c = (a_v + 1.0) / 2.0 * sc.base.v_max, a_w * sc.base.omega_max
-            if not self.grasp_is_robust(base_pose=integrate_unicycle(start, v_c, w_c, sim.dt)):
+        best: tuple[float, int] | None = None
+        for k in candidates:
+            if not self.grasp_is_robust(base_pose=ends[k]):
                 continue
-            path = [integrate_unicycle(start, v_c, w_c, t) for t in times]
-            if not any(self.solver.in_collision(p, o, q) for o in objects for p in path):
-                return float(v_c), float(w_c)
-        return None
+            if k > 0:  # pi_base's own path is checked by the step itself
+                path = [integrate_unicycle(start, v_c[k], w_c[k], t) for t in times]
+                if any(self.solver.in_collision(p, o, q) for o in objects for p in path):
+                    continue
+            left = self.servo_left(ends[k], objects)
+            if best is None or left < best[0] - 1e-9:
+                best = (left, int(k))
+        if best is None or best[1] == 0:
+            return None
+        return float(v_c[best[1]]), float(w_c[best[1]])
 
     def servo_command(self, v: float, omega: float) -> tuple[np.ndarray, float] | None:
         """The last-step arm servo (module docstring): (qdot (6,), fraction), or None if the

@@ -403,11 +403,21 @@ def test_final_servo_heads_for_the_grasp_on_the_predicted_last_step(noise):
     assert info["manip_time"] < plain_info["manip_time"]
 
 
-def test_base_lookahead_takes_the_nearest_command_that_reaches_a_robust_pose():
-    """From a standstill in front of the object, pi_base says "stop": the lookahead drives
-    to the grid command nearest to "stop" whose end pose passes the check (brute force over
-    the whole grid here), and the next step grasps; a command that already reaches such a
-    pose, or a base far away, is left alone."""
+def _left_after_servo(env, end):
+    """Grasp time a full one-step servo toward ``end`` leaves (hand computation)."""
+    st, sim = env.station, env.scene
+    sols = env.ik_solutions(end, env.estimate_and_shifts()[0])
+    lim = (env.v_arm, env.a_arm, st.arm_lower, st.arm_upper)
+    q = sim.q_arm
+    step = np.clip((grasp_time(q, sols, *lim).target - q) / sim.dt, -env.v_arm, env.v_arm)
+    return grasp_time(q + step * sim.dt, sols, *lim).time
+
+
+def test_base_lookahead_takes_the_command_leaving_the_least_grasp_time():
+    """In front of the object, pi_base says "stop": the lookahead drives, among the grid
+    commands whose end pose passes the check (brute force over the whole grid here), to the one
+    that leaves the servoed arm the least grasp time, and the next step grasps; a base far away
+    keeps its command."""
     env = _servo_env((-1.3, 0.0, 0.0), 1.0, lookahead=True)
     sim, sc = env.scene, env.scenario
     assert not env.grasp_is_robust()
@@ -418,26 +428,44 @@ def test_base_lookahead_takes_the_nearest_command_that_reaches_a_robust_pose():
             vc, wc = (a_v + 1) / 2 * sc.base.v_max, a_w * sc.base.omega_max
             end = integrate_unicycle(start, vc, wc, sim.dt)
             if env.grasp_is_robust(base_pose=end) and not _path_collides(env, vc, wc, np.zeros(6)):
-                ok.append(((a_v + 1) ** 2 + a_w**2, end))
-    assert ok, "the scene must have a robust pose within one step"
+                ok.append((_left_after_servo(env, end), end))
+    assert len(ok) >= 2, "the scene must offer a choice of robust poses within one step"
+    assert not env.grasp_is_robust(base_pose=start)  # "stop" reaches none
     best = min(ok, key=lambda x: x[0])[1]
     _, _, term, _, info = env.step(_a(env, -1.0, 0.0, grasp=-1.0))
     assert info["base_lookahead"] and not term
     np.testing.assert_allclose(sim.base_pose, best, atol=1e-12)
     _, _, term, _, info = env.step(_a(env, -1.0, 0.0, grasp=-1.0))
     assert term and info["grasp_eager"] and info["success"]
-    # Full speed ahead already reaches a robust pose from here: the command is kept.
-    env = _servo_env((-1.3, 0.0, 0.0), 0.0, lookahead=True)
-    end = integrate_unicycle(env.scene.base_pose, sc.base.v_max, 0.0, env.scene.dt)
-    assert env.grasp_is_robust(base_pose=end)
-    _, _, _, _, info = env.step(_a(env, 1.0, 0.0, grasp=-1.0))
-    assert not info["base_lookahead"]
-    np.testing.assert_allclose(env.scene.base_pose, end, atol=1e-12)
     # Far from the table no command is changed.
     env = _servo_env((-3.5, 0.0, 0.0), 1.0, lookahead=True)
     _, _, _, _, info = env.step(_a(env, -1.0, 0.0, grasp=-1.0))
     assert not info["base_lookahead"]
     np.testing.assert_allclose(env.scene.base_pose, (-3.5, 0.0, 0.0), atol=1e-12)
+
+
+def test_base_lookahead_keeps_pi_bases_command_when_it_is_best():
+    """pi_base's own command is kept when no grid command leaves less grasp time (ties
+    included): driving on at the command the lookahead itself chose is not changed."""
+    env = _servo_env((-1.3, 0.0, 0.0), 0.0, lookahead=True)
+    probe = _servo_env((-1.3, 0.0, 0.0), 0.0, lookahead=True)
+    choice = probe.lookahead_command(0.0, 0.0)
+    assert choice is not None
+    assert env.lookahead_command(*choice) is None
+    _, _, _, _, info = env.step(
+        _a(
+            env,
+            2 * choice[0] / env.scenario.base.v_max - 1,
+            choice[1] / env.scenario.base.omega_max,
+            grasp=-1.0,
+        )
+    )
+    assert not info["base_lookahead"]
+    np.testing.assert_allclose(
+        env.scene.base_pose,
+        integrate_unicycle((-1.3, 0.0, 0.0), *choice, env.scene.dt),
+        atol=1e-12,
+    )
 
 
 def test_grasp_rules_need_the_check():
