@@ -197,3 +197,29 @@ def test_far_pose_gives_empty_set(station, solver):
     assert all(len(g.rejected) == 0 and len(g.solutions) == 0 for g in s.grasps)
     assert drake_program_ik_set(station, base, solver=solver).count == 0
     assert s.to_json()["ik_count"] == 0
+
+
+def test_reachable_is_necessary_for_a_non_empty_set_and_batched_like_one_by_one(solver):
+    """The vectorised prefilter: wherever a pose's IK set is non-empty (the analytic + SceneGraph
+    path), ``reachable`` says so; it says False only where the set is empty; and the batch of
+    poses equals the poses one at a time. Poses from 0.4 to 1.8 m, so both answers occur."""
+    rng = np.random.default_rng(11)
+    n = 200
+    r, phi = rng.uniform(0.4, 1.8, n), rng.uniform(-np.pi, np.pi, n)
+    base = np.stack([r * np.cos(phi), r * np.sin(phi), phi + np.pi + rng.uniform(-1, 1, n)], 1)
+    obj = (0.05, -0.03, 0.7)
+    batch = solver.reachable(base, obj)
+    counts = np.array([solver.count(b, obj) for b in base])
+    assert np.all(batch[counts > 0])  # necessary
+    assert 10 < batch.sum() < n and (counts > 0).sum() > 10
+    # Exactly: some branch is accepted or rejected for a collision (not for the joint limits).
+    exact = []
+    for b in base:
+        ik = solver.compute(b, obj)
+        exact.append(
+            ik.count > 0
+            or any(rj.reason.startswith("collision") for g in ik.grasps for rj in g.rejected)
+        )
+    np.testing.assert_array_equal(batch, exact)
+    single = np.array([solver.reachable(b[None], obj)[0] for b in base])
+    np.testing.assert_array_equal(batch, single)
