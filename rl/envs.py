@@ -197,6 +197,7 @@ class PreGraspEnv(gym.Env):
         self.v_arm, self.a_arm = arm.velocity_limits(), arm.acceleration_limits()
         self._obs_pose = np.zeros(3)
         self._shifts_cache: tuple | None = None
+        self._ik_memo: dict[tuple, np.ndarray] = {}
         self._ik_here = 0  # |IK| for the true object at the current base pose
         self._ik_before = 0  # ... and at the base pose one step earlier
         self.last_info: StepInfo | None = None
@@ -211,11 +212,21 @@ class PreGraspEnv(gym.Env):
         return self.solver.compute(base, sim.object_pose, reasons=False).count
 
     def ik_solutions(self, base_pose, object_pose) -> np.ndarray:
-        """IK solutions (K, 6) at a base pose for an object pose (both planar, in W)."""
+        """IK solutions (K, 6) at a base pose for an object pose (both planar, in W); the
+        answers of one step are remembered (the rules ask for the same sets repeatedly)."""
         base = np.asarray(base_pose, float)
-        if np.hypot(*(base[:2] - np.asarray(object_pose)[:2])) > _REACH:
-            return np.zeros((0, 6))
-        return self.solver.compute(base, object_pose, reasons=False).all_solutions()
+        obj = np.asarray(object_pose, float)
+        key = (*base, *obj)
+        hit = self._ik_memo.get(key)
+        if hit is not None:
+            return hit
+        if np.hypot(*(base[:2] - obj[:2])) > _REACH:
+            sols = np.zeros((0, 6))
+        else:
+            sols = self.solver.compute(base, obj, reasons=False).all_solutions()
+        sols.setflags(write=False)
+        self._ik_memo[key] = sols
+        return sols
 
     def object_estimate_world(self) -> np.ndarray:
         """The latest noisy object pose estimate, in W."""
@@ -364,6 +375,7 @@ class PreGraspEnv(gym.Env):
 
     def step(self, action):
         v, omega, qdot, grasp = self.decode(action)
+        self._ik_memo.clear()  # answers of the previous step's rules
         sim, rw = self.scene, self.rw
         d_before = np.hypot(*(sim.base_pose[:2] - sim.object_pose[:2]))
         terms = dict.fromkeys(TERMS, 0.0)
