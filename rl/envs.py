@@ -255,18 +255,38 @@ class PreGraspEnv(gym.Env):
         base = self.scene.base_pose if base_pose is None else np.asarray(base_pose, float)
         return all(len(self.ik_solutions(base, o)) > 0 for o in self.estimate_and_shifts(sigmas))
 
+    def _servo_velocity(self, sols: np.ndarray) -> np.ndarray:
+        """Joint velocities (6,) of the full one-step servo from the current arm toward the
+        fastest of the IK solutions ``sols`` (within the velocity limits; only the pre-actively
+        moved joints)."""
+        sim, st = self.scene, self.station
+        q = sim.q_arm
+        target = grasp_time(q, sols, self.v_arm, self.a_arm, st.arm_lower, st.arm_upper).target
+        j = list(self.arm_joints)
+        qdot = np.zeros(6)
+        qdot[j] = np.clip((target - q)[j] / sim.dt, -self.v_arm[j], self.v_arm[j])
+        return qdot
+
+    def _path_collides(self, v: float, omega: float, qdot: np.ndarray, objects) -> bool:
+        """Whether the step under (v, omega, qdot) from here collides at any collision substep
+        with the object at any of ``objects`` (the same instants and clipping as the step)."""
+        sim, st = self.scene, self.station
+        start, q0 = sim.base_pose, sim.q_arm
+        for k in range(1, sim.substeps + 1):
+            t = sim.dt * k / sim.substeps
+            pose = integrate_unicycle(start, v, omega, t)
+            q = np.clip(q0 + qdot * t, st.arm_lower, st.arm_upper)
+            if any(self.solver.in_collision(pose, o, q) for o in objects):
+                return True
+        return False
+
     def servo_left(self, end_pose, objects) -> float:
         """Grasp time (s) the full one-step servo toward ``end_pose`` would leave (path
         collisions ignored), for the estimate (``objects[0]``) and the current arm."""
-        sim, st = self.scene, self.station
+        st = self.station
         sols = self.ik_solutions(end_pose, objects[0])
-        q = sim.q_arm
-        lim = (self.v_arm, self.a_arm, st.arm_lower, st.arm_upper)
-        target = grasp_time(q, sols, *lim).target
-        j = list(self.arm_joints)
-        q_end = q.copy()
-        q_end[j] += np.clip((target - q)[j] / sim.dt, -self.v_arm[j], self.v_arm[j]) * sim.dt
-        return grasp_time(q_end, sols, *lim).time
+        q_end = self.scene.q_arm + self._servo_velocity(sols) * self.scene.dt
+        return grasp_time(q_end, sols, self.v_arm, self.a_arm, st.arm_lower, st.arm_upper).time
 
     def lookahead_command(self, v: float, omega: float) -> tuple[float, float] | None:
         """The one-step base lookahead (module docstring): the (v, omega) to take instead of
@@ -285,16 +305,13 @@ class PreGraspEnv(gym.Env):
         objects = self.estimate_and_shifts()
         # Necessary for the check, for every command at once: an IK branch for the estimate.
         candidates = np.flatnonzero(self.solver.reachable(ends, objects[0]))
-        times = sim.dt * np.arange(1, sim.substeps + 1) / sim.substeps
-        q = sim.q_arm.copy()
         best: tuple[float, int] | None = None
         for k in candidates:
             if not self.grasp_is_robust(base_pose=ends[k]):
                 continue
-            if k > 0:  # pi_base's own path is checked by the step itself
-                path = [integrate_unicycle(start, v_c[k], w_c[k], t) for t in times]
-                if any(self.solver.in_collision(p, o, q) for o in objects for p in path):
-                    continue
+            # pi_base's own path is checked by the step itself; a grid one with the arm held.
+            if k > 0 and self._path_collides(v_c[k], w_c[k], np.zeros(6), objects):
+                continue
             left = self.servo_left(ends[k], objects)
             if best is None or left < best[0] - 1e-9:
                 best = (left, int(k))
@@ -305,28 +322,15 @@ class PreGraspEnv(gym.Env):
     def servo_command(self, v: float, omega: float) -> tuple[np.ndarray, float] | None:
         """The last-step arm servo (module docstring): (qdot (6,), fraction), or None if the
         check is not predicted to pass after this step, or no fraction's path is free."""
-        sim, st = self.scene, self.station
-        start = sim.base_pose.copy()
-        pred = integrate_unicycle(start, v, omega, sim.dt)
+        sim = self.scene
+        pred = integrate_unicycle(sim.base_pose, v, omega, sim.dt)
         if not self.grasp_is_robust(base_pose=pred):
             return None
         objects = self.estimate_and_shifts()
-        sols = self.ik_solutions(pred, objects[0])
-        q0 = sim.q_arm.copy()
-        target = grasp_time(q0, sols, self.v_arm, self.a_arm, st.arm_lower, st.arm_upper).target
-        j = list(self.arm_joints)
-        full = np.zeros(6)
-        full[j] = np.clip((target - q0)[j] / sim.dt, -self.v_arm[j], self.v_arm[j])
-        times = sim.dt * np.arange(1, sim.substeps + 1) / sim.substeps
-        poses = [integrate_unicycle(start, v, omega, t) for t in times]
+        full = self._servo_velocity(self.ik_solutions(pred, objects[0]))
         for fraction in SERVO_FRACTIONS:
             qdot = fraction * full
-            qs = [np.clip(q0 + qdot * t, st.arm_lower, st.arm_upper) for t in times]
-            if not any(
-                self.solver.in_collision(pose, obj, q)
-                for obj in objects
-                for pose, q in zip(poses, qs)
-            ):
+            if not self._path_collides(v, omega, qdot, objects):
                 return qdot, fraction
         return None
 
