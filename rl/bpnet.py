@@ -8,9 +8,15 @@ in the base frame then, and the object pose in the base frame at the grasp. Hidd
 """
 
 import dataclasses as dc
+import functools
+import itertools
 import json
 import sys
+import time
+from collections import deque
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 import torch
@@ -38,6 +44,30 @@ def _mlp() -> nn.Sequential:
         width = h
     layers.append(nn.Linear(width, 4))
     return nn.Sequential(*layers)
+
+
+@functools.lru_cache(maxsize=8)
+def _batch_seconds(batch: int, threads: int) -> float:
+    """Seconds of one training step of BP-Net on ``batch`` samples here (the fastest of three,
+    after a warm-up), on a throwaway network; the global torch RNG is left as it was."""
+    with torch.random.fork_rng(devices=[]):
+        net = _mlp()
+        opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+        x, y = torch.zeros(batch, 4), torch.zeros(batch, 4)
+        times = []
+        for _ in range(4):
+            t0 = time.perf_counter()
+            opt.zero_grad()
+            nn.functional.mse_loss(net(x), y).backward()
+            opt.step()
+            times.append(time.perf_counter() - t0)
+    return min(times[1:])
+
+
+def fit_seconds(n_samples: int, epochs: int, batch: int = 512, val_fraction: float = 0.1) -> float:
+    """About how long :meth:`BpNet.fit` takes on this machine (for ETAs)."""
+    batches = -(-int(n_samples * (1 - val_fraction)) // batch)
+    return epochs * batches * _batch_seconds(batch, torch.get_num_threads())
 
 
 @dc.dataclass
@@ -211,6 +241,55 @@ class BpNet:
         return out
 
 
+def _episode(env, pi_base, pi_grasp, seed: int) -> tuple[list[np.ndarray], np.ndarray | None]:
+    """One episode of the frozen layers 1-2 from ``env.reset(seed=seed)``: the s_obj of every
+    step and, when it ended in a successful grasp, the label (the true object pose in the base
+    frame at the grasp, privileged in simulation), else None."""
+    obs, _ = env.reset(seed=seed)
+    traj = []
+    while True:
+        s_obj = obs[:4]
+        a_base = np.clip(pi_base(s_obj), -1, 1)
+        a_grasp = float(np.clip(pi_grasp(np.r_[s_obj, a_base]), -1, 1)[0])
+        traj.append(s_obj.astype(float))
+        arm_still = np.zeros(len(env.arm_joints))
+        obs, _, term, trunc, info = env.step(np.r_[a_base, arm_still, a_grasp])
+        if term or trunc:
+            break
+    return traj, (obs_from_pose(env.object_in_base()) if info["success"] else None)
+
+
+def _gather(outcomes: Iterator, n_samples: int, limit: int, progress: bool):
+    """Takes the pairs of episode outcomes (in episode order) until ``n_samples``."""
+    from tqdm import tqdm
+
+    X: list[np.ndarray] = []
+    Y: list[np.ndarray] = []
+    episodes = successes = 0
+    bar = tqdm(
+        total=n_samples, desc="BP-Net data", unit="pair", disable=not progress, **_bar_rate()
+    )
+    try:
+        while len(X) < n_samples:
+            if episodes >= limit:
+                raise ValueError(
+                    f"BP-Net data: only {len(X)} of {n_samples} pairs after {episodes} "
+                    f"episodes ({successes} successful grasps); train layers 1-2 "
+                    "further first"
+                )
+            traj, label = next(outcomes)
+            episodes += 1
+            if label is not None:
+                successes += 1
+                take = traj[: n_samples - len(X)]
+                X.extend(take)
+                Y.extend([label] * len(take))
+                bar.update(len(take))
+    finally:
+        bar.close()
+    return np.array(X), np.array(Y), {"episodes": episodes, "successful": successes}
+
+
 def collect_pairs(
     env,
     pi_base,
@@ -234,42 +313,71 @@ def collect_pairs(
     Returns:
         (X, Y, stats) with X, Y of shape (n_samples, 4).
     """
-    from tqdm import tqdm
-
-    X: list[np.ndarray] = []
-    Y: list[np.ndarray] = []
-    episodes = successes = 0
-    bar = tqdm(
-        total=n_samples, desc="BP-Net data", unit="pair", disable=not progress, **_bar_rate()
-    )
+    outcomes = (_episode(env, pi_base, pi_grasp, seed + k) for k in itertools.count())
     limit = max_episodes if max_episodes is not None else 10 * n_samples
-    while len(X) < n_samples:
-        if episodes >= limit:
-            bar.close()
-            raise ValueError(
-                f"BP-Net data: only {len(X)} of {n_samples} pairs after {episodes} "
-                f"episodes ({successes} successful grasps); train layers 1-2 "
-                "further first"
-            )
-        obs, _ = env.reset(seed=seed + episodes)
-        episodes += 1
-        traj = []
+    return _gather(outcomes, n_samples, limit, progress)
+
+
+class RolloutSource(Protocol):
+    """What a data worker process rebuilds its episodes from (picklable): ``build()`` returns
+    ``(env, pi_base, pi_grasp)`` as :func:`collect_pairs` takes them."""
+
+    def build(self) -> tuple: ...
+
+
+_WORKER: dict = {}  # per worker process: the source it was built from and what it built
+
+
+def _rollout_block(source: RolloutSource, first_seed: int, n: int) -> list:
+    """Episodes ``first_seed`` .. ``first_seed + n - 1`` in a worker (built on first use)."""
+    if _WORKER.get("source") != source:
+        torch.set_num_threads(1)  # the pool has one process per core
+        _WORKER.update(source=source, built=source.build())
+    env, pi_base, pi_grasp = _WORKER["built"]
+    return [_episode(env, pi_base, pi_grasp, first_seed + k) for k in range(n)]
+
+
+def _parallel_outcomes(source: RolloutSource, seed: int, workers: int, block: int) -> Iterator:
+    """Episode outcomes in episode order, computed in blocks by ``workers`` processes (a few
+    blocks ahead of the consumer); the pool is shut down when the consumer stops."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
+    pending: deque = deque()
+    blocks = itertools.count()
+
+    def submit() -> None:
+        pending.append(pool.submit(_rollout_block, source, seed + next(blocks) * block, block))
+
+    try:
+        for _ in range(2 * workers):
+            submit()
         while True:
-            s_obj = obs[:4]
-            a_base = np.clip(pi_base(s_obj), -1, 1)
-            a_grasp = float(np.clip(pi_grasp(np.r_[s_obj, a_base]), -1, 1)[0])
-            traj.append(s_obj.astype(float))
-            arm_still = np.zeros(len(env.arm_joints))
-            obs, _, term, trunc, info = env.step(np.r_[a_base, arm_still, a_grasp])
-            if term or trunc:
-                break
-        if info["success"]:
-            successes += 1
-            # Label: the true object pose in the base frame at the grasp (privileged in sim).
-            grasp_feat = obs_from_pose(env.object_in_base())
-            take = traj[: n_samples - len(X)]
-            X.extend(take)
-            Y.extend([grasp_feat] * len(take))
-            bar.update(len(take))
-    bar.close()
-    return np.array(X), np.array(Y), {"episodes": episodes, "successful": successes}
+            outcomes = pending.popleft().result()
+            submit()
+            yield from outcomes
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def collect_pairs_parallel(
+    source: RolloutSource,
+    n_samples: int,
+    seed: int,
+    workers: int,
+    progress: bool = True,
+    max_episodes: int | None = None,
+    block: int = 50,
+) -> tuple[np.ndarray, np.ndarray, dict]:
+    """:func:`collect_pairs` with the episodes run by ``workers`` processes: the same pairs
+    (episode k still uses seed + k, and the pairs are taken in episode order), in about
+    1 / ``workers`` of the time. ``block`` episodes go to a worker at a time."""
+    if workers < 1 or block < 1:
+        raise ValueError(f"workers and block must be positive, got {workers} and {block}")
+    outcomes = _parallel_outcomes(source, seed, workers, block)
+    limit = max_episodes if max_episodes is not None else 10 * n_samples
+    try:
+        return _gather(outcomes, n_samples, limit, progress)
+    finally:
+        outcomes.close()

@@ -12,6 +12,7 @@ from drake_mm.cli import (
     TRUST_PICKLE_HELP,
     CliError,
     _add_scenario_flags,
+    _positive_int,
     _scenario,
     _scene_index,
     add_recording_flags,
@@ -64,6 +65,19 @@ def train_config(args):
     return cfg
 
 
+def default_workers() -> int:
+    """``train``'s default ``--workers``: up to two of the cores this process may use (SAC's
+    small networks gain little from more threads; BP-Net's data collection gains from more
+    processes, which ``--workers`` gives)."""
+    import os
+
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        cores = os.cpu_count() or 1
+    return max(1, min(2, cores))
+
+
 def cmd_train(args) -> int:
     import shlex
 
@@ -72,7 +86,8 @@ def cmd_train(args) -> int:
     from rl.baselines import train_baseline
     from rl.train import train_pipeline
 
-    torch.set_num_threads(1)
+    workers = args.workers if args.workers is not None else default_workers()
+    torch.set_num_threads(workers)  # the same numbers as one thread (tests/test_rl_training.py)
     scenario = _scenario(args)
     try:
         layers = tuple(int(x) for x in args.layers.split(","))
@@ -114,6 +129,7 @@ def cmd_train(args) -> int:
             command=command,
             lower_from=Path(args.lower_from) if args.lower_from else None,
             extend=args.extend,
+            workers=workers,
         )
     for name, rec in manifest["results"].items():
         if "final_success" in rec:
@@ -405,6 +421,13 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         help="load the frozen lower layers (and BP-Net) from another training folder",
     )
     tr.add_argument("--out", default="runs/train")
+    tr.add_argument(
+        "--workers",
+        type=_positive_int,
+        default=None,
+        help="cores to use: torch threads, and processes that collect BP-Net's data "
+        "(default: up to 2 of the available cores; the same numbers with any count)",
+    )
     tr.add_argument(
         "--resume",
         action="store_true",

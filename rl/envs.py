@@ -131,6 +131,13 @@ class StepInfo:
     arm_servo: float = 0.0
     base_lookahead: bool = False
 
+    def as_dict(self) -> dict:
+        """The info dict of ``step``: ``dataclasses.asdict`` without its recursive deep copy
+        (the containers are copied one level, which is all they have)."""
+        out = dict(vars(self))
+        out["terms"], out["categories"] = dict(self.terms), list(self.categories)
+        return out
+
 
 class PreGraspEnv(gym.Env):
     """Pre-grasp approaching of the mobile UR5e.
@@ -461,7 +468,7 @@ class PreGraspEnv(gym.Env):
         )
         self.last_info = info
         reward = rw.scale * sum(terms.values())
-        return self._obs(), float(reward), bool(terminated), bool(truncated), dc.asdict(info)
+        return self._obs(), float(reward), bool(terminated), bool(truncated), info.as_dict()
 
     # -- convenience ------------------------------------------------------------------------
     def object_in_base(self) -> np.ndarray:

@@ -120,6 +120,8 @@ def trial_command(trial: Trial, train_flags: list[str]) -> list[str]:
         "--out",
         str(trial.folder),
         "--resume",
+        "--workers",
+        "1",  # a trial has one CPU
         *train_flags,
     ]
 

@@ -57,7 +57,7 @@ import numpy as np
 
 from drake_mm.config import Scenario
 from drake_mm.scenes import Scene, sample_scenes
-from rl.bpnet import BpNet, collect_pairs
+from rl.bpnet import BpNet, collect_pairs, collect_pairs_parallel
 from rl.envs import PreGraspEnv
 from rl.errors import CheckpointError
 from rl.layers import ArmLayerEnv, BaseLayerEnv, GraspLayerEnv, frozen
@@ -131,11 +131,13 @@ def evaluate_layer(layer_env, policy, scenes: list[Scene], layer: int) -> dict:
     with |IK| > 0 for the true object pose.
     """
     returns, successes, manip, total = [], [], [], []
+    steps = 0
     for scene in scenes:
         obs, _ = layer_env.reset(options={"scene": scene})
         ret, reached = 0.0, False
         while True:
             obs, r, term, trunc, info = layer_env.step(policy(obs))
+            steps += 1
             ret += r
             reached |= info["ik_count"] > 0 and not info["collided"]
             if term or trunc:
@@ -151,6 +153,7 @@ def evaluate_layer(layer_env, policy, scenes: list[Scene], layer: int) -> dict:
         "return": float(np.mean(returns)),
         "manip_time": float(np.mean(manip)) if manip else None,
         "total_time": float(np.mean(total)) if total else None,
+        "steps": steps,
     }
 
 
@@ -282,6 +285,8 @@ class StageSpec:
         attach: Called with every loaded model of this stage (e.g. its frozen prior).
         pipeline: (environment steps of the pipeline before this stage, in all), for the
             pipeline's ETA.
+        after: Seconds of the pipeline's work besides its stages still ahead (BP-Net), given
+            the seconds of one validation environment step; for the pipeline's ETA.
     """
 
     name: str
@@ -295,9 +300,21 @@ class StageSpec:
     init: Callable[[Any], None] | None = None
     attach: Callable[[Any], None] | None = None
     pipeline: tuple[int, int] = (0, 0)
+    after: Callable[[float], float] | None = None
 
 
-def _layer_spec(layer: int, out: Path, scenario: Scenario, cfg: TrainConfig, lower: dict):
+def bpnet_seconds(cfg: TrainConfig, step_seconds: float, workers: int = 1) -> float:
+    """About how long BP-Net's stage takes: its episodes at ``step_seconds`` per environment
+    step (the validation's rate) on ``workers`` processes, and the fit (timed batches)."""
+    from rl.bpnet import fit_seconds
+
+    collect = cfg.bpnet_samples * step_seconds / max(1, workers)
+    return collect + fit_seconds(cfg.bpnet_samples, cfg.bpnet_epochs)
+
+
+def _layer_spec(
+    layer: int, out: Path, scenario: Scenario, cfg: TrainConfig, lower: dict, workers: int = 1
+):
     from stable_baselines3 import SAC
 
     kwargs = {
@@ -327,6 +344,7 @@ def _layer_spec(layer: int, out: Path, scenario: Scenario, cfg: TrainConfig, low
         frozen={str(k): m for k, m in lower.items() if k in (1, 2)},
         init=(lambda m: _grasp_averse(m, cfg.grasp_bias)) if layer == 2 else None,
         pipeline=(sum(cfg.steps_per_layer[: layer - 1]), total),
+        after=(lambda s: bpnet_seconds(cfg, s, workers)) if layer < 3 and cfg.shaping else None,
     )
 
 
@@ -339,9 +357,10 @@ def train_layer(
     resume: bool,
     progress: bool = True,
     extend: bool = False,
+    workers: int = 1,
 ) -> dict:
     """Trains (or resumes, or skips when done) one layer of ``ours``; returns its record."""
-    spec = _layer_spec(layer, out, scenario, cfg, lower)
+    spec = _layer_spec(layer, out, scenario, cfg, lower, workers)
     record = train_stage(spec, out, scenario, cfg, resume, progress, extend)
     record["layer"] = layer
     return record
@@ -417,7 +436,9 @@ def train_stage(
     t0 = time.perf_counter()
 
     def validate(m, steps: int, wall_s: float) -> dict:
+        t_val = time.perf_counter()
         res = evaluate_layer(eval_env, frozen(m), scenes, spec.index)
+        step_s = (time.perf_counter() - t_val) / max(1, res["steps"])
         row = {
             "steps": steps,
             "success": res["success"],
@@ -435,9 +456,11 @@ def train_stage(
         )
         if trained > 0 and wall_s > 0:
             rate = trained / wall_s
+            ahead = (pipeline_total - before - steps) / rate
+            ahead += spec.after(step_s) if spec.after is not None else 0.0
             line += (
                 f", {rate:.0f} steps/s, ETA {_duration((total - steps) / rate)}"
-                f" (pipeline {_duration((pipeline_total - before - steps) / rate)})"
+                f" (pipeline {_duration(ahead)})"
             )
         (tqdm.write if bar is not None else print)(line)
         sys.stdout.flush()
@@ -695,6 +718,29 @@ def _write_curve(path: Path, rows: list[dict]) -> None:
     tmp.replace(path)
 
 
+@dc.dataclass(frozen=True)
+class FrozenLayers:
+    """The BP-Net data workers' recipe (picklable): the environment, and layers 1-2 loaded
+    from their policy files, checked against the parameters the pipeline holds."""
+
+    scenario: Scenario
+    noise_scale: float
+    folders: tuple[str, str]
+    hashes: tuple[str, str]
+
+    def build(self) -> tuple:
+        policies = []
+        for folder, expected in zip(self.folders, self.hashes, strict=True):
+            policy = load_layer_policy(Path(folder))
+            if params_hash(policy) != expected:
+                raise CheckpointError(
+                    f"{folder} changed while BP-Net's data was collected (parameter hash "
+                    f"{params_hash(policy)[:12]}, expected {expected[:12]})"
+                )
+            policies.append(frozen(policy))
+        return PreGraspEnv(self.scenario, noise_scale=self.noise_scale), *policies
+
+
 def train_bpnet(
     out: Path,
     scenario: Scenario,
@@ -702,16 +748,33 @@ def train_bpnet(
     lower: dict,
     resume: bool,
     progress: bool = True,
+    workers: int = 1,
 ) -> tuple[BpNet, dict]:
+    """Collects BP-Net's pairs with the frozen layers 1-2 and fits it (``out/bpnet``).
+
+    With ``workers`` > 1 the episodes run in that many processes (the same pairs: see
+    :func:`rl.bpnet.collect_pairs_parallel`), which load layers 1-2 from ``out/layer{1,2}``."""
     folder = out / "bpnet"
     if resume and (folder / "history.json").exists():
         return BpNet.load(folder), json.loads((folder / "history.json").read_text())
-    env = PreGraspEnv(scenario, noise_scale=cfg.noise_scale)
-    pi_base, pi_grasp = frozen(lower[1]), frozen(lower[2])
     t0 = time.perf_counter()
-    X, Y, stats = collect_pairs(
-        env, pi_base, pi_grasp, cfg.bpnet_samples, cfg.seed + 1000, progress
-    )
+    files = [out / f"layer{k}" / "policy.json" for k in (1, 2)]
+    if workers > 1 and all(f.exists() for f in files):
+        source = FrozenLayers(
+            scenario,
+            cfg.noise_scale,
+            (str(out / "layer1"), str(out / "layer2")),
+            (params_hash(lower[1]), params_hash(lower[2])),
+        )
+        X, Y, stats = collect_pairs_parallel(
+            source, cfg.bpnet_samples, cfg.seed + 1000, workers, progress
+        )
+    else:
+        env = PreGraspEnv(scenario, noise_scale=cfg.noise_scale)
+        pi_base, pi_grasp = frozen(lower[1]), frozen(lower[2])
+        X, Y, stats = collect_pairs(
+            env, pi_base, pi_grasp, cfg.bpnet_samples, cfg.seed + 1000, progress
+        )
     collect_s = time.perf_counter() - t0
     net = BpNet(seed=cfg.seed)
     t0 = time.perf_counter()
@@ -820,6 +883,7 @@ def train_pipeline(
     command: str = "",
     lower_from: Path | None = None,
     extend: bool = False,
+    workers: int = 1,
 ) -> dict:
     """Runs the requested layers in order.
 
@@ -829,6 +893,7 @@ def train_pipeline(
             another run's layers 1-2.
         extend: Resume, and continue finished layers whose budget grew (only the top trained
             layer: the layers above one were trained on it).
+        workers: Processes that collect BP-Net's data (the same pairs with any number).
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -859,10 +924,10 @@ def train_pipeline(
                 lower["bpnet"] = BpNet.load(src / "bpnet")
             else:
                 lower["bpnet"], records["bpnet"] = train_bpnet(
-                    out, scenario, cfg, lower, resume, progress
+                    out, scenario, cfg, lower, resume, progress, workers
                 )
         records[f"layer{layer}"] = train_layer(
-            layer, out, scenario, cfg, lower, resume, progress, extend
+            layer, out, scenario, cfg, lower, resume, progress, extend, workers
         )
         _write_manifest(out, command, cfg, src, records)
         from rl.baselines import write_run_curve

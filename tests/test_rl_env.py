@@ -477,3 +477,15 @@ def test_grasp_rules_need_the_check():
         PreGraspEnv(grasp_check=True, final_servo=True)
     with pytest.raises(ValueError, match="final_servo"):
         PreGraspEnv(grasp_check=True, eager_grasp=True, base_lookahead=True)
+
+
+def test_step_info_dict_is_dataclasses_asdict():
+    import dataclasses as dc
+
+    env = PreGraspEnv()
+    env.reset(seed=3)
+    _, _, _, _, info = env.step(np.zeros(env.action_space.shape))
+    assert info == dc.asdict(env.last_info)
+    info["terms"]["approach"] = 1e9  # the returned containers are the caller's own
+    info["categories"].append("x")
+    assert env.last_info.terms["approach"] != 1e9 and "x" not in env.last_info.categories

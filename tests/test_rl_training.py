@@ -8,11 +8,12 @@ import numpy as np
 import pytest
 
 from drake_mm.config import Scenario
-from rl.bpnet import BpNet, collect_pairs
+from rl.bpnet import BpNet, collect_pairs, collect_pairs_parallel
 from rl.envs import PreGraspEnv
 from rl.errors import CheckpointError
 from rl.layers import BaseLayerEnv, frozen
 from rl.train import (
+    FrozenLayers,
     TrainConfig,
     _read_curve,
     eval_scenes,
@@ -75,6 +76,19 @@ def _small_cfg(**kw):
     }
     base.update(kw)
     return TrainConfig(**base)
+
+
+def _shipped_lower_layers(folder):
+    """Layers 1-2 of the shipped policy copied into ``folder`` (their policy.pt + .json)."""
+    import shutil
+
+    from rl.policy import DEFAULT_POLICY
+
+    for k in (1, 2):
+        (folder / f"layer{k}").mkdir()
+        for f in ("policy.pt", "policy.json"):
+            shutil.copy(DEFAULT_POLICY / f"layer{k}" / f, folder / f"layer{k}")
+    return {k: load_layer_policy(folder / f"layer{k}") for k in (1, 2)}
 
 
 def test_short_layer1_training_improves_the_evaluation_return(tmp_path):
@@ -147,17 +161,10 @@ def test_frozen_layers_do_not_change_and_resume_continues(tmp_path):
 
 def test_layer3_trains_with_bpnet_shaping(tmp_path):
     # Layers 1-2 from the shipped policy (its policy.pt + policy.json), then BP-Net and layer 3.
-    import shutil
-
-    from rl.policy import DEFAULT_POLICY
-
-    for k in (1, 2):
-        (tmp_path / f"layer{k}").mkdir()
-        for f in ("policy.pt", "policy.json"):
-            shutil.copy(DEFAULT_POLICY / f"layer{k}" / f, tmp_path / f"layer{k}")
-    h = {k: params_hash(load_layer_policy(tmp_path / f"layer{k}")) for k in (1, 2)}
+    h = {k: params_hash(p) for k, p in _shipped_lower_layers(tmp_path).items()}
     cfg = _small_cfg(steps_per_layer=[1, 1, 400], bpnet_samples=300, bpnet_epochs=1)
-    manifest = train_pipeline(tmp_path, Scenario(), cfg, layers=(3,), progress=False)
+    # Two workers collect BP-Net's data from the layer files.
+    manifest = train_pipeline(tmp_path, Scenario(), cfg, layers=(3,), progress=False, workers=2)
     assert (tmp_path / "bpnet" / "bpnet.pt").exists()
     assert (tmp_path / "bpnet" / "bpnet_compact.pt").exists()
     rec = manifest["results"]["layer3"]
@@ -179,6 +186,60 @@ def test_bpnet_data_collection_gives_up_with_a_clear_error():
             progress=False,
             max_episodes=3,
         )
+
+
+def test_bpnet_data_from_worker_processes_is_the_sequential_data(tmp_path):
+    lower = _shipped_lower_layers(tmp_path)
+    scenario = Scenario()
+    env = PreGraspEnv(scenario)
+    X1, Y1, stats1 = collect_pairs(
+        env, frozen(lower[1]), frozen(lower[2]), 500, seed=7, progress=False
+    )
+    source = FrozenLayers(
+        scenario,
+        1.0,
+        (str(tmp_path / "layer1"), str(tmp_path / "layer2")),
+        (params_hash(lower[1]), params_hash(lower[2])),
+    )
+    # Blocks of 7 episodes: the last pairs come from the middle of a block.
+    X2, Y2, stats2 = collect_pairs_parallel(source, 500, 7, workers=2, progress=False, block=7)
+    np.testing.assert_array_equal(X1, X2)
+    np.testing.assert_array_equal(Y1, Y2)
+    assert stats1 == stats2 and stats1["successful"] > 10
+    # The episode limit and the workers' own errors reach the caller.
+    with pytest.raises(ValueError, match="pairs after 4 episodes"):
+        collect_pairs_parallel(source, 10**6, 7, workers=2, progress=False, max_episodes=4)
+    wrong = dc.replace(source, hashes=(source.hashes[0], "0" * 64))
+    with pytest.raises(CheckpointError, match="layer2 changed"):
+        collect_pairs_parallel(wrong, 50, 7, workers=2, progress=False)
+
+
+def test_sac_training_gives_the_same_parameters_on_one_and_two_threads(tmp_path):
+    import torch
+
+    cfg = _small_cfg(steps_per_layer=[600, 1, 1], eval_every=600, learning_starts=200)
+    threads = torch.get_num_threads()
+    hashes = []
+    try:
+        for n in (1, 2):
+            torch.set_num_threads(n)
+            out = tmp_path / f"threads{n}"
+            train_pipeline(out, Scenario(), cfg, layers=(1,), progress=False)
+            hashes.append(params_hash(load_layer(out / "layer1" / "final.zip")))
+    finally:
+        torch.set_num_threads(threads)
+    assert hashes[0] == hashes[1]
+
+
+def test_bpnet_fit_estimate_leaves_the_torch_rng_alone():
+    import torch
+
+    from rl.bpnet import fit_seconds
+
+    state = torch.get_rng_state()
+    one = fit_seconds(20_000, 1)
+    assert torch.equal(state, torch.get_rng_state())  # training runs after it are unchanged
+    assert one > 0 and fit_seconds(20_000, 3) == pytest.approx(3 * one)
 
 
 def test_missing_policy_is_a_clear_error(tmp_path):
