@@ -31,17 +31,27 @@ def frozen(model) -> Policy:
     and converts the observation through SB3's generic preprocessing each call, 2/3 of a
     learned episode's time); ``tests/test_rl_layers.py`` checks the two are equal."""
     import torch
+    from stable_baselines3.sac.policies import SACPolicy
 
     policy = getattr(model, "policy", model)  # an algorithm (SAC, HybridSAC) or its policy
     low, high = policy.action_space.low, policy.action_space.high
     n_obs = int(np.prod(policy.observation_space.shape))
+    actor = policy.actor
+    # A plain SAC actor's deterministic action is tanh of its mean (SB3's squashed Gaussian
+    # mode): computed directly, without building the action distribution. Others (the hybrid
+    # actor, gSDE) go through SB3's ``_predict``.
+    direct = type(policy) is SACPolicy and policy.squash_output and not actor.use_sde
 
     def act(obs: np.ndarray) -> np.ndarray:
         if policy.training:  # once, or again after a training step switched it back
             policy.set_training_mode(False)
-        x = np.asarray(obs, np.float32).reshape(1, n_obs)
+        x = torch.as_tensor(np.asarray(obs, np.float32).reshape(1, n_obs), device=policy.device)
         with torch.no_grad():
-            a = policy._predict(torch.as_tensor(x, device=policy.device), deterministic=True)
+            if direct:
+                features = actor.extract_features(x, actor.features_extractor)
+                a = torch.tanh(actor.mu(actor.latent_pi(features)))
+            else:
+                a = policy._predict(x, deterministic=True)
         action = a.cpu().numpy().reshape(policy.action_space.shape)
         action = (
             policy.unscale_action(action) if policy.squash_output else np.clip(action, low, high)

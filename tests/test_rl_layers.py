@@ -54,4 +54,4 @@ def test_frozen_equals_sb3_predict(kind):
         got = pi(o)
         expected, _ = model.predict(o, deterministic=True)
         assert got.dtype == np.float64 and got.shape == policy.action_space.shape
-        np.testing.assert_allclose(got, expected, rtol=0, atol=1e-7)
+        np.testing.assert_array_equal(got, expected.astype(float))  # bit for bit
