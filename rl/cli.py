@@ -86,8 +86,6 @@ def cmd_train(args) -> int:
     from rl.baselines import train_baseline
     from rl.train import train_pipeline
 
-    workers = args.workers if args.workers is not None else default_workers()
-    torch.set_num_threads(workers)  # the same numbers as one thread (tests/test_rl_training.py)
     scenario = _scenario(args)
     try:
         layers = tuple(int(x) for x in args.layers.split(","))
@@ -96,6 +94,8 @@ def cmd_train(args) -> int:
             f"--layers must be a comma-separated subset of 1,2,3, got {args.layers!r}"
         ) from None
     cfg = train_config(args)
+    cfg.workers = args.workers if args.workers is not None else default_workers()
+    torch.set_num_threads(cfg.workers)
     if args.method in ("hrl", "cl"):
         ours_only = {
             "--layers": args.layers != "1,2,3",
@@ -129,7 +129,6 @@ def cmd_train(args) -> int:
             command=command,
             lower_from=Path(args.lower_from) if args.lower_from else None,
             extend=args.extend,
-            workers=workers,
         )
     for name, rec in manifest["results"].items():
         if "final_success" in rec:
@@ -425,8 +424,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "--workers",
         type=_positive_int,
         default=None,
-        help="cores to use: torch threads, and processes that collect BP-Net's data "
-        "(default: up to 2 of the available cores; the same numbers with any count)",
+        help="cores to use: torch threads, and processes that collect BP-Net's data (default: "
+        "up to 2 of the available cores). A run is reproducible for a fixed count; a "
+        "--resume keeps the run's count",
     )
     tr.add_argument(
         "--resume",

@@ -94,6 +94,10 @@ class TrainConfig:
     noise_scale: float = 1.0
     grasp_bias: float = -1.5
     layer2_learning_starts: int = 0
+    # Torch threads and BP-Net's data processes (``train --workers``). The data are the same
+    # for any count; the networks are reproducible for a fixed count only (torch's CPU kernels
+    # may round differently on other thread counts: layer 3's SAC updates do).
+    workers: int = 1
 
 
 def _grasp_averse(model, bias: float) -> None:
@@ -303,18 +307,16 @@ class StageSpec:
     after: Callable[[float], float] | None = None
 
 
-def bpnet_seconds(cfg: TrainConfig, step_seconds: float, workers: int = 1) -> float:
+def bpnet_seconds(cfg: TrainConfig, step_seconds: float) -> float:
     """About how long BP-Net's stage takes: its episodes at ``step_seconds`` per environment
-    step (the validation's rate) on ``workers`` processes, and the fit (timed batches)."""
+    step (the validation's rate) on ``cfg.workers`` processes, and the fit (timed batches)."""
     from rl.bpnet import fit_seconds
 
-    collect = cfg.bpnet_samples * step_seconds / max(1, workers)
+    collect = cfg.bpnet_samples * step_seconds / max(1, cfg.workers)
     return collect + fit_seconds(cfg.bpnet_samples, cfg.bpnet_epochs)
 
 
-def _layer_spec(
-    layer: int, out: Path, scenario: Scenario, cfg: TrainConfig, lower: dict, workers: int = 1
-):
+def _layer_spec(layer: int, out: Path, scenario: Scenario, cfg: TrainConfig, lower: dict):
     from stable_baselines3 import SAC
 
     kwargs = {
@@ -344,7 +346,7 @@ def _layer_spec(
         frozen={str(k): m for k, m in lower.items() if k in (1, 2)},
         init=(lambda m: _grasp_averse(m, cfg.grasp_bias)) if layer == 2 else None,
         pipeline=(sum(cfg.steps_per_layer[: layer - 1]), total),
-        after=(lambda s: bpnet_seconds(cfg, s, workers)) if layer < 3 and cfg.shaping else None,
+        after=(lambda s: bpnet_seconds(cfg, s)) if layer < 3 and cfg.shaping else None,
     )
 
 
@@ -357,13 +359,30 @@ def train_layer(
     resume: bool,
     progress: bool = True,
     extend: bool = False,
-    workers: int = 1,
 ) -> dict:
     """Trains (or resumes, or skips when done) one layer of ``ours``; returns its record."""
-    spec = _layer_spec(layer, out, scenario, cfg, lower, workers)
+    spec = _layer_spec(layer, out, scenario, cfg, lower)
     record = train_stage(spec, out, scenario, cfg, resume, progress, extend)
     record["layer"] = layer
     return record
+
+
+KEEP_EVAL_MODE = True  # False: SB3's own mode switches (tests compare the two)
+
+
+def keep_eval_mode(model) -> None:
+    """Stops SB3's two mode switches per environment step (``predict`` puts every submodule
+    of the policy in evaluation mode, ``train`` back in training mode; ~3 % of a layer's
+    time). The mode only changes what dropout and batch-norm modules compute; a policy with
+    neither is left in evaluation mode for good (the same numbers), others are not touched."""
+    from torch import nn
+
+    policy = model.policy
+    mode_dependent = (nn.modules.dropout._DropoutNd, nn.modules.batchnorm._NormBase)
+    if not KEEP_EVAL_MODE or any(isinstance(m, mode_dependent) for m in policy.modules()):
+        return
+    policy.set_training_mode(False)
+    policy.set_training_mode = lambda mode: None
 
 
 def _duration(seconds: float) -> str:
@@ -430,6 +449,7 @@ def train_stage(
         rows = []
         if spec.init is not None:
             spec.init(model)
+    keep_eval_mode(model)
     frozen_hashes = {k: params_hash(m) for k, m in spec.frozen.items()}
     best = _Best(folder, spec.index, start_steps if ckpt is not None else None)
     before, pipeline_total = spec.pipeline
@@ -748,18 +768,17 @@ def train_bpnet(
     lower: dict,
     resume: bool,
     progress: bool = True,
-    workers: int = 1,
 ) -> tuple[BpNet, dict]:
     """Collects BP-Net's pairs with the frozen layers 1-2 and fits it (``out/bpnet``).
 
-    With ``workers`` > 1 the episodes run in that many processes (the same pairs: see
+    With ``cfg.workers`` > 1 the episodes run in that many processes (the same pairs: see
     :func:`rl.bpnet.collect_pairs_parallel`), which load layers 1-2 from ``out/layer{1,2}``."""
     folder = out / "bpnet"
     if resume and (folder / "history.json").exists():
         return BpNet.load(folder), json.loads((folder / "history.json").read_text())
     t0 = time.perf_counter()
     files = [out / f"layer{k}" / "policy.json" for k in (1, 2)]
-    if workers > 1 and all(f.exists() for f in files):
+    if cfg.workers > 1 and all(f.exists() for f in files):
         source = FrozenLayers(
             scenario,
             cfg.noise_scale,
@@ -767,7 +786,7 @@ def train_bpnet(
             (params_hash(lower[1]), params_hash(lower[2])),
         )
         X, Y, stats = collect_pairs_parallel(
-            source, cfg.bpnet_samples, cfg.seed + 1000, workers, progress
+            source, cfg.bpnet_samples, cfg.seed + 1000, cfg.workers, progress
         )
     else:
         env = PreGraspEnv(scenario, noise_scale=cfg.noise_scale)
@@ -883,7 +902,6 @@ def train_pipeline(
     command: str = "",
     lower_from: Path | None = None,
     extend: bool = False,
-    workers: int = 1,
 ) -> dict:
     """Runs the requested layers in order.
 
@@ -893,7 +911,6 @@ def train_pipeline(
             another run's layers 1-2.
         extend: Resume, and continue finished layers whose budget grew (only the top trained
             layer: the layers above one were trained on it).
-        workers: Processes that collect BP-Net's data (the same pairs with any number).
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -924,10 +941,10 @@ def train_pipeline(
                 lower["bpnet"] = BpNet.load(src / "bpnet")
             else:
                 lower["bpnet"], records["bpnet"] = train_bpnet(
-                    out, scenario, cfg, lower, resume, progress, workers
+                    out, scenario, cfg, lower, resume, progress
                 )
         records[f"layer{layer}"] = train_layer(
-            layer, out, scenario, cfg, lower, resume, progress, extend, workers
+            layer, out, scenario, cfg, lower, resume, progress, extend
         )
         _write_manifest(out, command, cfg, src, records)
         from rl.baselines import write_run_curve

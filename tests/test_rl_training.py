@@ -162,9 +162,9 @@ def test_frozen_layers_do_not_change_and_resume_continues(tmp_path):
 def test_layer3_trains_with_bpnet_shaping(tmp_path):
     # Layers 1-2 from the shipped policy (its policy.pt + policy.json), then BP-Net and layer 3.
     h = {k: params_hash(p) for k, p in _shipped_lower_layers(tmp_path).items()}
-    cfg = _small_cfg(steps_per_layer=[1, 1, 400], bpnet_samples=300, bpnet_epochs=1)
     # Two workers collect BP-Net's data from the layer files.
-    manifest = train_pipeline(tmp_path, Scenario(), cfg, layers=(3,), progress=False, workers=2)
+    cfg = _small_cfg(steps_per_layer=[1, 1, 400], bpnet_samples=300, bpnet_epochs=1, workers=2)
+    manifest = train_pipeline(tmp_path, Scenario(), cfg, layers=(3,), progress=False)
     assert (tmp_path / "bpnet" / "bpnet.pt").exists()
     assert (tmp_path / "bpnet" / "bpnet_compact.pt").exists()
     rec = manifest["results"]["layer3"]
@@ -214,21 +214,19 @@ def test_bpnet_data_from_worker_processes_is_the_sequential_data(tmp_path):
         collect_pairs_parallel(wrong, 50, 7, workers=2, progress=False)
 
 
-def test_sac_training_gives_the_same_parameters_on_one_and_two_threads(tmp_path):
-    import torch
+def test_keeping_the_policy_in_eval_mode_changes_no_number(tmp_path, monkeypatch):
+    import rl.train as train_mod
 
-    cfg = _small_cfg(steps_per_layer=[600, 1, 1], eval_every=600, learning_starts=200)
-    threads = torch.get_num_threads()
+    cfg = _small_cfg(steps_per_layer=[500, 1, 1], eval_every=250, learning_starts=200)
     hashes = []
-    try:
-        for n in (1, 2):
-            torch.set_num_threads(n)
-            out = tmp_path / f"threads{n}"
-            train_pipeline(out, Scenario(), cfg, layers=(1,), progress=False)
-            hashes.append(params_hash(load_layer(out / "layer1" / "final.zip")))
-    finally:
-        torch.set_num_threads(threads)
-    assert hashes[0] == hashes[1]
+    for keep in (False, True):
+        monkeypatch.setattr(train_mod, "KEEP_EVAL_MODE", keep)
+        out = tmp_path / f"keep{keep}"
+        train_pipeline(out, Scenario(), cfg, layers=(1,), progress=False)
+        hashes.append(params_hash(load_layer(out / "layer1" / "final.zip")))
+        hashes.append((out / "layer1" / "curve.csv").read_text().split("\n")[1:])
+    assert hashes[0] == hashes[2]
+    assert [r.split(",")[:4] for r in hashes[1]] == [r.split(",")[:4] for r in hashes[3]]
 
 
 def test_bpnet_fit_estimate_leaves_the_torch_rng_alone():
