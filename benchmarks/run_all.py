@@ -377,6 +377,58 @@ def bench_eval(quick: bool) -> list[tuple[str, float, str]]:
     ]
 
 
+def bench_bpnet(quick: bool) -> list[tuple[str, float, str]]:
+    """BP-Net's stage of ``train`` on 2 cores (``--workers 2``) against one core: its data
+    (episodes of the shipped layers 1-2) on two worker processes against one process, and one
+    epoch of its fit on two torch threads against one."""
+    import torch
+
+    from drake_mm.config import Scenario
+    from rl.bpnet import BpNet, collect_pairs, collect_pairs_parallel
+    from rl.envs import PreGraspEnv
+    from rl.layers import frozen
+    from rl.policy import DEFAULT_POLICY
+    from rl.train import FrozenLayers, load_layer_policy, params_hash
+
+    n = 2000 if quick else 20_000
+    scenario = Scenario()
+    lower = [load_layer_policy(DEFAULT_POLICY / f"layer{k}") for k in (1, 2)]
+    torch.set_num_threads(1)
+    t0 = time.perf_counter()
+    X, Y, _ = collect_pairs(
+        PreGraspEnv(scenario), frozen(lower[0]), frozen(lower[1]), n, 1000, progress=False
+    )
+    one = n / (time.perf_counter() - t0)
+    source = FrozenLayers(
+        scenario,
+        1.0,
+        tuple(str(DEFAULT_POLICY / f"layer{k}") for k in (1, 2)),
+        tuple(params_hash(p) for p in lower),
+    )
+    t0 = time.perf_counter()
+    X2, Y2, _ = collect_pairs_parallel(source, n, 1000, workers=2, progress=False)
+    two = n / (time.perf_counter() - t0)  # includes starting the two worker processes
+    same = bool(np.array_equal(X, X2) and np.array_equal(Y, Y2))
+    fit = {}
+    for threads in (1, 2):
+        torch.set_num_threads(threads)
+        t0 = time.perf_counter()
+        BpNet(seed=0).fit(X, Y, epochs=1, progress=False)
+        fit[threads] = time.perf_counter() - t0
+    torch.set_num_threads(1)
+    print(
+        f"\nBP-Net data, {n} pairs: {one:.0f} pairs/s in one process, {two:.0f} pairs/s on two "
+        f"worker processes ({two / one:.2f}x; the same pairs: {same}); one epoch of the fit: "
+        f"{fit[1]:.1f} s on one thread, {fit[2]:.1f} s on two ({fit[1] / fit[2]:.2f}x)"
+    )
+    return [
+        ("BP-Net data, one process", one, "pairs/s"),
+        ("BP-Net data, two worker processes", two, "pairs/s"),
+        (f"BP-Net fit, one epoch of {n} pairs, one thread", fit[1], "s"),
+        (f"BP-Net fit, one epoch of {n} pairs, two threads", fit[2], "s"),
+    ]
+
+
 BENCHMARKS = {
     "ik": bench_ik,
     "ik-set": bench_ik_set,
@@ -385,6 +437,7 @@ BENCHMARKS = {
     "irm": bench_irm,
     "mnmm": bench_mnmm,
     "eval": bench_eval,
+    "bpnet": bench_bpnet,
 }
 
 

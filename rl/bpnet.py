@@ -14,7 +14,7 @@ import json
 import sys
 import time
 from collections import deque
-from collections.abc import Iterator
+from collections.abc import Generator, Iterator
 from pathlib import Path
 from typing import Protocol
 
@@ -337,7 +337,9 @@ def _rollout_block(source: RolloutSource, first_seed: int, n: int) -> list:
     return [_episode(env, pi_base, pi_grasp, first_seed + k) for k in range(n)]
 
 
-def _parallel_outcomes(source: RolloutSource, seed: int, workers: int, block: int) -> Iterator:
+def _parallel_outcomes(
+    source: RolloutSource, seed: int, workers: int, block: int
+) -> Generator[tuple, None, None]:
     """Episode outcomes in episode order, computed in blocks by ``workers`` processes (a few
     blocks ahead of the consumer); the pool is shut down when the consumer stops."""
     import multiprocessing
