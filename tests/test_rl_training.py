@@ -240,6 +240,15 @@ def test_bpnet_fit_estimate_leaves_the_torch_rng_alone():
     assert one > 0 and fit_seconds(20_000, 3) == pytest.approx(3 * one)
 
 
+def test_resume_refuses_another_worker_count(tmp_path):
+    from rl.train import check_resume
+
+    (tmp_path / "train.json").write_text(json.dumps({"config": dc.asdict(TrainConfig(workers=2))}))
+    check_resume(tmp_path, TrainConfig(workers=2), None)  # the run's own count: fine
+    with pytest.raises(CheckpointError, match=r"workers = 1 but .* workers = 2"):
+        check_resume(tmp_path, TrainConfig(workers=1), None)
+
+
 def test_missing_policy_is_a_clear_error(tmp_path):
     with pytest.raises(CheckpointError, match="missing"):
         load_layer(tmp_path / "layer1" / "model.zip")
