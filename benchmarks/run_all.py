@@ -388,7 +388,7 @@ def bench_bpnet(quick: bool) -> list[tuple[str, float, str]]:
     from rl.envs import PreGraspEnv
     from rl.layers import frozen
     from rl.policy import DEFAULT_POLICY
-    from rl.train import FrozenLayers, load_layer_policy, params_hash
+    from rl.train import FrozenLayers, load_layer_policy
 
     n = 2000 if quick else 20_000
     scenario = Scenario()
@@ -399,12 +399,7 @@ def bench_bpnet(quick: bool) -> list[tuple[str, float, str]]:
         PreGraspEnv(scenario), frozen(lower[0]), frozen(lower[1]), n, 1000, progress=False
     )
     one = n / (time.perf_counter() - t0)
-    source = FrozenLayers(
-        scenario,
-        1.0,
-        tuple(str(DEFAULT_POLICY / f"layer{k}") for k in (1, 2)),
-        tuple(params_hash(p) for p in lower),
-    )
+    source = FrozenLayers.of(scenario, 1.0, [DEFAULT_POLICY / f"layer{k}" for k in (1, 2)], lower)
     t0 = time.perf_counter()
     X2, Y2, _ = collect_pairs_parallel(source, n, 1000, workers=2, progress=False)
     two = n / (time.perf_counter() - t0)  # includes starting the two worker processes

@@ -748,6 +748,12 @@ class FrozenLayers:
     folders: tuple[str, str]
     hashes: tuple[str, str]
 
+    @classmethod
+    def of(cls, scenario: Scenario, noise_scale: float, folders, policies) -> "FrozenLayers":
+        """The recipe for layers 1-2 in ``folders``, as the caller holds them (``policies``)."""
+        (f1, f2), (p1, p2) = folders, policies
+        return cls(scenario, noise_scale, (str(f1), str(f2)), (params_hash(p1), params_hash(p2)))
+
     def build(self) -> tuple:
         policies = []
         for folder, expected in zip(self.folders, self.hashes, strict=True):
@@ -779,11 +785,8 @@ def train_bpnet(
     t0 = time.perf_counter()
     files = [out / f"layer{k}" / "policy.json" for k in (1, 2)]
     if cfg.workers > 1 and all(f.exists() for f in files):
-        source = FrozenLayers(
-            scenario,
-            cfg.noise_scale,
-            (str(out / "layer1"), str(out / "layer2")),
-            (params_hash(lower[1]), params_hash(lower[2])),
+        source = FrozenLayers.of(
+            scenario, cfg.noise_scale, [out / "layer1", out / "layer2"], [lower[1], lower[2]]
         )
         X, Y, stats = collect_pairs_parallel(
             source, cfg.bpnet_samples, cfg.seed + 1000, cfg.workers, progress

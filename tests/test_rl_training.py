@@ -195,12 +195,10 @@ def test_bpnet_data_from_worker_processes_is_the_sequential_data(tmp_path):
     X1, Y1, stats1 = collect_pairs(
         env, frozen(lower[1]), frozen(lower[2]), 500, seed=7, progress=False
     )
-    source = FrozenLayers(
-        scenario,
-        1.0,
-        (str(tmp_path / "layer1"), str(tmp_path / "layer2")),
-        (params_hash(lower[1]), params_hash(lower[2])),
+    source = FrozenLayers.of(
+        scenario, 1.0, [tmp_path / "layer1", tmp_path / "layer2"], [lower[1], lower[2]]
     )
+    assert source.hashes == (params_hash(lower[1]), params_hash(lower[2]))
     # Blocks of 7 episodes: the last pairs come from the middle of a block.
     X2, Y2, stats2 = collect_pairs_parallel(source, 500, 7, workers=2, progress=False, block=7)
     np.testing.assert_array_equal(X1, X2)
