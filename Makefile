@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.drake-mm-installed
 
-.PHONY: demo test test-all check bench bench-sweep reliability clean
+.PHONY: demo test test-all test-other-cpu check bench bench-sweep reliability clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -23,10 +23,16 @@ demo: $(STAMP)  ## the main job: shipped policy vs the four baselines on paired 
 	$(VENV)/bin/drake-mm compare-episode --methods ours,mnmm --seed 1 --html out/demo/compare.html
 
 test: $(STAMP)  ## the default test suite (excludes tests marked slow)
+	.ci/ensure-chromium
 	$(PY) -m pytest -q
 
 test-all: $(STAMP)  ## every test, slow ones included
+	.ci/ensure-chromium
 	$(PY) -m pytest -q -m ""
+
+test-other-cpu: $(STAMP)  ## the default suite with the numerics of another x86-64 CPU (no AVX2/FMA)
+	NPY_DISABLE_CPU_FEATURES=X86_V3 ATEN_CPU_CAPABILITY=default OPENBLAS_CORETYPE=Nehalem \
+		GLIBC_TUNABLES=glibc.cpu.hwcaps=-AVX2,-FMA $(PY) -m pytest -q -p no:randomly -m "not slow and not browser"
 
 check: $(STAMP)  ## lint, format check and type check
 	$(VENV)/bin/ruff check .

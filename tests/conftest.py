@@ -51,3 +51,24 @@ def checker(station):
     from drake_mm.collision import CollisionChecker
 
     return CollisionChecker(station)
+
+
+def pytest_collection_modifyitems(config, items):
+    """Without Debian's chromium the browser tests are skipped with the command that installs
+    it (``make test`` installs it where it may); under ``CI=true`` they run, and fail."""
+    import os
+    import shutil
+
+    if (
+        os.environ.get("CI") == "true"
+        or shutil.which("chromium")
+        or shutil.which("chromium-browser")
+    ):
+        return
+    skip = pytest.mark.skip(
+        reason="Debian's chromium is missing: run 'sudo apt-get install chromium' "
+        "(make test installs it when run as root)"
+    )
+    for item in items:
+        if "browser" in item.keywords:
+            item.add_marker(skip)

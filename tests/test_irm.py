@@ -1,5 +1,6 @@
 """The inverse reachability map against the IK-set paths, and its on-disk cache."""
 
+import contextlib
 import dataclasses as dc
 import os
 import warnings
@@ -206,12 +207,36 @@ def _irm_command(cache: str) -> list[str]:
     return [sys.executable, "-m", "drake_mm.cli", "irm", "--scenario-text", text]
 
 
+def _wait_for_bar(proc, done, timeout: float = 120.0) -> tuple[int, int]:
+    """Reads the ``IRM`` progress bar that ``proc`` writes to stderr until ``done(n, total)``
+    holds for the poses it reports built; returns (n, total). The bar is tqdm's: ``\r``-separated
+    updates of ``n/total``, the first one (0/total) printed before any work."""
+    import re
+    import select
+    import time
+
+    seen, deadline = b"", time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        ready, _, _ = select.select([proc.stderr], [], [], 0.5)
+        if not ready:
+            continue
+        chunk = os.read(proc.stderr.fileno(), 65536)
+        assert chunk, f"irm exited before the bar got there: {seen.decode(errors='replace')}"
+        seen += chunk
+        bars = re.findall(rb"IRM:.*?(\d+)/(\d+)", seen)
+        if bars and done(int(bars[-1][0]), int(bars[-1][1])):
+            return int(bars[-1][0]), int(bars[-1][1])
+    raise AssertionError(f"no such progress within {timeout} s: {seen.decode(errors='replace')}")
+
+
 @pytest.mark.parametrize("signame", ["SIGTERM", "SIGKILL"])
-def test_irm_killed_at_random_instants_then_rerun_builds_the_same_map(tmp_path, signame):
-    """kill -TERM / -KILL at seeded random instants of a running ``irm`` (during the build or
-    the save): the cache is never left half-written, TERM exits 130 with one line and leaves
-    no worker behind, and running the command again writes the map an uninterrupted run
-    writes (the build is deterministic, so equal array for array)."""
+def test_irm_killed_in_the_build_and_at_its_end_then_rerun_builds_the_same_map(tmp_path, signame):
+    """kill -TERM / -KILL of a running ``irm`` at two instants chosen by what the command itself
+    reports, so that each lands inside the work on any machine: while the pool builds (after a
+    seeded number of poses, before the last) and the moment the build's bar closes (the save,
+    the report or the exit follow). The cache is never left half-written, TERM exits 130 with
+    one line and leaves no worker behind, and running the command again writes the map an
+    uninterrupted run writes (the build is deterministic, so equal array for array)."""
     import signal
     import subprocess
     import time
@@ -222,28 +247,39 @@ def test_irm_killed_at_random_instants_then_rerun_builds_the_same_map(tmp_path, 
     assert done.returncode == 0, done.stderr
     (ref_file,) = ref_dir.glob("irm-*.npz")
     ref = load_irm(ref_file)
-    rng = np.random.default_rng(20261213 + sig)
-    interrupted = clean_stops = 0
-    for k, instant in enumerate(rng.uniform(0.5, 3.0, size=2)):
-        d = tmp_path / f"run{k}"
+    # Mid-build: the first update past a seeded share of the poses (every update but the last
+    # precedes the end of the build); then the end of the build.
+    share = float(np.random.default_rng(20261213 + sig).uniform(0.0, 0.5))
+    instants = {
+        "build": lambda n, total: share * total < n < total,
+        "end": lambda n, total: n == total,
+    }
+    for name, when in instants.items():
+        d = tmp_path / name
         p = subprocess.Popen(
             _irm_command(str(d)),
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
-            text=True,
             start_new_session=True,
         )
-        time.sleep(instant)
-        p.send_signal(sig)
-        _, err = p.communicate(timeout=60)
-        interrupted += p.returncode != 0
+        try:
+            n, total = _wait_for_bar(p, when)
+            p.send_signal(sig)
+            _, raw = p.communicate(timeout=60)
+        finally:
+            if sig == signal.SIGKILL:  # the killed parent's pool workers (see the TERM case)
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(p.pid, signal.SIGKILL)
+        err = raw.decode(errors="replace")
         finished = [load_irm(f) for f in d.glob("irm-*.npz")]  # whatever is there is whole
+        if name == "build":
+            assert n < total and p.returncode == (130 if sig == signal.SIGTERM else -sig), err
+            assert not finished, "a map was written before the build finished"
         if sig == signal.SIGTERM and p.returncode == -sig:
             # Only in the instant between the command's last line and the interpreter's exit.
             assert finished, err
         elif sig == signal.SIGTERM and p.returncode != 0:  # 0: it had finished already
             assert p.returncode == 130, err
-            clean_stops += 1
             assert err.strip().splitlines()[-1].startswith("drake-mm irm: interrupted")
             assert "Traceback" not in err
             deadline = time.monotonic() + 10
@@ -258,8 +294,6 @@ def test_irm_killed_at_random_instants_then_rerun_builds_the_same_map(tmp_path, 
         assert again.returncode == 0, again.stderr
         (f,) = d.glob("irm-*.npz")
         got = load_irm(f)
-        for name in ("poses", "counts", "best_manipulability", "best_q", "solutions"):
-            np.testing.assert_array_equal(getattr(got, name), getattr(ref, name))
+        for field in ("poses", "counts", "best_manipulability", "best_q", "solutions"):
+            np.testing.assert_array_equal(getattr(got, field), getattr(ref, field))
         assert not list(d.glob(".*.tmp")), "a temporary file was left behind"
-    assert interrupted, "no instant fell inside the run: the test checked nothing"
-    assert clean_stops or sig == signal.SIGKILL, "no SIGTERM fell inside the build"

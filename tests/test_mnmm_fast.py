@@ -25,8 +25,34 @@ N_SCENES = 30
 
 
 # -- the parts ----------------------------------------------------------------------------------
+def path_time_tolerance(station) -> float:
+    """How far two correct float computations of one path time may differ (s).
+
+    Both functions evaluate the same formulas, but numpy computes arrays and scalars with
+    different kernels (SIMD ``arccos``/``arctan2``/``hypot``, chosen by the CPU), so they round
+    differently, and one step amplifies a rounding error from ulps to ~sqrt(eps): the tangent
+    angle ``a = arccos(R / d)`` of a departure or approach point that lies on the safety circle
+    by construction (``d = R (1 + delta)``, |delta| <= 8 eps from the hypot, sqrt and products
+    that place it). Near 1, ``arccos(1 - delta) ~ sqrt(2 delta)``, so the two angles differ by
+    up to ``sqrt(16 eps) = 4 sqrt(eps)`` (6e-8 rad; one side may even clip to 0). An angle error
+    enters the time through the turn onto the tangent and the turn off the arc (1 / omega_max
+    each) and through the arc length (R / v, the arc being driven at v_max here), for each of
+    the two tangent points. Everything else is ulp-level (~1e-14 s on a 60 s path). Seen: 5.7e-8 s
+    on an Intel Xeon against an AMD EPYC; the bound is 2.1e-6 s, while a wrong formula is off by
+    at least a control-scale amount (>= 1e-3 s)."""
+    sc = station.scenario
+    from optimization.navigation import Footprint
+
+    R = Footprint.of(station).safe_radius
+    v_arc = min(sc.base.v_max, sc.base.omega_max * R)
+    per_angle = 4 * np.sqrt(np.finfo(float).eps)
+    return 2 * per_angle * (2 / sc.base.omega_max + R / v_arc)
+
+
 def test_path_times_equal_plan_path(planning):
     st, irm = planning.station, planning.irm
+    tol = path_time_tolerance(st)
+    assert tol < 1e-5  # still far below any real difference
     rng = np.random.default_rng(0)
     starts = [np.array(s.base_pose) for s in sample_scenes(st.scenario.sampler, 4, seed=1)]
     # Re-planning starts at valid cells next to the table (departure legs), and arbitrary ones.
@@ -45,7 +71,7 @@ def test_path_times_equal_plan_path(planning):
         got = path_times(st, start, goals)
         np.testing.assert_array_equal(np.isfinite(got), np.isfinite(expected))
         fin = np.isfinite(expected)
-        np.testing.assert_allclose(got[fin], expected[fin], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(got[fin], expected[fin], rtol=0, atol=tol)
         compared += fin.sum()
     assert compared > 500  # most goals are reachable: the comparison is not vacuous
 

@@ -403,12 +403,21 @@ def test_sigkill_at_a_random_instant_then_resume_finishes(tmp_path):
         f"train_pipeline(Path({str(tmp_path)!r}), Scenario(), cfg, layers=(1,), progress=False)"
     )
     proc = subprocess.Popen([sys.executable, "-c", code])
-    rng = np.random.default_rng(7)
+    # Killed the moment the k-th of 7 checkpoints (every 200 of 1500 steps) is complete (its
+    # model, written last, is there; only the newest 3 are kept): by construction inside the
+    # training, with the next interval under way, on a machine of any speed.
+    k = int(np.random.default_rng(7).integers(2, 5))
     ckpts = tmp_path / "layer1" / "checkpoints"
-    deadline = time.time() + 600
-    while time.time() < deadline and len(list(ckpts.glob("sac_*_steps.zip"))) < 2:
-        time.sleep(0.2)
-    time.sleep(float(rng.uniform(0.0, 3.0)))  # somewhere in the middle of the next interval
+    deadline = time.monotonic() + 600
+
+    def newest() -> int:
+        steps = [int(p.stem.split("_")[1]) for p in ckpts.glob("sac_*_steps.zip")]
+        return max(steps, default=0)
+
+    while newest() < 200 * k:
+        assert proc.poll() is None, "training ended before the checkpoint"
+        assert time.monotonic() < deadline, "no checkpoint within 600 s"
+        time.sleep(0.05)
     proc.kill()
     proc.wait()
     assert not (tmp_path / "layer1" / "done.json").exists()
