@@ -69,7 +69,33 @@ def _add_scenario_flags(p: argparse.ArgumentParser) -> None:
 
 
 def _scenario(args) -> Scenario:
-    return load_scenario(args.scenario_file, args.scenario_name, args.scenario_text)
+    """The scenario of the three flags, with ``irm.workers`` capped at the usable CPUs (a
+    note when the value given is capped)."""
+    import dataclasses as dc
+
+    from drake_mm.config import IrmConfig
+    from drake_mm.distributed import cap_workers
+
+    scenario = load_scenario(args.scenario_file, args.scenario_name, args.scenario_text)
+    given = scenario.irm.workers
+    quiet = given == IrmConfig().workers  # the default, not a request: no note
+    workers = cap_workers(given, what="scenario irm.workers", quiet=quiet)
+    if workers != given:
+        scenario = dc.replace(scenario, irm=dc.replace(scenario.irm, workers=workers))
+    return scenario
+
+
+def add_ray_auth_flag(p: argparse.ArgumentParser) -> None:
+    """``--allow-unauthenticated-ray``, of the subcommands that may start a local Ray cluster."""
+    from drake_mm.distributed import ALLOW_UNAUTHENTICATED_ENV, ALLOW_UNAUTHENTICATED_FLAG
+
+    p.add_argument(
+        ALLOW_UNAUTHENTICATED_FLAG,
+        action="store_true",
+        help="start a local Ray cluster even when RAY_AUTH_MODE=disabled turns its token "
+        f"authentication off (anyone who reaches its ports runs code; also "
+        f"{ALLOW_UNAUTHENTICATED_ENV}=1)",
+    )
 
 
 def _base_pose_flag(p: argparse.ArgumentParser, default=None) -> None:
@@ -496,6 +522,7 @@ def cmd_evaluate(args) -> int:
         trust_pickle=args.trust_pickle,
         engine=args.engine,
         address=args.address,
+        allow_unauthenticated_ray=args.allow_unauthenticated_ray,
     )
     summary = evaluate(cfg, scenario, args.out, progress=not args.quiet)
     from drake_mm.evaluation import table_markdown
@@ -564,7 +591,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--workers",
         type=_positive_int,
         default=1,
-        help="processes (use the cores), or Ray actors with --engine ray",
+        help="processes (use the cores), or Ray actors with --engine ray; capped at the "
+        "episodes and at the usable CPUs (the Ray cluster's), with a note",
     )
     ev.add_argument(
         "--engine",
@@ -573,7 +601,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="local (default: this process or --workers processes) or ray (--workers actors "
         "on a local Ray cluster, or on --address); the rows are the same",
     )
-    ev.add_argument("--address", help="with --engine ray: join this Ray cluster")
+    ev.add_argument(
+        "--address",
+        help="with --engine ray: join this Ray cluster (auto, HOST:PORT, ray://HOST:PORT) "
+        "instead of starting a local one",
+    )
+    add_ray_auth_flag(ev)
     ev.add_argument("--out", help="output folder (required unless --list-methods)")
     ev.add_argument("--quiet", action="store_true", help="no progress bars")
     _add_policy_flags(ev)

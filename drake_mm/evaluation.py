@@ -48,9 +48,14 @@ class EvaluationConfig:
         policies: Policy folder per method name (methods that take one); others use their
             shipped policy.
         trust_pickle: Let learned methods load SB3 ``.zip`` policies (pickle) of those folders.
+        workers: Processes (``local``) or Ray actors (``ray``), capped at the work items and
+            at the CPUs (this process's usable ones; the Ray cluster's), with a note on
+            stderr (:func:`drake_mm.distributed.cap_workers`).
         engine: ``local`` (this process, or ``workers`` processes) or ``ray`` (``workers``
             Ray actors on a local cluster, or the cluster at ``address``). Every engine gives
             the same rows: each episode depends on its method and scene only.
+        allow_unauthenticated_ray: Start a local Ray cluster even when ``RAY_AUTH_MODE`` turns
+            its token authentication off.
     """
 
     methods: list[str]
@@ -63,6 +68,7 @@ class EvaluationConfig:
     trust_pickle: bool = False
     engine: str = "local"
     address: str | None = None
+    allow_unauthenticated_ray: bool = False
 
 
 def known_methods() -> list[str]:
@@ -152,13 +158,18 @@ class _RayEpisodes:
 
 
 def _ray_rows(cfg: EvaluationConfig, init: tuple, items: list):
-    """Rows of ``items`` from ``cfg.workers`` Ray actors, yielded in the order of ``items``."""
-    from drake_mm.distributed import start_ray
+    """Rows of ``items`` from ``cfg.workers`` Ray actors (of one CPU each, no more than the
+    cluster's CPUs and the chunks of work: more could never all be scheduled), yielded in the
+    order of ``items``."""
+    from drake_mm.distributed import cap_workers, cluster_cpus, start_ray
 
-    ray = start_ray(cfg.address)
-    actor = ray.remote(num_cpus=1)(_RayEpisodes)
-    actors = [actor.remote(*init) for _ in range(cfg.workers)]
+    ray = start_ray(cfg.address, allow_unauthenticated=cfg.allow_unauthenticated_ray)
     chunks = [items[i : i + 8] for i in range(0, len(items), 8)]
+    n = cap_workers(
+        cfg.workers, items=len(chunks), cpus=cluster_cpus(ray), cpus_are="CPUs of the Ray cluster"
+    )
+    actor = ray.remote(num_cpus=1)(_RayEpisodes)
+    actors = [actor.remote(*init) for _ in range(n)]
     pending: dict = {}
     free = list(actors)
     done: dict[int, list[dict]] = {}
@@ -360,11 +371,15 @@ def evaluate(
         raise ValueError(f"--episodes must be >= 1, got {cfg.episodes}")
     if cfg.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {cfg.workers}")
-    from drake_mm.distributed import check_engine
+    from drake_mm.distributed import cap_workers, check_engine
 
     check_engine(cfg.engine)
     if cfg.address and cfg.engine != "ray":
         raise ValueError("--address joins a Ray cluster; add --engine ray")
+    if cfg.engine == "ray" and not cfg.address:
+        from drake_mm.distributed import check_local_auth
+
+        check_local_auth(cfg.allow_unauthenticated_ray)  # before any work
     for name in cfg.policies:
         spec = get_method(name)
         if name not in methods:
@@ -412,7 +427,7 @@ def evaluate(
             for row in _ray_rows(cfg, init, items):
                 rows.append(row)
                 count(row)
-        elif cfg.workers == 1:
+        elif (workers := cap_workers(cfg.workers, items=len(items))) == 1:
             _init(*init)
             results = map(_work, items)
             for row in results:
@@ -420,7 +435,7 @@ def evaluate(
                 count(row)
         else:
             ctx = mp.get_context("spawn")
-            with ctx.Pool(cfg.workers, initializer=_init, initargs=init) as pool:
+            with ctx.Pool(workers, initializer=_init, initargs=init) as pool:
                 for row in pool.imap(_work, items, chunksize=4):
                     rows.append(row)
                     count(row)

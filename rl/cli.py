@@ -93,8 +93,12 @@ def cmd_train(args) -> int:
         raise CliError(
             f"--layers must be a comma-separated subset of 1,2,3, got {args.layers!r}"
         ) from None
+    from drake_mm.distributed import cap_workers
+
+    # Torch threads and BP-Net processes: no more than the cores this process may use.
+    args.workers = cap_workers(args.workers if args.workers is not None else default_workers())
     cfg = train_config(args)
-    cfg.workers = args.workers if args.workers is not None else default_workers()
+    cfg.workers = args.workers
     torch.set_num_threads(cfg.workers)
     if args.method in ("hrl", "cl"):
         ours_only = {
@@ -195,6 +199,7 @@ def cmd_sweep(args) -> int:
         engine=args.engine,
         address=args.address,
         cpus_per_trial=args.cpus_per_trial,
+        allow_unauthenticated_ray=args.allow_unauthenticated_ray,
         train_flags=per_method,
         steps_per_layer=cfg.steps_per_layer,
         collect_only=args.collect_only,
@@ -225,6 +230,9 @@ def cmd_report(args) -> int:
     for flag in ("episodes", "study_episodes", "fig6_episodes", "workers"):
         if getattr(args, flag) < 1:
             raise CliError(f"report: --{flag.replace('_', '-')} must be >= 1")
+    from drake_mm.distributed import cap_workers
+
+    args.workers = cap_workers(args.workers)
     from rl.policy import RESULTS
 
     learning = Path(args.learning) if args.learning else RESULTS / "learning"
@@ -425,8 +433,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         type=_positive_int,
         default=None,
         help="cores to use: torch threads, and processes that collect BP-Net's data (default: "
-        "up to 2 of the available cores). A run is reproducible for a fixed count; a "
-        "--resume keeps the run's count",
+        "up to 2 of the available cores; capped at the usable cores, with a note). A run is "
+        "reproducible for a fixed count; a --resume keeps the run's count",
     )
     tr.add_argument(
         "--resume",
@@ -456,7 +464,15 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         help="ray (default: a local Ray cluster, or --address) or local (one after another)",
     )
     sw.add_argument("--address", help="join this Ray cluster (auto, HOST:PORT, ray://HOST:PORT)")
-    sw.add_argument("--cpus-per-trial", type=int, default=1, help="CPUs per trial (default 1)")
+    sw.add_argument(
+        "--cpus-per-trial",
+        type=int,
+        default=1,
+        help="CPUs per trial (default 1; capped at the Ray cluster's CPUs, with a note)",
+    )
+    from drake_mm.cli import add_ray_auth_flag
+
+    add_ray_auth_flag(sw)
     add_budget_flags(sw)  # passed on to every trial's train
     sw.add_argument(
         "--collect-only",

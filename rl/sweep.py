@@ -138,6 +138,7 @@ def sweep(
     steps_per_layer: list[int] | None = None,
     progress: bool = True,
     collect_only: bool = False,
+    allow_unauthenticated_ray: bool = False,
 ) -> dict:
     """Runs (or resumes, or skips) every trial, then aggregates; returns ``sweep.json``'s
     content.
@@ -147,6 +148,10 @@ def sweep(
         steps_per_layer: The budget the trials use (for Fig. 5's stage transitions).
         collect_only: Run no trial; only write curves.csv, fig5.png and sweep.json from what
             the trials have written so far (unfinished ones marked ``not finished``).
+        cpus_per_trial: CPUs of a trial's Ray task, capped at the cluster's CPUs (a larger
+            task could never be scheduled), with a note.
+        allow_unauthenticated_ray: Start a local Ray cluster even when ``RAY_AUTH_MODE`` turns
+            its token authentication off.
     """
     from tqdm import tqdm
 
@@ -170,6 +175,10 @@ def sweep(
             status[t.name] = {"status": "not finished", "returncode": None, "wall_s": 0.0}
         else:
             todo.append(t)
+    if engine == "ray" and not address and todo:
+        from drake_mm.distributed import check_local_auth
+
+        check_local_auth(allow_unauthenticated_ray)  # before any trial and any progress bar
     t0 = time.perf_counter()
     bar = tqdm(
         total=len(todo), desc="sweep", unit="trial", disable=not progress or not todo, leave=True
@@ -187,9 +196,15 @@ def sweep(
 
     try:
         if engine == "ray" and todo:
-            from drake_mm.distributed import start_ray
+            from drake_mm.distributed import cap_workers, cluster_cpus, start_ray
 
-            ray = start_ray(address)
+            ray = start_ray(address, allow_unauthenticated=allow_unauthenticated_ray)
+            cpus_per_trial = cap_workers(
+                cpus_per_trial,
+                cpus=cluster_cpus(ray),
+                cpus_are="CPUs of the Ray cluster",
+                what="--cpus-per-trial",
+            )
             remote = ray.remote(num_cpus=cpus_per_trial, max_retries=0)(run_trial)
             pending = {
                 remote.remote(trial_command(t, flags.get(t.method, [])), str(t.folder)): t
