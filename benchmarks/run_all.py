@@ -387,8 +387,9 @@ def bench_bpnet(quick: bool) -> list[tuple[str, float, str]]:
     from rl.bpnet import BpNet, collect_pairs, collect_pairs_parallel
     from rl.envs import PreGraspEnv
     from rl.layers import frozen
+    from rl.learn.pipeline import FrozenLayers
     from rl.policy import DEFAULT_POLICY
-    from rl.train import FrozenLayers, load_layer_policy
+    from rl.policy_io import load_layer_policy
 
     n = 2000 if quick else 20_000
     scenario = Scenario()

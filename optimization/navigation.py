@@ -238,6 +238,11 @@ class NlpResult:
     status: str
 
 
+#: Largest constraint violation (m, rad) of an NLP point accepted as converged when IPOPT stops
+#: on a search direction too small to resolve.
+NLP_FEASIBILITY = 1e-7
+
+
 def solve_min_time_nlp(
     station: Station,
     start: np.ndarray,
@@ -312,7 +317,14 @@ def solve_min_time_nlp(
         status = "solved"
     except RuntimeError as e:
         ok, get = False, opti.debug.value
-        status = str(e).splitlines()[0]
+        stats = opti.stats()
+        status = str(stats.get("return_status") or str(e).splitlines()[0])
+        # IPOPT stops so when its step falls below what the arithmetic resolves: converged to
+        # the precision possible (its documentation), a success where the point is feasible.
+        # Which CPU rounds the last iterations decides between it and "Solve_Succeeded".
+        inf_pr = stats.get("iterations", {}).get("inf_pr") or [np.inf]
+        if status == "Search_Direction_Becomes_Too_Small" and inf_pr[-1] <= NLP_FEASIBILITY:
+            ok, status = True, "solved (search direction too small)"
     return NlpResult(float(get(T)), np.array(get(X)).T, np.array(get(U)).T, ok, status)
 
 

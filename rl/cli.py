@@ -25,7 +25,7 @@ from drake_mm.cli import (
 
 def train_config(args):
     """The TrainConfig of ``train``'s (and ``sweep``'s) flags, checked."""
-    from rl.train import TrainConfig
+    from rl.learn.config import TrainConfig
 
     method = getattr(args, "method", "ours")
     arm_joints = getattr(args, "arm_joints", None)
@@ -83,8 +83,8 @@ def cmd_train(args) -> int:
 
     import torch
 
-    from rl.baselines import train_baseline
-    from rl.train import train_pipeline
+    from rl.learn.hrl_cl import train_hrl_cl
+    from rl.learn.pipeline import train_pipeline
 
     scenario = _scenario(args)
     try:
@@ -114,7 +114,7 @@ def cmd_train(args) -> int:
                 )
     command = "drake-mm " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     if args.method in ("hrl", "cl"):
-        manifest = train_baseline(
+        manifest = train_hrl_cl(
             args.method,
             Path(args.out),
             scenario,
@@ -329,8 +329,7 @@ def cmd_fig6(args) -> int:
 
 
 def cmd_export_policy(args) -> int:
-    from rl.policy_io import save_policy
-    from rl.train import load_layer
+    from rl.policy_io import load_layer, save_policy
 
     if args.onnx:
         import torch
@@ -349,7 +348,7 @@ def cmd_export_policy(args) -> int:
         raise CliError("export-policy: give the folder of SB3 zips to convert (or --onnx OUT)")
     folder = Path(args.folder)
     if args.method in ("hrl", "cl"):
-        from rl.baselines import stage_names
+        from rl.hrl_cl import stage_names
         from rl.hybrid import HybridSAC
 
         for name in stage_names(args.method):

@@ -85,7 +85,7 @@ def load_checked(mc: MethodContext, default: Path, arm_joints: int, name: str):
 
 
 class SingleMethod(PolicyMethod):
-    """HRL or CL: one trained policy over the full action (``rl.baselines.SinglePolicy``),
+    """HRL or CL: one trained policy over the full action (``rl.hrl_cl.SinglePolicy``),
     its grasp decisions carried out as made (the paper's baselines have no grasp check)."""
 
     def __init__(self, mc: MethodContext, method: str):
@@ -104,8 +104,8 @@ class SingleMethod(PolicyMethod):
 def load_single(mc: MethodContext, method: str):
     """The HRL / CL policy of ``mc.policy`` (default: the shipped one), with a hint when the
     shipped one is missing."""
-    from rl.baselines import SinglePolicy
     from rl.errors import CheckpointError
+    from rl.hrl_cl import SinglePolicy
     from rl.policy import RESULTS
 
     folder = Path(mc.policy) if mc.policy else RESULTS / f"policy-{method}"

@@ -139,7 +139,7 @@ def export_onnx(folder: str | Path, out: str | Path, scenario) -> list[Path]:
     Raises:
         CheckpointError: the folder's layers are missing or damaged.
     """
-    from rl.train import load_layer_policy
+    from rl.policy_io import load_layer_policy
 
     folder, out = Path(folder), Path(out)
     if out.exists() and not out.is_dir():

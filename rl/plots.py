@@ -14,7 +14,7 @@ def plot_curves(run: str | Path, out: str | Path | None = None) -> Path:
 
     import matplotlib.pyplot as plt
 
-    from rl.baselines import STAGE_ACTIONS, stage_names
+    from rl.hrl_cl import STAGE_ACTIONS, stage_names
 
     run = Path(run)
     method = "ours"

@@ -10,7 +10,7 @@ from drake_mm.scenes import Scene
 from rl.envs import PreGraspEnv
 from rl.errors import CheckpointError
 from rl.layers import frozen
-from rl.train import load_layer_policy
+from rl.policy_io import load_layer_policy
 
 RESULTS = Path(__file__).resolve().parent.parent / "results"
 DEFAULT_POLICY = RESULTS / "policy"  # the shipped six-joint ``ours``

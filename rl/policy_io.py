@@ -143,3 +143,58 @@ def load_policy(path: str | Path):
         raise CheckpointError(f"policy weights in {pt} are not finite")
     policy.set_training_mode(False)
     return policy
+
+
+def params_hash(model) -> str:
+    """SHA-256 of a model's (or a bare policy's) parameters: verifies that frozen layers do
+    not change and that a policy is the one a run recorded."""
+    policy = model.policy if hasattr(model, "policy") else model
+    h = hashlib.sha256()
+    for name, t in sorted(policy.state_dict().items()):
+        h.update(name.encode())
+        h.update(t.detach().cpu().numpy().tobytes())
+    return h.hexdigest()
+
+
+def load_layer_policy(folder: Path, trust_pickle: bool = False):
+    """A layer folder's policy for acting: ``policy.json`` + ``policy.pt`` (no code runs on
+    load). SB3's ``model.zip`` / ``policy.zip`` load through pickle and are only read with
+    ``trust_pickle`` (the training run's own files).
+
+    Raises:
+        CheckpointError: missing or damaged files, or only pickle files without trust.
+    """
+    folder = Path(folder)
+    if (folder / "policy.json").exists():
+        return load_policy(folder / "policy.json")
+    zips = [z for z in ("model.zip", "policy.zip") if (folder / z).exists()]
+    if zips and not trust_pickle:
+        raise CheckpointError(
+            f"{folder} has only SB3 {zips[0]} (pickle, which can run code when loaded); if you "
+            f"trust it, pass --trust-pickle or convert it with "
+            f"`drake-mm export-policy {folder.parent}`"
+        )
+    return load_layer(folder / "model.zip")
+
+
+def load_layer(path: Path):
+    """A trained layer (SB3 SAC model, or its bare policy) through pickle, with a clear error
+    when missing or corrupt: only for a training run's own files. ``layerK/model.zip`` is the
+    full model (resumable); when only the small ``layerK/policy.zip`` is present, the policy is
+    loaded instead."""
+    from stable_baselines3 import SAC
+    from stable_baselines3.sac.policies import SACPolicy
+
+    path = Path(path)
+    policy_path = path.with_name("policy.zip")
+    if not path.exists() and policy_path.exists():
+        try:
+            return SACPolicy.load(str(policy_path), device="cpu")
+        except Exception as e:
+            raise CheckpointError(f"corrupt policy checkpoint {policy_path}: {e}") from None
+    if not path.exists():
+        raise CheckpointError(f"policy checkpoint missing: {path}")
+    try:
+        return SAC.load(path, device="cpu")
+    except Exception as e:
+        raise CheckpointError(f"corrupt policy checkpoint {path}: {e}") from None

@@ -285,7 +285,7 @@ def _evaluate(methods, episodes, seed, noise, replan, workers, scenario, out, pr
 def learning_numbers(learning: Path) -> dict:
     """Per method from a sweep folder: final validation success (mean over finished seeds),
     the best success ever reached, CL's stage-1 final success."""
-    from rl.baselines import stage_names
+    from rl.hrl_cl import stage_names
     from rl.sweep import trial_done
 
     res: dict = {}

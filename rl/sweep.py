@@ -28,7 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from rl.baselines import STAGE_ACTIONS, stage_budgets, stage_names, write_run_curve
+from rl.hrl_cl import STAGE_ACTIONS, stage_budgets, stage_names
+from rl.learn.runfiles import write_run_curve
 
 SWEEP_METHODS = ("ours", "ours-3j", "hrl", "cl")
 

@@ -7,10 +7,12 @@ import pytest
 import torch as th
 
 from drake_mm.config import Scenario
-from rl.baselines import StageEnv, stage_budgets, train_baseline
 from rl.envs import PreGraspEnv
+from rl.hrl_cl import StageEnv, stage_budgets
 from rl.hybrid import HybridSAC, PriorQ, grasp_logit_bias
-from rl.train import TrainConfig, params_hash
+from rl.learn.config import TrainConfig
+from rl.learn.hrl_cl import train_hrl_cl
+from rl.policy_io import params_hash
 
 
 def _model(stage: int = 3, **kwargs) -> HybridSAC:
@@ -104,7 +106,7 @@ def test_gradients_reach_both_heads_and_the_critic():
 
 
 def test_prior_stays_frozen_and_steers_the_new_actor():
-    from rl.baselines import to_prior
+    from rl.learn.hrl_cl import to_prior
 
     prior_model = _model(stage=2)
     prior_model.learn(64)
@@ -141,7 +143,7 @@ def _tiny(method: str, seed: int = 0) -> TrainConfig:
 
 def test_cl_stages_change_at_the_configured_steps_and_keep_earlier_stages_frozen(tmp_path):
     cfg = _tiny("cl")
-    manifest = train_baseline("cl", tmp_path, Scenario(), cfg, progress=False)
+    manifest = train_hrl_cl("cl", tmp_path, Scenario(), cfg, progress=False)
     res = manifest["results"]
     assert [res[s]["steps"] for s in ("stage1", "stage2", "stage3")] == [150, 120, 90]
     rows = list(__import__("csv").DictReader(open(tmp_path / "curve.csv")))
@@ -151,7 +153,7 @@ def test_cl_stages_change_at_the_configured_steps_and_keep_earlier_stages_frozen
     assert starts == {"stage1": 0, "stage2": 150, "stage3": 270}
     assert int(rows[-1]["global_steps"]) == sum(cfg.steps_per_layer)
     # Each boosted stage recorded its prior's hash; it equals the prior's final hash.
-    from rl.baselines import load_stage_model
+    from rl.learn.hrl_cl import load_stage_model
 
     models: dict = {}
     for name in ("stage1", "stage2"):
@@ -165,11 +167,11 @@ def test_cl_stages_change_at_the_configured_steps_and_keep_earlier_stages_frozen
 def test_hrl_gets_all_layers_steps_and_its_policy_file_acts_like_the_model(tmp_path, capsys):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    from rl.baselines import SinglePolicy
+    from rl.hrl_cl import SinglePolicy
 
     cfg = _tiny("hrl")
     assert stage_budgets("hrl", cfg.steps_per_layer) == [360]
-    manifest = train_baseline("hrl", tmp_path, Scenario(), cfg, progress=False)
+    manifest = train_hrl_cl("hrl", tmp_path, Scenario(), cfg, progress=False)
     assert manifest["results"]["hrl"]["steps"] == 360
     # A plain line per validation (what a log file shows), the last one with the ETA fields.
     lines = [ln for ln in capsys.readouterr().out.splitlines() if "validation success" in ln]
@@ -192,7 +194,7 @@ def test_resume_of_an_interrupted_hrl_run_finishes_it(tmp_path):
     import shutil
 
     cfg = _tiny("hrl")
-    train_baseline("hrl", tmp_path, Scenario(), cfg, progress=False)
+    train_hrl_cl("hrl", tmp_path, Scenario(), cfg, progress=False)
     # As if stopped after the checkpoint at step 240: that checkpoint is the newest, the
     # layer is not done.
     (tmp_path / "hrl" / "done.json").unlink()
@@ -201,7 +203,7 @@ def test_resume_of_an_interrupted_hrl_run_finishes_it(tmp_path):
         if "_360_" in f.name or "_300_" in f.name:
             f.unlink()
     shutil.rmtree(tmp_path / "tb")
-    manifest = train_baseline("hrl", tmp_path, Scenario(), cfg, resume=True, progress=False)
+    manifest = train_hrl_cl("hrl", tmp_path, Scenario(), cfg, resume=True, progress=False)
     rec = manifest["results"]["hrl"]
     assert rec["steps"] == 360
     assert rec["env_steps_per_s"] is not None  # it trained the remaining 120 steps
@@ -223,7 +225,7 @@ def test_a_short_hrl_run_improves_over_the_untrained_policy_on_fixed_scenes(tmp_
         seed=1,
         method="hrl",
     )
-    train_baseline("hrl", tmp_path, Scenario(), cfg, progress=False)
+    train_hrl_cl("hrl", tmp_path, Scenario(), cfg, progress=False)
     with open(tmp_path / "hrl" / "curve.csv") as f:
         rows = list(__import__("csv").DictReader(f))
     assert [int(r["steps"]) for r in rows] == [0, 6000]
@@ -232,9 +234,9 @@ def test_a_short_hrl_run_improves_over_the_untrained_policy_on_fixed_scenes(tmp_
 
 def test_export_policy_converts_a_baselines_last_model(tmp_path):
     from drake_mm.cli import main
-    from rl.baselines import SinglePolicy
+    from rl.hrl_cl import SinglePolicy
 
-    train_baseline("hrl", tmp_path, Scenario(), _tiny("hrl"), progress=False)
+    train_hrl_cl("hrl", tmp_path, Scenario(), _tiny("hrl"), progress=False)
     for f in (tmp_path / "hrl").glob("policy.*"):
         f.unlink()
     assert main(["export-policy", str(tmp_path), "--method", "hrl", "--model", "final"]) == 0

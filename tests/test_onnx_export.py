@@ -8,7 +8,7 @@ import pytest
 from drake_mm.cli import main
 from rl.onnx_export import OnnxLayeredPolicy
 from rl.policy import DEFAULT_POLICY, DEFAULT_POLICY_3J, LayeredPolicy
-from rl.train import load_layer_policy
+from rl.policy_io import load_layer_policy
 
 
 @pytest.fixture(scope="module", params=[DEFAULT_POLICY, DEFAULT_POLICY_3J], ids=["6j", "3j"])

@@ -10,8 +10,7 @@ import torch
 
 from rl.errors import CheckpointError
 from rl.policy import DEFAULT_POLICY_3J, LayeredPolicy
-from rl.policy_io import _sha256, load_policy, save_policy
-from rl.train import load_layer_policy
+from rl.policy_io import _sha256, load_layer_policy, load_policy, save_policy
 
 
 @pytest.fixture(scope="module")

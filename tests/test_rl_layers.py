@@ -8,11 +8,11 @@ import pytest
 from stable_baselines3 import SAC
 
 from drake_mm.config import Scenario
-from rl.baselines import StageEnv
 from rl.envs import PreGraspEnv
+from rl.hrl_cl import StageEnv
 from rl.hybrid import HybridSAC
 from rl.layers import BaseLayerEnv, frozen
-from rl.train import load_layer_policy
+from rl.policy_io import load_layer_policy
 
 SHIPPED = Path(__file__).resolve().parents[1] / "results" / "policy"
 

@@ -12,18 +12,11 @@ from rl.bpnet import BpNet, collect_pairs, collect_pairs_parallel
 from rl.envs import PreGraspEnv
 from rl.errors import CheckpointError
 from rl.layers import BaseLayerEnv, frozen
-from rl.train import (
-    FrozenLayers,
-    TrainConfig,
-    _read_curve,
-    eval_scenes,
-    evaluate_layer,
-    load_layer,
-    load_layer_policy,
-    params_hash,
-    train_layer,
-    train_pipeline,
-)
+from rl.learn.config import TrainConfig
+from rl.learn.pipeline import FrozenLayers, train_layer, train_pipeline
+from rl.learn.runfiles import read_curve
+from rl.learn.validation import eval_scenes, evaluate_layer
+from rl.policy_io import load_layer, load_layer_policy, params_hash
 
 
 def _toward_object(obs):
@@ -117,10 +110,10 @@ def test_frozen_layers_do_not_change_and_resume_continues(tmp_path):
     h1 = params_hash(l1)
 
     # Interrupt layer 2 after 1 checkpoint (500 steps) by failing in the curve callback.
-    import rl.train as train_mod
+    import rl.learn.stage as stage_mod
 
     calls = {"n": 0}
-    real = train_mod.evaluate_layer
+    real = stage_mod.evaluate_layer
 
     def flaky(*a, **k):
         calls["n"] += 1
@@ -129,12 +122,12 @@ def test_frozen_layers_do_not_change_and_resume_continues(tmp_path):
         return real(*a, **k)
 
     cfg2 = _small_cfg(steps_per_layer=[600, 1200, 400], eval_every=600)
-    train_mod.evaluate_layer = flaky
+    stage_mod.evaluate_layer = flaky
     try:
         with pytest.raises(KeyboardInterrupt):
             train_pipeline(tmp_path, scenario, cfg2, layers=(2,), progress=False)
     finally:
-        train_mod.evaluate_layer = real
+        stage_mod.evaluate_layer = real
     ckpts = sorted((tmp_path / "layer2" / "checkpoints").glob("sac_*_steps.zip"))
     assert ckpts and not (tmp_path / "layer2" / "done.json").exists()
 
@@ -213,12 +206,12 @@ def test_bpnet_data_from_worker_processes_is_the_sequential_data(tmp_path):
 
 
 def test_keeping_the_policy_in_eval_mode_changes_no_number(tmp_path, monkeypatch):
-    import rl.train as train_mod
+    import rl.learn.stage as stage_mod
 
     cfg = _small_cfg(steps_per_layer=[500, 1, 1], eval_every=250, learning_starts=200)
     hashes = []
     for keep in (False, True):
-        monkeypatch.setattr(train_mod, "KEEP_EVAL_MODE", keep)
+        monkeypatch.setattr(stage_mod, "KEEP_EVAL_MODE", keep)
         out = tmp_path / f"keep{keep}"
         train_pipeline(out, Scenario(), cfg, layers=(1,), progress=False)
         hashes.append(params_hash(load_layer(out / "layer1" / "final.zip")))
@@ -239,7 +232,7 @@ def test_bpnet_fit_estimate_leaves_the_torch_rng_alone():
 
 
 def test_resume_refuses_another_worker_count(tmp_path):
-    from rl.train import check_resume
+    from rl.learn.runfiles import check_resume
 
     (tmp_path / "train.json").write_text(json.dumps({"config": dc.asdict(TrainConfig(workers=2))}))
     check_resume(tmp_path, TrainConfig(workers=2), None)  # the run's own count: fine
@@ -269,11 +262,11 @@ def test_compact_bpnet_predicts_like_the_full_one(tmp_path):
 
 
 def test_selected_model_is_the_best_validated_checkpoint(tmp_path):
-    from rl.train import selection_key
+    from rl.learn.validation import selection_key
 
     cfg = _small_cfg(steps_per_layer=[1500, 1, 1], eval_every=500, learning_rate=1e-3)
     rec = train_layer(1, tmp_path, Scenario(), cfg, {}, resume=False, progress=False)
-    rows = [r for r in _read_curve(tmp_path / "layer1" / "curve.csv")]
+    rows = [r for r in read_curve(tmp_path / "layer1" / "curve.csv")]
     best = max(rows, key=lambda r: selection_key(1, r))  # first of equals, as training keeps
     assert rec["selected_step"] == best["steps"]
     assert rec["selected_success"] == best["success"]
@@ -314,13 +307,13 @@ def test_sigterm_writes_a_checkpoint_and_resume_finishes(tmp_path, capsys):
     import os
     import signal
 
-    import rl.train as train_mod
-    from rl.train import TrainingInterrupted
+    import rl.learn.stage as stage_mod
+    from rl.learn.stop import TrainingInterrupted
 
     scenario = Scenario()
     # No periodic checkpoint before the signal: the stop itself must write one.
     cfg = _small_cfg(steps_per_layer=[900, 400, 400], eval_every=300, checkpoint_every=100_000)
-    real = train_mod.evaluate_layer
+    real = stage_mod.evaluate_layer
     calls = {"n": 0}
 
     def signalling(*a, **k):
@@ -329,12 +322,12 @@ def test_sigterm_writes_a_checkpoint_and_resume_finishes(tmp_path, capsys):
             os.kill(os.getpid(), signal.SIGTERM)
         return real(*a, **k)
 
-    train_mod.evaluate_layer = signalling
+    stage_mod.evaluate_layer = signalling
     try:
         with pytest.raises(TrainingInterrupted, match=r"SIGTERM in ours layer 1 at step 30\d"):
             train_pipeline(tmp_path, scenario, cfg, layers=(1,), progress=False)
     finally:
-        train_mod.evaluate_layer = real
+        stage_mod.evaluate_layer = real
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # handlers restored
     ckpts = list((tmp_path / "layer1" / "checkpoints").glob("sac_*_steps.zip"))
     assert len(ckpts) == 1 and not (tmp_path / "layer1" / "done.json").exists()
@@ -345,7 +338,7 @@ def test_sigterm_writes_a_checkpoint_and_resume_finishes(tmp_path, capsys):
     assert re.search(r"resuming from its checkpoint at step 30\d", capsys.readouterr().out)
     assert load_layer(tmp_path / "layer1" / "final.zip").num_timesteps == 900
     # The curve's clock goes on across the resume (wall time of both invocations).
-    walls = [r["wall_s"] for r in _read_curve(tmp_path / "layer1" / "curve.csv")]
+    walls = [r["wall_s"] for r in read_curve(tmp_path / "layer1" / "curve.csv")]
     assert len(walls) >= 4 and walls == sorted(walls) and walls[-1] > walls[1] > 0
 
 
@@ -359,7 +352,7 @@ def test_resume_refuses_another_configuration_and_skips_a_damaged_checkpoint(tmp
     bigger = dc.replace(cfg, steps_per_layer=[900, 400, 400])
     with pytest.raises(CheckpointError, match=r"steps_per_layer = \[900, 400, 400\] but"):
         train_pipeline(tmp_path, scenario, bigger, layers=(1,), resume=True)
-    from rl.train import check_resume
+    from rl.learn.runfiles import check_resume
 
     check_resume(tmp_path, dc.replace(cfg, checkpoint_every=100), None)  # may change on resume
     # An interrupted layer whose newest checkpoint is damaged resumes from the older one.
@@ -374,16 +367,14 @@ def test_resume_refuses_another_configuration_and_skips_a_damaged_checkpoint(tmp
 
 
 def test_a_damaged_curve_is_read_without_its_damaged_rows(tmp_path, capsys):
-    from rl.train import _read_curve
-
     p = tmp_path / "curve.csv"
     p.write_text("steps,success,return,manip_time,wall_s\n2000,0.5,1.0,,3.0\n4000,0.6,1.")
-    assert _read_curve(p) == [
+    assert read_curve(p) == [
         {"steps": 2000, "success": 0.5, "return": 1.0, "manip_time": None, "wall_s": 3.0}
     ]
     assert "dropped 1 damaged row" in capsys.readouterr().out
     p.write_bytes(b"\xff\xfe\x00 not a csv")
-    assert _read_curve(p) == []
+    assert read_curve(p) == []
     assert "unreadable" in capsys.readouterr().out
 
 
@@ -397,7 +388,7 @@ def test_sigkill_at_a_random_instant_then_resume_finishes(tmp_path):
 
     code = (
         "from pathlib import Path; from drake_mm.config import Scenario; "
-        "from rl.train import TrainConfig, train_pipeline; "
+        "from rl.learn.config import TrainConfig; from rl.learn.pipeline import train_pipeline; "
         "cfg = TrainConfig(steps_per_layer=[1500, 400, 400], eval_every=1500, eval_episodes=4, "
         "checkpoint_every=200, learning_starts=100); "
         f"train_pipeline(Path({str(tmp_path)!r}), Scenario(), cfg, layers=(1,), progress=False)"

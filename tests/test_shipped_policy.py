@@ -8,8 +8,8 @@ from drake_mm.config import Scenario
 from drake_mm.evaluation import EvaluationConfig, evaluate
 from drake_mm.scenes import sample_scenes
 from rl.envs import PreGraspEnv
+from rl.learn.config import EVAL_SEED
 from rl.policy import DEFAULT_POLICY, DEFAULT_POLICY_3J, LayeredPolicy, run_policy_episode
-from rl.train import EVAL_SEED
 
 FRESH_SEED = EVAL_SEED + 777
 

@@ -1,0 +1,74 @@
+"""What a training run is asked to do: :class:`TrainConfig` and the validation seed.
+
+Beyond the paper (the shipped six-joint ``ours``; each a ``TrainConfig`` field):
+
+* ``arm_joints = 6``: pi_arm commands and observes all six joints (3: the paper's ``ours-3j``).
+* ``layer2_wait_penalty``: layer 2 also pays eq. (2)'s time penalty tau_time for every step it
+  drives on from a base pose where the IK set was robustly non-empty (the env's ``wait``
+  term), so that pi_grasp does not wait once the IK set is there (the README's "Layered
+  learning" table gives the trial runs behind each change).
+* ``select_best``: each layer keeps the checkpoint with the best validation result on the fixed
+  validation scenes (seed :data:`EVAL_SEED`, never an evaluation seed) instead of the last one.
+* ``arm_learning_rate = 3e-4`` for layer 3 (layers 1-2 keep the paper's 1e-4).
+* ``shaping = False`` trains pi_arm without the BP-Net reward (Fig. 6 of the paper).
+"""
+
+import dataclasses as dc
+
+#: Seed of the fixed validation scenes of the learning curves (never an evaluation seed).
+EVAL_SEED = 12345
+
+
+@dc.dataclass
+class TrainConfig:
+    """Budget and hyper-parameters of a training run (see the module docstring)."""
+
+    steps_per_layer: list[int] = dc.field(default_factory=lambda: [20_000, 20_000, 25_000])
+    seed: int = 0
+    method: str = "ours"
+    arm_joints: int = 6
+    shaping: bool = True
+    layer2_wait_penalty: bool = True
+    select_best: bool = True
+    learning_rate: float = 1e-4
+    arm_learning_rate: float = 3e-4
+    gamma: float = 0.95
+    net_arch: list[int] = dc.field(default_factory=lambda: [128, 128, 128])
+    batch_size: int = 256
+    learning_starts: int = 1000
+    train_freq: int = 1
+    gradient_steps: int = 1
+    buffer_size: int = 200_000
+    eval_every: int = 2000
+    eval_episodes: int = 50
+    checkpoint_every: int = 5000
+    bpnet_samples: int = 200_000
+    bpnet_epochs: int = 3
+    noise_scale: float = 1.0
+    grasp_bias: float = -1.5
+    layer2_learning_starts: int = 0
+    # Torch threads and BP-Net's data processes (``train --workers``). The data are the same
+    # for any count; the networks are reproducible for a fixed count only (torch's CPU kernels
+    # may round differently on other thread counts: layer 3's SAC updates do).
+    workers: int = 1
+
+    def sac_kwargs(self, *, learning_rate: float, learning_starts: int, seed: int, out) -> dict:
+        """Keyword arguments of an SB3 SAC (or HybridSAC) of this run, besides the
+        environment and ``policy_kwargs``: one place for every trained policy."""
+        return {
+            "policy": "MlpPolicy",
+            "learning_rate": learning_rate,
+            "gamma": self.gamma,
+            "batch_size": self.batch_size,
+            "learning_starts": learning_starts,
+            "train_freq": self.train_freq,
+            "gradient_steps": self.gradient_steps,
+            "buffer_size": self.buffer_size,
+            "tensorboard_log": str(out / "tb"),
+            "seed": seed,
+            "device": "cpu",
+            "verbose": 0,
+        }
+
+
+__all__ = ["EVAL_SEED", "TrainConfig"]

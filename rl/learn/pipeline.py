@@ -1,0 +1,253 @@
+"""The layered training of ``ours``: L1 SAC pi_base -> L2 pi_grasp (SAC hybrid head) -> BP-Net
+-> L3 SAC pi_arm, each layer trained with the ones below it frozen.
+
+Run folder (``--out DIR``): ``DIR/train.json`` (command, configuration, per-layer results,
+written last), ``DIR/layer{1,2,3}/`` (the stage folders of :mod:`rl.learn.stage`),
+``DIR/bpnet/`` (BP-Net's weights, standardisation and training history), ``DIR/curve.csv``
+(every layer on one axis of environment steps), ``DIR/curves.png`` and ``DIR/tb/``.
+
+Layer 2 uses a *hybrid head*: SAC outputs a grasp score a in [-1, 1] and the robot grasps when
+(a + 1) / 2 > tau_grasp (0.8). This is the paper's HyRL treatment of the binary action with its
+tau_grasp threshold, keeps the off-policy sample efficiency of SAC and the same machinery as the
+other layers; a DQN head would ignore tau_grasp and explore the episode-ending action with
+epsilon-greedy coin flips.
+"""
+
+import dataclasses as dc
+import json
+import time
+from pathlib import Path
+
+from drake_mm.config import Scenario
+from rl.bpnet import BpNet, collect_pairs, collect_pairs_parallel, fit_seconds
+from rl.envs import PreGraspEnv
+from rl.errors import CheckpointError
+from rl.layers import ArmLayerEnv, BaseLayerEnv, GraspLayerEnv, frozen
+from rl.learn.config import TrainConfig
+from rl.learn.runfiles import check_extend, check_resume, write_manifest, write_run_curve
+from rl.learn.stage import StageSpec, train_stage
+from rl.plots import plot_curves
+from rl.policy_io import load_layer_policy, params_hash, save_policy
+
+
+def grasp_averse(model, bias: float) -> None:
+    """Starts the layer-2 actor with its grasp score's mean at tanh(bias) (about -0.9): the
+    grasp ends the episode, and an unbiased initial policy (P(grasp) ~ 24 % per step under
+    tau_grasp = 0.8) would almost never let the frozen pi_base reach the IK region during
+    exploration. The standard deviation is unchanged, so grasps are still explored."""
+    import torch
+
+    with torch.no_grad():
+        model.actor.mu.bias.fill_(bias)
+
+
+def make_layer_env(layer: int, scenario: Scenario, cfg: TrainConfig, lower: dict):
+    """The environment layer ``layer`` trains in, on the frozen layers (and BP-Net) below."""
+    env = PreGraspEnv(scenario, noise_scale=cfg.noise_scale, arm_joints=cfg.arm_joints)
+    if layer == 1:
+        return BaseLayerEnv(env)
+    if layer == 2:
+        return GraspLayerEnv(env, frozen(lower[1]), wait_penalty=cfg.layer2_wait_penalty)
+    bpnet = lower.get("bpnet") if cfg.shaping else None
+    return ArmLayerEnv(env, frozen(lower[1]), frozen(lower[2]), bpnet)
+
+
+def bpnet_seconds(cfg: TrainConfig, step_seconds: float) -> float:
+    """About how long BP-Net's stage takes: its episodes at ``step_seconds`` per environment
+    step (the validation's rate) on ``cfg.workers`` processes, and the fit (timed batches)."""
+    collect = cfg.bpnet_samples * step_seconds / max(1, cfg.workers)
+    return collect + fit_seconds(cfg.bpnet_samples, cfg.bpnet_epochs)
+
+
+def layer_spec(layer: int, out: Path, scenario: Scenario, cfg: TrainConfig, lower: dict):
+    """The :class:`StageSpec` of one layer of ``ours``."""
+    from stable_baselines3 import SAC
+
+    kwargs = cfg.sac_kwargs(
+        learning_rate=cfg.arm_learning_rate if layer == 3 else cfg.learning_rate,
+        learning_starts=cfg.layer2_learning_starts if layer == 2 else cfg.learning_starts,
+        seed=cfg.seed + layer,
+        out=out,
+    )
+    kwargs["policy_kwargs"] = {"net_arch": list(cfg.net_arch)}
+    total = sum(cfg.steps_per_layer)
+    return StageSpec(
+        name=f"layer{layer}",
+        index=layer,
+        budget=cfg.steps_per_layer[layer - 1],
+        make_env=lambda: make_layer_env(layer, scenario, cfg, lower),
+        algo=SAC,
+        model_kwargs=kwargs,
+        label=f"{'ours-3j' if cfg.arm_joints == 3 else 'ours'} layer {layer}",
+        frozen={str(k): m for k, m in lower.items() if k in (1, 2)},
+        init=(lambda m: grasp_averse(m, cfg.grasp_bias)) if layer == 2 else None,
+        pipeline=(sum(cfg.steps_per_layer[: layer - 1]), total),
+        after=(lambda s: bpnet_seconds(cfg, s)) if layer < 3 and cfg.shaping else None,
+    )
+
+
+def train_layer(
+    layer: int,
+    out: Path,
+    scenario: Scenario,
+    cfg: TrainConfig,
+    lower: dict,
+    resume: bool,
+    progress: bool = True,
+    extend: bool = False,
+) -> dict:
+    """Trains (or resumes, or skips when done) one layer of ``ours``; returns its record."""
+    spec = layer_spec(layer, out, scenario, cfg, lower)
+    record = train_stage(spec, out, scenario, cfg, resume, progress, extend)
+    record["layer"] = layer
+    return record
+
+
+@dc.dataclass(frozen=True)
+class FrozenLayers:
+    """The BP-Net data workers' recipe (picklable): the environment, and layers 1-2 loaded
+    from their policy files, checked against the parameters the pipeline holds."""
+
+    scenario: Scenario
+    noise_scale: float
+    folders: tuple[str, str]
+    hashes: tuple[str, str]
+
+    @classmethod
+    def of(cls, scenario: Scenario, noise_scale: float, folders, policies) -> "FrozenLayers":
+        """The recipe for layers 1-2 in ``folders``, as the caller holds them (``policies``)."""
+        (f1, f2), (p1, p2) = folders, policies
+        return cls(scenario, noise_scale, (str(f1), str(f2)), (params_hash(p1), params_hash(p2)))
+
+    def build(self) -> tuple:
+        policies = []
+        for folder, expected in zip(self.folders, self.hashes, strict=True):
+            policy = load_layer_policy(Path(folder))
+            if params_hash(policy) != expected:
+                raise CheckpointError(
+                    f"{folder} changed while BP-Net's data was collected (parameter hash "
+                    f"{params_hash(policy)[:12]}, expected {expected[:12]})"
+                )
+            policies.append(frozen(policy))
+        return PreGraspEnv(self.scenario, noise_scale=self.noise_scale), *policies
+
+
+def train_bpnet(
+    out: Path,
+    scenario: Scenario,
+    cfg: TrainConfig,
+    lower: dict,
+    resume: bool,
+    progress: bool = True,
+) -> tuple[BpNet, dict]:
+    """Collects BP-Net's pairs with the frozen layers 1-2 and fits it (``out/bpnet``).
+
+    With ``cfg.workers`` > 1 the episodes run in that many processes (the same pairs: see
+    :func:`rl.bpnet.collect_pairs_parallel`), which load layers 1-2 from ``out/layer{1,2}``."""
+    folder = out / "bpnet"
+    if resume and (folder / "history.json").exists():
+        return BpNet.load(folder), json.loads((folder / "history.json").read_text())
+    t0 = time.perf_counter()
+    files = [out / f"layer{k}" / "policy.json" for k in (1, 2)]
+    if cfg.workers > 1 and all(f.exists() for f in files):
+        source = FrozenLayers.of(
+            scenario, cfg.noise_scale, [out / "layer1", out / "layer2"], [lower[1], lower[2]]
+        )
+        X, Y, stats = collect_pairs_parallel(
+            source, cfg.bpnet_samples, cfg.seed + 1000, cfg.workers, progress
+        )
+    else:
+        env = PreGraspEnv(scenario, noise_scale=cfg.noise_scale)
+        pi_base, pi_grasp = frozen(lower[1]), frozen(lower[2])
+        X, Y, stats = collect_pairs(
+            env, pi_base, pi_grasp, cfg.bpnet_samples, cfg.seed + 1000, progress
+        )
+    collect_s = time.perf_counter() - t0
+    net = BpNet(seed=cfg.seed)
+    t0 = time.perf_counter()
+    hist = net.fit(X, Y, epochs=cfg.bpnet_epochs, seed=cfg.seed, progress=progress)
+    net.save(folder)
+    net.save_compact(folder)
+    record = {
+        "samples": len(X),
+        **stats,
+        "collect_seconds": collect_s,
+        "fit_seconds": time.perf_counter() - t0,
+        "train_mse": hist.train_mse,
+        "val_mse": hist.val_mse,
+        "constant_val_mse": hist.constant_val_mse,
+    }
+    (folder / "history.json").write_text(json.dumps(record, indent=2))
+    return net, record
+
+
+def train_pipeline(
+    out: Path,
+    scenario: Scenario,
+    cfg: TrainConfig,
+    layers=(1, 2, 3),
+    resume: bool = False,
+    progress: bool = True,
+    command: str = "",
+    lower_from: Path | None = None,
+    extend: bool = False,
+) -> dict:
+    """Runs the requested layers in order; returns the manifest (``train.json``).
+
+    Args:
+        lower_from: Training folder whose layers (and BP-Net) below the first requested layer
+            are loaded frozen; default ``out`` itself. E.g. layer 3 without shaping on top of
+            another run's layers 1-2.
+        extend: Resume, and continue finished layers whose budget grew (only the top trained
+            layer: the layers above one were trained on it).
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    src = Path(lower_from) if lower_from is not None else out
+    resume = resume or extend
+    if resume:
+        check_resume(out, cfg, src if src != out else None, extend)
+    if extend:
+        check_extend(out, cfg, layers)
+    lower: dict = {}
+    records: dict = {}
+    write_manifest(out, command, cfg, src, records)  # train.json describes what runs
+    for layer in sorted(set(layers)):
+        if layer not in (1, 2, 3):
+            raise ValueError(f"unknown layer {layer}; layers are 1, 2, 3")
+        # Layers below the one being trained are loaded frozen (trained here, or from src).
+        for k in range(1, layer):
+            if k not in lower:
+                own = k in layers or src == out  # this run's own files
+                lower[k] = load_layer_policy(
+                    (out if k in layers else src) / f"layer{k}", trust_pickle=own
+                )
+                if src != out and k not in layers:  # make ``out`` a complete policy folder
+                    pol = lower[k].policy if hasattr(lower[k], "policy") else lower[k]
+                    save_policy(pol, out / f"layer{k}" / "policy")
+        if layer == 3 and cfg.shaping and "bpnet" not in lower:
+            if src != out and 2 not in layers and (src / "bpnet").exists():
+                lower["bpnet"] = BpNet.load(src / "bpnet")
+            else:
+                lower["bpnet"], records["bpnet"] = train_bpnet(
+                    out, scenario, cfg, lower, resume, progress
+                )
+        records[f"layer{layer}"] = train_layer(
+            layer, out, scenario, cfg, lower, resume, progress, extend
+        )
+        write_manifest(out, command, cfg, src, records)
+        write_run_curve(out, "ours")  # every layer on one axis of environment steps
+    manifest = write_manifest(out, command, cfg, src, records)
+    plot_curves(out)
+    return manifest
+
+
+__all__ = [
+    "FrozenLayers",
+    "bpnet_seconds",
+    "layer_spec",
+    "make_layer_env",
+    "train_bpnet",
+    "train_layer",
+    "train_pipeline",
+]
