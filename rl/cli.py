@@ -329,7 +329,7 @@ def cmd_fig6(args) -> int:
 
 
 def cmd_export_policy(args) -> int:
-    from rl.policy_io import load_layer, save_policy
+    from rl.policy_io import check_recorded, load_layer, load_policy, save_policy
 
     if args.onnx:
         import torch
@@ -347,26 +347,37 @@ def cmd_export_policy(args) -> int:
     if not args.folder:
         raise CliError("export-policy: give the folder of SB3 zips to convert (or --onnx OUT)")
     folder = Path(args.folder)
+    if not folder.is_dir():
+        raise CliError(f"export-policy: {folder} is not a folder")
     if args.method in ("hrl", "cl"):
         from rl.hrl_cl import stage_names
         from rl.hybrid import HybridSAC
 
-        for name in stage_names(args.method):
-            zip_path = folder / name / f"{args.model}.zip"
-            if not zip_path.exists():
-                raise CliError(f"export-policy: {zip_path} is missing")
-            # SB3's pickle-based loader: only for folders you trust (your own training run).
+        names = stage_names(args.method)
+    else:
+        if args.model != "model":
+            raise CliError("export-policy: --model final is for --method hrl or cl")
+        names = ["layer1", "layer2", "layer3"]
+    for name in names:
+        stage = folder / name
+        zip_path = stage / f"{args.model}.zip"
+        if not zip_path.exists() and (stage / "policy.json").exists():
+            # A format-1 policy file (its spec not covered by the hash): converted as it is.
+            policy = load_policy(stage / "policy.json", legacy=True)
+            print(f"wrote {save_policy(policy, stage / 'policy')}")
+            continue
+        if args.method == "ours" and not zip_path.exists():
+            zip_path = stage / "policy.zip"
+        if not zip_path.exists():
+            raise CliError(f"export-policy: {stage / (args.model + '.zip')} is missing")
+        if not args.trust_pickle:  # SB3's zips go through pickle: only the run's own files
+            check_recorded(zip_path)
+        if args.method in ("hrl", "cl"):
             model = HybridSAC.load(zip_path, device="cpu")
-            print(f"wrote {save_policy(model.policy, folder / name / 'policy')}")
-        return 0
-    if args.model != "model":
-        raise CliError("export-policy: --model final is for --method hrl or cl")
-    for k in (1, 2, 3):
-        layer = folder / f"layer{k}"
-        # SB3's pickle-based loader (model.zip, else policy.zip): only for folders you trust.
-        model = load_layer(layer / "model.zip")
+        else:
+            model = load_layer(zip_path)
         policy = model.policy if hasattr(model, "policy") else model
-        print(f"wrote {save_policy(policy, layer / 'policy')}")
+        print(f"wrote {save_policy(policy, stage / 'policy')}")
     return 0
 
 
@@ -560,5 +571,11 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         help="convert the kept model.zip (default) or the last model final.zip (hrl, cl)",
     )
     ex.add_argument("--onnx", metavar="OUTDIR", help="write layer{1,2,3}.onnx + composite.json")
+    ex.add_argument(
+        "--trust-pickle",
+        action="store_true",
+        help="convert SB3 zips that no training run recorded (pickle: they can run code "
+        "when loaded; only for files you trust)",
+    )
     _add_scenario_flags(ex)
     ex.set_defaults(func=cmd_export_policy)

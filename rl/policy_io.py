@@ -1,14 +1,18 @@
-"""Policy files that cannot run code when loaded: tensors plus a JSON spec with a hash.
+"""Policy files that cannot run code when loaded: tensors plus a JSON spec, one hash over both.
 
 A layer policy is stored as ``NAME.pt`` — the SB3 ``SACPolicy`` state dict, tensors only, read
 with ``torch.load(weights_only=True)`` — and ``NAME.json``: the format tag, the observation and
-action spaces (bounds), the network architecture and the SHA-256 of ``NAME.pt``. Loading
-rebuilds the policy from the spec, checks the hash (a damaged or swapped weight file is an
-error, never a silently wrong table), loads the tensors strictly and checks they are finite.
-SB3's own ``.zip`` files go through pickle and are only a fallback for older folders.
+action spaces (bounds), the network architecture and a SHA-256 over the spec (every other field
+of the JSON, canonically serialised) and the bytes of ``NAME.pt``. Loading checks the hash (a
+damaged, edited or swapped file is an error, never a silently different policy), rebuilds the
+policy from the spec, loads the tensors strictly and checks they are finite. Identical policies
+give identical bytes. Format 1 (the hash covered the tensors only) loads only to be converted
+(``drake-mm export-policy FOLDER``). SB3's own ``.zip`` files go through pickle and are only a
+fallback for a training run's own folders.
 """
 
 import hashlib
+import io
 import json
 import os
 from pathlib import Path
@@ -17,7 +21,17 @@ import numpy as np
 
 from rl.errors import CheckpointError
 
-FORMAT = "drake-mm-sac-policy/1"
+FORMAT = "drake-mm-sac-policy/2"
+LEGACY_FORMAT = "drake-mm-sac-policy/1"  # the spec was not covered by the hash
+
+
+def _spec_hash(spec: dict, pt_bytes: bytes) -> str:
+    """SHA-256 over a spec (without its own hash field, keys sorted) and the tensors' bytes."""
+    body = {k: v for k, v in spec.items() if k != "sha256"}
+    h = hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":")).encode())
+    h.update(b"\0")
+    h.update(pt_bytes)
+    return h.hexdigest()
 
 
 def _sha256(path: Path) -> str:
@@ -65,9 +79,12 @@ def save_policy(policy, path: str | Path) -> Path:
     if hasattr(policy, "hybrid"):  # rl.hybrid.HybridSACPolicy (HRL, CL)
         spec["hybrid"] = {"hybrid": bool(policy.hybrid), "grasp_bias": float(policy.grasp_bias)}
     state = {k: v.detach().cpu().contiguous() for k, v in policy.state_dict().items()}
+    buffer = io.BytesIO()  # a file name would enter the archive (and a temporary one, the pid)
+    torch.save(state, buffer)
+    pt_bytes = buffer.getvalue()
+    spec["sha256"] = _spec_hash(spec, pt_bytes)
     tmp_pt = pt.with_name(f".{pt.name}.{os.getpid()}.tmp")
-    torch.save(state, tmp_pt)
-    spec["sha256"] = _sha256(tmp_pt)
+    tmp_pt.write_bytes(pt_bytes)
     tmp_pt.replace(pt)
     tmp_js = js.with_name(f".{js.name}.{os.getpid()}.tmp")
     tmp_js.write_text(json.dumps(spec, indent=2) + "\n")
@@ -75,12 +92,15 @@ def save_policy(policy, path: str | Path) -> Path:
     return js
 
 
-def load_policy(path: str | Path):
+def load_policy(path: str | Path, *, legacy: bool = False):
     """The ``SACPolicy`` of ``path.json`` / ``path.pt`` (``path`` with or without suffix).
 
+    Args:
+        legacy: Also load format 1, whose spec no hash covers (only to convert it).
+
     Raises:
-        CheckpointError: a missing file, an unknown format, a hash mismatch (damaged weights),
-            a state dict that does not fit the spec, or non-finite weights.
+        CheckpointError: a missing file, an unknown format, a hash mismatch (damaged or edited
+            spec or weights), a state dict that does not fit the spec, or non-finite weights.
     """
     import torch
     from gymnasium import spaces
@@ -97,10 +117,21 @@ def load_policy(path: str | Path):
         spec = json.loads(js.read_text())
     except (OSError, ValueError) as e:
         raise CheckpointError(f"corrupt policy spec {js}: {e}") from None
-    if not isinstance(spec, dict) or spec.get("format") != FORMAT:
+    if isinstance(spec, dict) and spec.get("format") == LEGACY_FORMAT:
+        if not legacy:
+            raise CheckpointError(
+                f"{js} is an older policy file whose spec no hash covers; if you trust it, "
+                f"convert it with `drake-mm export-policy {stem.parent.parent}`"
+            )
+        if _sha256(pt) != spec.get("sha256"):
+            raise CheckpointError(f"damaged policy weights {pt}: SHA-256 differs from {js.name}")
+    elif not isinstance(spec, dict) or spec.get("format") != FORMAT:
         raise CheckpointError(f"{js}: not a {FORMAT} file")
-    if _sha256(pt) != spec.get("sha256"):
-        raise CheckpointError(f"damaged policy weights {pt}: SHA-256 differs from {js.name}")
+    elif _spec_hash(spec, pt.read_bytes()) != spec.get("sha256"):
+        raise CheckpointError(
+            f"damaged or edited policy {js}: the SHA-256 of its spec and {pt.name} differs "
+            "from the one recorded"
+        )
     try:
         activation = {"ReLU": torch.nn.ReLU, "Tanh": torch.nn.Tanh}[spec["activation"]]
 
@@ -145,6 +176,45 @@ def load_policy(path: str | Path):
     return policy
 
 
+#: The file beside a run's pickle files that records their SHA-256 (name -> hex digest).
+RECORD = "sha256.json"
+
+
+def _records(folder: Path) -> dict:
+    try:
+        data = json.loads((folder / RECORD).read_text())
+    except (OSError, ValueError):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+def record_hash(path: Path) -> None:
+    """Records the SHA-256 of a file the run just wrote (``sha256.json`` beside it)."""
+    data = _records(path.parent)
+    data[path.name] = _sha256(path)
+    tmp = path.parent / f".{RECORD}.{os.getpid()}.tmp"
+    tmp.write_text(json.dumps(data, indent=2, sort_keys=True))
+    tmp.replace(path.parent / RECORD)
+
+
+def check_recorded(path: Path) -> None:
+    """Raises unless ``path`` is a file the run wrote: its SHA-256 is the one recorded.
+
+    Raises:
+        CheckpointError: missing, not recorded, or changed since the run wrote it.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise CheckpointError(f"policy checkpoint missing: {path}")
+    expected = _records(path.parent).get(path.name)
+    if expected is None or expected != _sha256(path):
+        why = "has no recorded SHA-256" if expected is None else "changed since the run wrote it"
+        raise CheckpointError(
+            f"{path} {why} ({path.parent / RECORD}): it was not written by this training run, "
+            "and SB3 files go through pickle, which can run code; refusing to load it"
+        )
+
+
 def params_hash(model) -> str:
     """SHA-256 of a model's (or a bare policy's) parameters: verifies that frozen layers do
     not change and that a policy is the one a run recorded."""
@@ -156,19 +226,23 @@ def params_hash(model) -> str:
     return h.hexdigest()
 
 
-def load_layer_policy(folder: Path, trust_pickle: bool = False):
+def load_layer_policy(folder: Path, trust_pickle: bool = False, run_files: bool = False):
     """A layer folder's policy for acting: ``policy.json`` + ``policy.pt`` (no code runs on
     load). SB3's ``model.zip`` / ``policy.zip`` load through pickle and are only read with
-    ``trust_pickle`` (the training run's own files).
+    ``trust_pickle`` (the user vouches for them) or ``run_files`` (a training run reading its
+    own folder: only a zip whose SHA-256 is the one the run recorded, :func:`check_recorded`).
 
     Raises:
-        CheckpointError: missing or damaged files, or only pickle files without trust.
+        CheckpointError: missing or damaged files, only pickle files without trust, or a zip
+            the run did not write.
     """
     folder = Path(folder)
     if (folder / "policy.json").exists():
         return load_policy(folder / "policy.json")
     zips = [z for z in ("model.zip", "policy.zip") if (folder / z).exists()]
-    if zips and not trust_pickle:
+    if zips and run_files and not trust_pickle:
+        check_recorded(folder / zips[0])
+    elif zips and not trust_pickle:
         raise CheckpointError(
             f"{folder} has only SB3 {zips[0]} (pickle, which can run code when loaded); if you "
             f"trust it, pass --trust-pickle or convert it with "

@@ -14,7 +14,7 @@ from rl.errors import CheckpointError
 from rl.layers import BaseLayerEnv, frozen
 from rl.learn.config import TrainConfig
 from rl.learn.pipeline import FrozenLayers, train_layer, train_pipeline
-from rl.learn.runfiles import read_curve
+from rl.learn.runfiles import check_resume, read_curve
 from rl.learn.validation import eval_scenes, evaluate_layer
 from rl.policy_io import load_layer, load_layer_policy, params_hash
 
@@ -232,7 +232,6 @@ def test_bpnet_fit_estimate_leaves_the_torch_rng_alone():
 
 
 def test_resume_refuses_another_worker_count(tmp_path):
-    from rl.learn.runfiles import check_resume
 
     (tmp_path / "train.json").write_text(json.dumps({"config": dc.asdict(TrainConfig(workers=2))}))
     check_resume(tmp_path, TrainConfig(workers=2), None)  # the run's own count: fine
@@ -352,7 +351,6 @@ def test_resume_refuses_another_configuration_and_skips_a_damaged_checkpoint(tmp
     bigger = dc.replace(cfg, steps_per_layer=[900, 400, 400])
     with pytest.raises(CheckpointError, match=r"steps_per_layer = \[900, 400, 400\] but"):
         train_pipeline(tmp_path, scenario, bigger, layers=(1,), resume=True)
-    from rl.learn.runfiles import check_resume
 
     check_resume(tmp_path, dc.replace(cfg, checkpoint_every=100), None)  # may change on resume
     # An interrupted layer whose newest checkpoint is damaged resumes from the older one.
@@ -436,3 +434,33 @@ def test_extend_continues_a_finished_layer_to_a_larger_budget(tmp_path, capsys):
     assert manifest["results"]["layer1"]["steps"] == 700
     assert manifest["config"]["steps_per_layer"][0] == 700
     assert load_layer(tmp_path / "layer1" / "final.zip").num_timesteps == 700
+
+
+def test_resume_refuses_a_changed_scenario_naming_the_first_key(tmp_path, capsys):
+    """``train.json`` records the scenario (text and SHA-256); ``--resume`` with another world
+    is refused before any work, naming the first differing key (it was accepted before)."""
+    from drake_mm.config import load_scenario
+    from rl.learn.runfiles import scenario_record, write_manifest
+
+    scenario, cfg = Scenario(), TrainConfig(steps_per_layer=[400, 400, 400])
+    manifest = write_manifest(tmp_path, "drake-mm train", cfg, tmp_path, {}, scenario)
+    assert manifest["scenario"] == scenario_record(scenario)
+    assert (
+        len(manifest["scenario"]["sha256"]) == 64 and "v_max: 0.1" in manifest["scenario"]["text"]
+    )
+    changed = load_scenario(
+        scenario_text="{noise: {position_per_m: 0, yaw_per_m: 0}, base: {v_max: 0.3}}"
+    )
+    with pytest.raises(CheckpointError, match=r"scenario base\.v_max = 0\.3 .* base\.v_max = 0\.1"):
+        train_pipeline(tmp_path, changed, cfg, layers=(1,), resume=True, progress=False)
+    assert not (tmp_path / "layer1").exists()  # refused before any work
+    # Where the IRM is cached and how many processes build it change no world: accepted.
+    same = load_scenario(scenario_text="{irm: {workers: 1, cache_dir: /tmp/elsewhere}}")
+    check_resume(tmp_path, cfg, None, scenario=same)
+    # An older run's train.json without a scenario: resumed, with a note that it is unchecked.
+    old = json.loads((tmp_path / "train.json").read_text())
+    del old["scenario"]
+    (tmp_path / "train.json").write_text(json.dumps(old))
+    capsys.readouterr()
+    check_resume(tmp_path, cfg, None, scenario=changed)
+    assert "records no scenario" in capsys.readouterr().out

@@ -1,12 +1,16 @@
 """The files a stage resumes from and selects with, each written atomically: checkpoints
 (model + replay buffer), ``final.zip``, the best validated model.
 
-SB3's zips go through pickle: they are read only from a training run's own folder."""
+SB3's zips and replay buffers go through pickle, which can run code: every one a run writes has
+its SHA-256 recorded beside it (``sha256.json`` in its folder), and a run unpickles only files
+whose hash is the recorded one (:func:`rl.policy_io.check_recorded`): a file planted in the
+folder, or changed after the run wrote it, is refused."""
 
 import json
 from pathlib import Path
 
 from rl.learn.validation import selection_key
+from rl.policy_io import RECORD, check_recorded, record_hash
 
 #: The newest complete checkpoints kept (a damaged newest falls back to an older one).
 KEEP_CHECKPOINTS = 3
@@ -17,6 +21,7 @@ def save_atomic(obj, path: Path) -> None:
     tmp = path.with_name(f".{path.stem}.tmp.zip")
     obj.save(str(tmp))
     tmp.replace(path)
+    record_hash(path)
 
 
 def list_checkpoints(folder: Path) -> list[tuple[Path, Path, int]]:
@@ -42,6 +47,7 @@ def save_checkpoint(model, d: Path) -> Path:
     tmp = d / f".sac_replay_buffer_{n}_steps.tmp.pkl"
     model.save_replay_buffer(tmp)
     tmp.replace(buf)
+    record_hash(buf)
     path = d / f"sac_{n}_steps.zip"
     save_atomic(model, path)
     prune_checkpoints(d)
@@ -69,6 +75,8 @@ def load_checkpoint(folder: Path, env, label: str, algo=None, attach=None):
     algo = algo or SAC
     for zip_path, buf, steps in list_checkpoints(folder):
         try:
+            check_recorded(zip_path)
+            check_recorded(buf)
             model = algo.load(zip_path, env=env, device="cpu")
             model.load_replay_buffer(buf)
         except Exception as e:  # truncated or damaged files of an older, non-atomic writer
@@ -121,10 +129,13 @@ class BestModel:
 
 __all__ = [
     "KEEP_CHECKPOINTS",
+    "RECORD",
     "BestModel",
+    "check_recorded",
     "list_checkpoints",
     "load_checkpoint",
     "prune_checkpoints",
+    "record_hash",
     "save_atomic",
     "save_checkpoint",
 ]

@@ -18,6 +18,7 @@ from rl.learn.config import TrainConfig
 from rl.learn.runfiles import check_resume, write_manifest, write_run_curve
 from rl.learn.stage import StageSpec, train_stage
 from rl.plots import plot_curves
+from rl.policy_io import check_recorded
 
 
 def to_prior(stage: int):
@@ -103,6 +104,7 @@ def load_stage_model(folder: Path, method: str, name: str, models: dict):
     path = folder / name / "model.zip"
     if not path.exists():
         raise CheckpointError(f"stage model missing: {path}")
+    check_recorded(path)
     try:
         model = HybridSAC.load(path, device="cpu")
     except Exception as e:
@@ -131,16 +133,16 @@ def train_hrl_cl(
     out.mkdir(parents=True, exist_ok=True)
     resume = resume or extend
     if resume:
-        check_resume(out, cfg, None, extend)
+        check_resume(out, cfg, None, extend, scenario)
     models: dict = {}
     records: dict = {}
-    write_manifest(out, command, cfg, out, records)
+    write_manifest(out, command, cfg, out, records, scenario)
     for spec in _specs(method, out, scenario, cfg, models):
         records[spec.name] = train_stage(spec, out, scenario, cfg, resume, progress, extend)
         models[spec.name] = load_stage_model(out, method, spec.name, models)
-        write_manifest(out, command, cfg, out, records)
+        write_manifest(out, command, cfg, out, records, scenario)
         write_run_curve(out, method)
-    manifest = write_manifest(out, command, cfg, out, records)
+    manifest = write_manifest(out, command, cfg, out, records, scenario)
     plot_curves(out)
     return manifest
 

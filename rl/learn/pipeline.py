@@ -206,12 +206,12 @@ def train_pipeline(
     src = Path(lower_from) if lower_from is not None else out
     resume = resume or extend
     if resume:
-        check_resume(out, cfg, src if src != out else None, extend)
+        check_resume(out, cfg, src if src != out else None, extend, scenario)
     if extend:
         check_extend(out, cfg, layers)
     lower: dict = {}
     records: dict = {}
-    write_manifest(out, command, cfg, src, records)  # train.json describes what runs
+    write_manifest(out, command, cfg, src, records, scenario)  # train.json describes what runs
     for layer in sorted(set(layers)):
         if layer not in (1, 2, 3):
             raise ValueError(f"unknown layer {layer}; layers are 1, 2, 3")
@@ -220,7 +220,7 @@ def train_pipeline(
             if k not in lower:
                 own = k in layers or src == out  # this run's own files
                 lower[k] = load_layer_policy(
-                    (out if k in layers else src) / f"layer{k}", trust_pickle=own
+                    (out if k in layers else src) / f"layer{k}", run_files=own
                 )
                 if src != out and k not in layers:  # make ``out`` a complete policy folder
                     pol = lower[k].policy if hasattr(lower[k], "policy") else lower[k]
@@ -235,9 +235,9 @@ def train_pipeline(
         records[f"layer{layer}"] = train_layer(
             layer, out, scenario, cfg, lower, resume, progress, extend
         )
-        write_manifest(out, command, cfg, src, records)
+        write_manifest(out, command, cfg, src, records, scenario)
         write_run_curve(out, "ours")  # every layer on one axis of environment steps
-    manifest = write_manifest(out, command, cfg, src, records)
+    manifest = write_manifest(out, command, cfg, src, records, scenario)
     plot_curves(out)
     return manifest
 

@@ -3,9 +3,11 @@ curves, and the checks that keep ``--resume`` / ``--extend`` from mixing two run
 
 import csv
 import dataclasses as dc
+import hashlib
 import json
 from pathlib import Path
 
+from drake_mm.config import Scenario
 from rl.errors import CheckpointError
 from rl.hrl_cl import stage_names
 from rl.learn.config import TrainConfig
@@ -14,6 +16,51 @@ CURVE_FIELDS = ["steps", "success", "return", "manip_time", "wall_s"]
 
 #: Configuration keys a resumed run may change (they do not change what is learned).
 RESUMABLE_CHANGES = ("checkpoint_every",)
+
+#: Scenario keys a resumed run may change: where the IRM is cached and how many processes
+#: build it (capped at each machine's cores) change no world the layers learn in.
+RESUMABLE_SCENARIO_KEYS = ("irm.workers", "irm.cache_dir")
+
+
+def scenario_record(scenario: Scenario) -> dict:
+    """The scenario of a run as ``train.json`` keeps it: its YAML text and that text's SHA-256."""
+    from pydrake.common.yaml import yaml_dump_typed
+
+    text = yaml_dump_typed(scenario)
+    return {"sha256": hashlib.sha256(text.encode()).hexdigest(), "text": text}
+
+
+def _flat(tree, prefix: str = "") -> dict:
+    """Dotted keys of a YAML tree (lists as tuples, so that they compare by value)."""
+    if isinstance(tree, dict):
+        out = {}
+        for k, v in tree.items():
+            out.update(_flat(v, f"{prefix}{k}."))
+        return out
+    if isinstance(tree, list):
+        if all(not isinstance(x, dict | list) for x in tree):
+            return {prefix[:-1]: tuple(tree)}
+        out = {}
+        for i, v in enumerate(tree):
+            out.update(_flat(v, f"{prefix}{i}."))
+        return out
+    return {prefix[:-1]: tree}
+
+
+def scenario_difference(old_text: str, scenario: Scenario) -> tuple[str, object, object] | None:
+    """The first scenario key whose value differs between a run's recorded text and
+    ``scenario``: (key, old, new), or None when they describe the same world."""
+    import yaml
+    from pydrake.common.yaml import yaml_dump_typed
+
+    old = _flat(yaml.safe_load(old_text) or {})
+    new = _flat(yaml.safe_load(yaml_dump_typed(scenario)) or {})
+    for key in sorted(set(old) | set(new)):
+        if key in RESUMABLE_SCENARIO_KEYS:
+            continue
+        if old.get(key, "(absent)") != new.get(key, "(absent)"):
+            return key, old.get(key, "(absent)"), new.get(key, "(absent)")
+    return None
 
 
 def read_curve(path: Path) -> list[dict]:
@@ -78,12 +125,15 @@ def write_run_curve(out: Path, method: str) -> Path:
     return path
 
 
-def write_manifest(out: Path, command: str, cfg: TrainConfig, src: Path, records: dict) -> dict:
-    """``train.json``: the command, the configuration and every finished record (merged with
-    the records of earlier invocations on the same folder), written atomically."""
+def write_manifest(
+    out: Path, command: str, cfg: TrainConfig, src: Path, records: dict, scenario: Scenario
+) -> dict:
+    """``train.json``: the command, the configuration, the scenario and every finished record
+    (merged with the records of earlier invocations on the same folder), written atomically."""
     manifest = {
         "command": command,
         "config": dc.asdict(cfg),
+        "scenario": scenario_record(scenario),
         "lower_from": str(src) if src != out else None,
         "results": dict(records),
     }
@@ -103,10 +153,14 @@ def write_manifest(out: Path, command: str, cfg: TrainConfig, src: Path, records
 
 
 def check_resume(
-    out: Path, cfg: TrainConfig, lower_from: Path | None, extend: bool = False
+    out: Path,
+    cfg: TrainConfig,
+    lower_from: Path | None,
+    extend: bool = False,
+    scenario: Scenario | None = None,
 ) -> None:
-    """Refuses ``--resume`` with another configuration than the run's (``train.json``): a
-    different budget, seed or reward would silently mix two runs.
+    """Refuses ``--resume`` with another configuration or scenario than the run's
+    (``train.json``): a different budget, seed, reward or world would silently mix two runs.
 
     Raises:
         CheckpointError: naming the first differing key and both values.
@@ -134,6 +188,20 @@ def check_resume(
                 f"--resume with {key} = {b} but {out} was trained with {key} = {a}; use the "
                 f"run's settings (--extend to give finished layers more steps), or a new --out"
             )
+    recorded = prev.get("scenario")
+    if scenario is not None and isinstance(recorded, dict) and "text" in recorded:
+        try:
+            changed = scenario_difference(str(recorded["text"]), scenario)
+        except Exception as e:  # yaml errors of a damaged record
+            raise CheckpointError(f"corrupt scenario in {path}: {e}") from None
+        if changed is not None:
+            key, a, b = changed
+            raise CheckpointError(
+                f"--resume with scenario {key} = {b} but {out} was trained with {key} = {a}; "
+                "use the run's scenario (train.json has its text), or a new --out"
+            )
+    elif scenario is not None:
+        print(f"{path} records no scenario (an older run): the scenario is not checked")
     old_lower = prev.get("lower_from")
     if (str(lower_from) if lower_from else None) != old_lower and old_lower is not None:
         raise CheckpointError(
@@ -157,9 +225,12 @@ def check_extend(out: Path, cfg: TrainConfig, layers) -> None:
 
 __all__ = [
     "RESUMABLE_CHANGES",
+    "RESUMABLE_SCENARIO_KEYS",
     "check_extend",
     "check_resume",
     "read_curve",
+    "scenario_difference",
+    "scenario_record",
     "write_curve",
     "write_manifest",
     "write_run_curve",

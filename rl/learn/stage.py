@@ -25,7 +25,7 @@ from rl.learn.config import TrainConfig
 from rl.learn.runfiles import read_curve, write_curve
 from rl.learn.stop import STOP, TrainingInterrupted
 from rl.learn.validation import eval_scenes, evaluate_layer
-from rl.policy_io import params_hash, save_policy
+from rl.policy_io import check_recorded, params_hash, save_policy
 
 
 @dc.dataclass
@@ -304,6 +304,7 @@ def train_stage(
     selected = rows[-1]
     if cfg.select_best and run.best.row is not None:
         selected = run.best.row
+        check_recorded(run.best.path)
         model = spec.algo.load(run.best.path, device="cpu")
         if spec.attach is not None:
             spec.attach(model)
