@@ -16,6 +16,8 @@ import hashlib
 import json
 import multiprocessing as mp
 import os
+import sys
+import threading
 import time
 import warnings
 from pathlib import Path
@@ -24,6 +26,7 @@ import numpy as np
 
 from drake_mm.collision import CollisionChecker
 from drake_mm.config import IrmConfig, Scenario
+from drake_mm.distributed import cap_workers
 from drake_mm.models import models_dir
 from drake_mm.se2 import compose, planar_to_matrix
 from drake_mm.station import _FILTER_GROUPS, Station, make_station
@@ -217,12 +220,41 @@ def _build_chunk(station: Station, poses: np.ndarray) -> dict:
 _WORKER_STATION: Station | None = None
 
 
-def _worker_init(scenario: Scenario) -> None:
+def _die_with_parent(parent: int) -> None:
+    """In a pool worker: end as soon as ``parent`` (the pid that started the pool) is gone,
+    also after a SIGKILL that left it no time to stop the pool (a worker would otherwise wait
+    on its task queue for ever, and keep multiprocessing's resource tracker alive). Linux:
+    ``prctl(PR_SET_PDEATHSIG, SIGKILL)``; elsewhere a daemon thread polls the parent's pid.
+    (The same rule as :func:`rl.bpnet.die_with_parent`.)"""
+    import signal
+
+    armed = False
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        try:  # 1: PR_SET_PDEATHSIG
+            armed = ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL), 0, 0, 0) == 0
+        except (OSError, AttributeError):
+            armed = False
+    if os.getppid() != parent:  # the parent died before the signal was armed
+        os._exit(1)
+    if not armed:
+
+        def watch() -> None:
+            while os.getppid() == parent:
+                time.sleep(0.5)
+            os._exit(1)
+
+        threading.Thread(target=watch, name="die-with-parent", daemon=True).start()
+
+
+def _worker_init(scenario: Scenario, parent: int) -> None:
     global _WORKER_STATION
     import signal
 
     # Ctrl-C reaches the whole process group: the parent stops the pool, workers stay quiet.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _die_with_parent(parent)
     _WORKER_STATION = make_station(scenario)
 
 
@@ -239,6 +271,9 @@ def build_irm(
     Args:
         scenario: Robot model, grasps and ``irm`` grid.
         workers: Processes (default ``scenario.irm.workers``); 1 builds in this process.
+            At most one per chunk and per usable CPU (a note on stderr when capped, unless
+            the count is the default one). The workers end with this process, also when it
+            is killed.
         progress: Show a tqdm progress bar.
         chunk: Grid poses per work item.
     """
@@ -247,7 +282,13 @@ def build_irm(
     t0 = time.perf_counter()
     poses = grid_poses(scenario.irm)
     chunks = [poses[i : i + chunk] for i in range(0, len(poses), chunk)]
-    workers = scenario.irm.workers if workers is None else workers
+    requested = scenario.irm.workers if workers is None else workers
+    workers = cap_workers(
+        requested,
+        items=len(chunks),
+        what="irm.workers",
+        quiet=workers is None and requested == IrmConfig.workers,
+    )
     parts = []
     # The bar closes before an interrupt propagates (its last line then precedes the message).
     with tqdm(
@@ -260,7 +301,8 @@ def build_irm(
                 bar.update(len(c))
         else:
             ctx = mp.get_context("spawn")
-            with ctx.Pool(workers, initializer=_worker_init, initargs=(scenario,)) as pool:
+            init = (scenario, os.getpid())
+            with ctx.Pool(workers, initializer=_worker_init, initargs=init) as pool:
                 for c, part in zip(chunks, pool.imap(_worker_chunk, chunks)):
                     parts.append(part)
                     bar.update(len(c))
@@ -348,14 +390,18 @@ def load_irm(path: Path, expected_key: str | None = None) -> Irm:
             arrays = {name: data[name] for name in _ARRAYS}
     except Exception as e:  # zipfile/np errors on corrupt files
         raise IrmCacheError(f"corrupt IRM cache {path}: {e}") from None
+    if not isinstance(meta, dict):
+        raise IrmCacheError(f"corrupt IRM cache {path}: its metadata is not a JSON object")
     if meta.get("format") != IRM_FORMAT:
         raise IrmCacheError(
             f"IRM cache {path} has format {meta.get('format')}, expected {IRM_FORMAT}"
         )
+    _check_meta(meta, path)
     if expected_key is not None and meta.get("key") != expected_key:
         raise IrmCacheError(f"stale IRM cache {path}: built for another model/grasps/grid")
     if meta.get("checksum") != _checksum(arrays):
         raise IrmCacheError(f"corrupt IRM cache {path}: checksum mismatch")
+    _check_shapes(arrays, len(meta["grasp_names"]), path)
     return Irm(
         grasp_names=meta["grasp_names"],
         grid=meta["grid"],
@@ -364,6 +410,54 @@ def load_irm(path: Path, expected_key: str | None = None) -> Irm:
         build_seconds=meta.get("build_seconds", 0.0),
         **arrays,
     )
+
+
+#: The metadata keys of a cached map and their JSON types.
+_META_TYPES = {
+    "format": int,
+    "key": str,
+    "grasp_names": list,
+    "grid": dict,
+    "cells_total": int,
+    "checksum": str,
+}
+
+
+def _check_meta(meta, path: Path) -> None:
+    """Raises IrmCacheError when a key of a map's metadata (an object) is missing or of
+    another type."""
+    for key, kind in _META_TYPES.items():
+        value = meta.get(key)
+        if not isinstance(value, kind) or isinstance(value, bool):
+            what = "missing" if key not in meta else f"not a {kind.__name__}: {value!r:.40}"
+            raise IrmCacheError(f"corrupt IRM cache {path}: metadata {key} {what}")
+    if not all(isinstance(g, str) for g in meta["grasp_names"]):
+        raise IrmCacheError(f"corrupt IRM cache {path}: metadata grasp_names not all names")
+    if not isinstance(meta.get("build_seconds", 0.0), int | float):
+        raise IrmCacheError(f"corrupt IRM cache {path}: metadata build_seconds not a number")
+
+
+def _check_shapes(arrays: dict, grasps: int, path: Path) -> None:
+    """Raises IrmCacheError when a map's arrays do not fit together (M cells, G grasps)."""
+    m = len(arrays["poses"]) if arrays["poses"].ndim else 0
+    s = len(arrays["sol_grasp"]) if arrays["sol_grasp"].ndim else 0
+    expected = {
+        "poses": (m, 3),
+        "counts": (m, grasps),
+        "best_manipulability": (m,),
+        "best_q": (m, 6),
+        "sol_offsets": (m + 1,),
+        "solutions": (s, 6),
+        "sol_grasp": (s,),
+    }
+    for name, shape in expected.items():
+        if arrays[name].shape != shape:
+            raise IrmCacheError(
+                f"corrupt IRM cache {path}: {name} has shape {arrays[name].shape}, expected {shape}"
+            )
+    offsets = arrays["sol_offsets"]
+    if offsets[0] != 0 or offsets[-1] != len(arrays["solutions"]) or np.any(np.diff(offsets) < 0):
+        raise IrmCacheError(f"corrupt IRM cache {path}: sol_offsets do not index the solutions")
 
 
 def load_or_build_irm(scenario: Scenario, *, progress: bool = True, rebuild: bool = False) -> Irm:

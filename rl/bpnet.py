@@ -11,10 +11,12 @@ import dataclasses as dc
 import functools
 import itertools
 import json
+import math
+import os
 import sys
 import time
 from collections import deque
-from collections.abc import Generator, Iterator
+from collections.abc import Callable, Generator, Iterator
 from pathlib import Path
 from typing import Protocol
 
@@ -27,6 +29,11 @@ from rl.envs import obs_from_pose, pose_from_obs
 from rl.errors import CheckpointError
 
 HIDDEN = (128, 512, 4096, 512, 128)
+#: Fewest pairs :meth:`BpNet.fit` trains on (a held-out tenth, at least one pair, and the rest).
+MIN_SAMPLES = 10
+#: A callable the long loops call between steps (episodes, batches): it raises to stop them
+#: (training raises :class:`rl.learn.stop.TrainingInterrupted` on SIGINT / SIGTERM).
+Check = Callable[[], None]
 
 
 def _bar_rate() -> dict:
@@ -124,14 +131,16 @@ class BpNet:
         val_fraction: float = 0.1,
         seed: int = 0,
         progress: bool = True,
+        check: Check | None = None,
     ) -> BpNetHistory:
-        """Trains on (X, Y) feature pairs (N, 4) with a held-out split; returns the history."""
+        """Trains on (X, Y) feature pairs (N, 4) with a held-out split; returns the history.
+        ``check`` is called before every batch (it raises to stop the fit)."""
         from tqdm import tqdm
 
         rng = np.random.default_rng(seed)
         n = len(X)
-        if n < 10:
-            raise ValueError(f"BP-Net needs at least 10 samples, got {n}")
+        if n < MIN_SAMPLES:
+            raise ValueError(f"BP-Net needs at least {MIN_SAMPLES} samples, got {n}")
         idx = rng.permutation(n)
         n_val = max(1, int(val_fraction * n))
         val, tr = idx[:n_val], idx[n_val:]
@@ -153,6 +162,8 @@ class BpNet:
             perm = torch.as_tensor(tr)[torch.randperm(len(tr), generator=gen)]
             total = 0.0
             for i in range(0, len(perm), batch):
+                if check is not None:
+                    check()
                 b = perm[i : i + batch]
                 opt.zero_grad()
                 loss = loss_fn(self.net(Xs[b]), Ys[b])
@@ -229,16 +240,52 @@ class BpNet:
             raise CheckpointError(f"BP-Net checkpoint missing in {path}: {e.filename}") from None
         except Exception as e:
             raise CheckpointError(f"corrupt BP-Net checkpoint in {path}: {e}") from None
-        if meta.get("hidden") != list(HIDDEN):
-            raise CheckpointError(f"BP-Net checkpoint in {path} has layers {meta.get('hidden')}")
+        scales = _check_meta(meta, path / "bpnet.json")
         out = cls()
         try:
             out.net.load_state_dict(state)
         except Exception as e:
             raise CheckpointError(f"corrupt BP-Net checkpoint in {path}: {e}") from None
-        out.x_mean, out.x_std = np.array(meta["x_mean"]), np.array(meta["x_std"])
-        out.y_mean, out.y_std = np.array(meta["y_mean"]), np.array(meta["y_std"])
+        out.x_mean, out.x_std, out.y_mean, out.y_std = scales
         return out
+
+
+def _check_meta(meta, path: Path) -> list[np.ndarray]:
+    """The standardisation of ``bpnet.json`` (``path``): x_mean, x_std, y_mean, y_std (each 4
+    finite numbers, the deviations positive), after checking its layers.
+
+    Raises:
+        CheckpointError: not an object, a key missing, or a value of the wrong type or size.
+    """
+    if not isinstance(meta, dict):
+        raise CheckpointError(f"corrupt BP-Net metadata {path}: not a JSON object")
+    if meta.get("hidden") != list(HIDDEN):
+        raise CheckpointError(
+            f"BP-Net metadata {path} has layers {meta.get('hidden')}, expected {list(HIDDEN)}"
+        )
+    scales = []
+    for key in ("x_mean", "x_std", "y_mean", "y_std"):
+        value = meta.get(key)
+        ok = (
+            isinstance(value, list)
+            and len(value) == 4
+            and all(
+                isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+                for v in value
+            )
+        )
+        if ok and key.endswith("_std"):
+            ok = min(value) > 0
+        if not ok:
+            positive = " positive" if key.endswith("_std") else ""
+            what = (
+                "is missing"
+                if key not in meta
+                else f"must be 4{positive} finite numbers, got {value!r:.60}"
+            )
+            raise CheckpointError(f"corrupt BP-Net metadata {path}: {key} {what}")
+        scales.append(np.array(value, dtype=float))
+    return scales
 
 
 def _episode(env, pi_base, pi_grasp, seed: int) -> tuple[list[np.ndarray], np.ndarray | None]:
@@ -259,8 +306,9 @@ def _episode(env, pi_base, pi_grasp, seed: int) -> tuple[list[np.ndarray], np.nd
     return traj, (obs_from_pose(env.object_in_base()) if info["success"] else None)
 
 
-def _gather(outcomes: Iterator, n_samples: int, limit: int, progress: bool):
-    """Takes the pairs of episode outcomes (in episode order) until ``n_samples``."""
+def _gather(outcomes: Iterator, n_samples: int, limit: int, progress: bool, check: Check | None):
+    """Takes the pairs of episode outcomes (in episode order) until ``n_samples``; calls
+    ``check`` before every episode."""
     from tqdm import tqdm
 
     X: list[np.ndarray] = []
@@ -277,6 +325,8 @@ def _gather(outcomes: Iterator, n_samples: int, limit: int, progress: bool):
                     f"episodes ({successes} successful grasps); train layers 1-2 "
                     "further first"
                 )
+            if check is not None:
+                check()
             traj, label = next(outcomes)
             episodes += 1
             if label is not None:
@@ -298,6 +348,7 @@ def collect_pairs(
     seed: int,
     progress: bool = True,
     max_episodes: int | None = None,
+    check: Check | None = None,
 ) -> tuple[np.ndarray, np.ndarray, dict]:
     """(s_obj, s_obj^grasp) pairs from episodes of the frozen layer-1 + layer-2 policies that
     ended in a successful grasp.
@@ -309,13 +360,14 @@ def collect_pairs(
         seed: Seed of the first episode (episode k uses seed + k).
         max_episodes: Give up after this many episodes (default 10 * n_samples); raises
             ValueError when the policies grasp too rarely to collect the pairs.
+        check: Called before every episode; raises to stop the collection.
 
     Returns:
         (X, Y, stats) with X, Y of shape (n_samples, 4).
     """
     outcomes = (_episode(env, pi_base, pi_grasp, seed + k) for k in itertools.count())
     limit = max_episodes if max_episodes is not None else 10 * n_samples
-    return _gather(outcomes, n_samples, limit, progress)
+    return _gather(outcomes, n_samples, limit, progress, check)
 
 
 class RolloutSource(Protocol):
@@ -328,6 +380,50 @@ class RolloutSource(Protocol):
 _WORKER: dict = {}  # per worker process: the source it was built from and what it built
 
 
+def die_with_parent(parent: int) -> None:
+    """In a pool worker: end this process as soon as ``parent`` (the pid of the process that
+    started the pool) is gone, also when it was killed with SIGKILL and could not stop its
+    pool. A worker otherwise stays blocked on its task queue for ever (other workers hold the
+    queue's write end), and keeps multiprocessing's resource tracker alive with it.
+
+    Linux: the kernel sends SIGKILL when the thread that started the worker ends
+    (``prctl(PR_SET_PDEATHSIG)``; pools are started from the training's main thread).
+    Elsewhere: a daemon thread polls the parent's pid every half second.
+    """
+    import signal
+    import threading
+
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            armed = libc.prctl(1, int(signal.SIGKILL), 0, 0, 0) == 0  # 1: PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            armed = False
+    else:
+        armed = False
+    if os.getppid() != parent:  # the parent died before the signal was armed
+        os._exit(1)
+    if not armed:
+
+        def watch() -> None:
+            while os.getppid() == parent:
+                time.sleep(0.5)
+            os._exit(1)
+
+        threading.Thread(target=watch, name="die-with-parent", daemon=True).start()
+
+
+def _worker_init(parent: int) -> None:
+    """A data worker's start: dies with ``parent``; Ctrl-C (sent to the whole process group)
+    is left to the parent, which stops the pool."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    die_with_parent(parent)
+
+
 def _rollout_block(source: RolloutSource, first_seed: int, n: int) -> list:
     """Episodes ``first_seed`` .. ``first_seed + n - 1`` in a worker (built on first use)."""
     if _WORKER.get("source") != source:
@@ -338,14 +434,23 @@ def _rollout_block(source: RolloutSource, first_seed: int, n: int) -> list:
 
 
 def _parallel_outcomes(
-    source: RolloutSource, seed: int, workers: int, block: int
+    source: RolloutSource, seed: int, workers: int, block: int, check: Check | None = None
 ) -> Generator[tuple, None, None]:
     """Episode outcomes in episode order, computed in blocks by ``workers`` processes (a few
-    blocks ahead of the consumer); the pool is shut down when the consumer stops."""
+    blocks ahead of the consumer); ``check`` is called while a block is awaited (at least
+    every 0.2 s); the workers are stopped when the consumer stops (blocks under way are
+    not needed then)."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures import wait as wait_for
+    from concurrent.futures.process import BrokenProcessPool
 
-    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
+    pool = ProcessPoolExecutor(
+        workers,
+        mp_context=multiprocessing.get_context("spawn"),
+        initializer=_worker_init,
+        initargs=(os.getpid(),),
+    )
     pending: deque = deque()
     blocks = itertools.count()
 
@@ -356,11 +461,33 @@ def _parallel_outcomes(
         for _ in range(2 * workers):
             submit()
         while True:
-            outcomes = pending.popleft().result()
+            future = pending.popleft()
+            while check is not None and not future.done():
+                check()
+                wait_for([future], timeout=0.2)
+            try:
+                outcomes = future.result()
+            except BrokenProcessPool:
+                if check is not None:  # workers killed by the signal that stops the run
+                    check()
+                raise
             submit()
             yield from outcomes
     finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+        _stop_pool(pool)
+
+
+def _stop_pool(pool) -> None:
+    """Shuts a ProcessPoolExecutor down without waiting for the tasks under way: its workers
+    are terminated (SIGTERM) and joined."""
+    processes = list((getattr(pool, "_processes", None) or {}).values())  # no public API
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in processes:
+        if p.is_alive():
+            p.terminate()
+    for p in processes:
+        p.join(timeout=10)
+    pool.shutdown(wait=True)
 
 
 def collect_pairs_parallel(
@@ -371,15 +498,18 @@ def collect_pairs_parallel(
     progress: bool = True,
     max_episodes: int | None = None,
     block: int = 50,
+    check: Check | None = None,
 ) -> tuple[np.ndarray, np.ndarray, dict]:
     """:func:`collect_pairs` with the episodes run by ``workers`` processes: the same pairs
     (episode k still uses seed + k, and the pairs are taken in episode order), in about
-    1 / ``workers`` of the time. ``block`` episodes go to a worker at a time."""
+    1 / ``workers`` of the time. ``block`` episodes go to a worker at a time. The workers
+    end with this process, also when it is killed (:func:`die_with_parent`); ``check`` is
+    called at least every 0.2 s and may raise to stop the collection."""
     if workers < 1 or block < 1:
         raise ValueError(f"workers and block must be positive, got {workers} and {block}")
-    outcomes = _parallel_outcomes(source, seed, workers, block)
+    outcomes = _parallel_outcomes(source, seed, workers, block, check)
     limit = max_episodes if max_episodes is not None else 10 * n_samples
     try:
-        return _gather(outcomes, n_samples, limit, progress)
+        return _gather(outcomes, n_samples, limit, progress, check)
     finally:
         outcomes.close()

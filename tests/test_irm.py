@@ -297,3 +297,32 @@ def test_irm_killed_in_the_build_and_at_its_end_then_rerun_builds_the_same_map(t
         for field in ("poses", "counts", "best_manipulability", "best_q", "solutions"):
             np.testing.assert_array_equal(getattr(got, field), getattr(ref, field))
         assert not list(d.glob(".*.tmp")), "a temporary file was left behind"
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (lambda m: [m], "metadata is not a JSON object"),
+        (lambda m: {k: v for k, v in m.items() if k != "grasp_names"}, "grasp_names missing"),
+        (lambda m: {**m, "grid": [1, 2]}, "metadata grid not a dict"),
+        (lambda m: {**m, "grasp_names": m["grasp_names"][:-1]}, "counts has shape"),
+    ],
+)
+def test_damaged_cache_metadata_is_an_irm_cache_error_and_rebuilt(coarse, edit, message):
+    """Failed before: a list as metadata, or one without grasp_names, raised AttributeError /
+    KeyError (a traceback) instead of IrmCacheError, and the map was not rebuilt."""
+    import json
+
+    irm = load_or_build_irm(coarse, progress=False)
+    path = cache_path(coarse)
+    with np.load(path) as data:
+        arrays = {k: data[k] for k in data.files}
+    meta = edit(json.loads(str(arrays.pop("meta"))))
+    with open(path, "wb") as f:
+        np.savez(f, meta=np.array(json.dumps(meta)), **arrays)
+    with pytest.raises(IrmCacheError, match=message):
+        load_irm(path, irm_key(coarse))
+    with pytest.warns(UserWarning, match="rebuilding"):
+        rebuilt = load_or_build_irm(coarse, progress=False)
+    np.testing.assert_array_equal(rebuilt.counts, irm.counts)
+    assert load_irm(path, irm_key(coarse)).grasp_names == irm.grasp_names

@@ -14,9 +14,38 @@ Beyond the paper (the shipped six-joint ``ours``; each a ``TrainConfig`` field):
 """
 
 import dataclasses as dc
+import math
 
 #: Seed of the fixed validation scenes of the learning curves (never an evaluation seed).
 EVAL_SEED = 12345
+
+#: Fewest BP-Net pairs a run may ask for: what :meth:`rl.bpnet.BpNet.fit` needs (its
+#: ``MIN_SAMPLES``; a test keeps the two equal, this module stays free of torch).
+BPNET_MIN_SAMPLES = 10
+
+#: The range of every numeric field, ``(low, high)`` inclusive (None: no upper bound), and the
+#: ``train`` flag that sets it, where one does. The upper bounds keep a run within a machine:
+#: BP-Net's pairs are held in memory (64 bytes each), and an epoch over them takes seconds.
+RANGES: dict[str, tuple[float, float | None, str]] = {
+    "seed": (0, 2**32 - 1, "--seed"),
+    "learning_rate": (1e-12, 1.0, ""),
+    "arm_learning_rate": (1e-12, 1.0, ""),
+    "gamma": (0.0, 1.0, ""),
+    "batch_size": (1, 1_000_000, ""),
+    "learning_starts": (0, None, "--learning-starts"),
+    "train_freq": (1, None, ""),
+    "gradient_steps": (1, 1000, ""),
+    "buffer_size": (1, None, ""),
+    "eval_every": (1, None, "--eval-every"),
+    "eval_episodes": (1, 100_000, "--eval-episodes"),
+    "checkpoint_every": (1, None, "--checkpoint-every"),
+    "bpnet_samples": (BPNET_MIN_SAMPLES, 10_000_000, "--bpnet-samples"),
+    "bpnet_epochs": (1, 10_000, ""),
+    "noise_scale": (0.0, 100.0, ""),
+    "grasp_bias": (-20.0, 20.0, ""),
+    "layer2_learning_starts": (0, None, ""),
+    "workers": (1, 1024, "--workers"),
+}
 
 
 @dc.dataclass
@@ -52,6 +81,47 @@ class TrainConfig:
     # may round differently on other thread counts: layer 3's SAC updates do).
     workers: int = 1
 
+    def validate(self) -> "TrainConfig":
+        """Checks every value before any work (``train`` calls it first); returns self.
+
+        Raises:
+            ValueError: a value out of its range (:data:`RANGES`) or of another type; the
+                message names the field, its ``train`` flag and the range.
+        """
+        for name, (low, high, flag) in RANGES.items():
+            value = getattr(self, name)
+            integral = TrainConfig.__annotations__[name] is int
+            ok = isinstance(value, int | float) and not isinstance(value, bool)
+            ok = ok and (not integral or isinstance(value, int))
+            ok = ok and math.isfinite(value) and value >= low and (high is None or value <= high)
+            if not ok:
+                kind = "an integer" if integral else "a number"
+                span = f"from {low} to {high}" if high is not None else f"of at least {low}"
+                field = f"{name} ({flag})" if flag else name
+                raise ValueError(f"train: {field} must be {kind} {span}, got {value!r}")
+        steps = self.steps_per_layer
+        if not (
+            isinstance(steps, list | tuple)
+            and len(steps) == 3
+            and all(isinstance(n, int) and not isinstance(n, bool) and n >= 1 for n in steps)
+        ):
+            raise ValueError(
+                "train: steps_per_layer (--steps-per-layer) must be three positive integers, "
+                f"got {steps!r}"
+            )
+        if self.arm_joints not in (3, 6):
+            raise ValueError(
+                f"train: arm_joints (--arm-joints) must be 3 or 6, got {self.arm_joints!r}"
+            )
+        arch = self.net_arch
+        if not (
+            isinstance(arch, list | tuple)
+            and arch
+            and all(isinstance(n, int) and not isinstance(n, bool) and n >= 1 for n in arch)
+        ):
+            raise ValueError(f"train: net_arch must be positive layer widths, got {arch!r}")
+        return self
+
     def sac_kwargs(self, *, learning_rate: float, learning_starts: int, seed: int, out) -> dict:
         """Keyword arguments of an SB3 SAC (or HybridSAC) of this run, besides the
         environment and ``policy_kwargs``: one place for every trained policy."""
@@ -71,4 +141,4 @@ class TrainConfig:
         }
 
 
-__all__ = ["EVAL_SEED", "TrainConfig"]
+__all__ = ["BPNET_MIN_SAMPLES", "EVAL_SEED", "RANGES", "TrainConfig"]

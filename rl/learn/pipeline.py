@@ -26,6 +26,7 @@ from rl.layers import ArmLayerEnv, BaseLayerEnv, GraspLayerEnv, frozen
 from rl.learn.config import TrainConfig
 from rl.learn.runfiles import check_extend, check_resume, write_manifest, write_run_curve
 from rl.learn.stage import StageSpec, train_stage
+from rl.learn.stop import STOP, TrainingInterrupted
 from rl.plots import plot_curves
 from rl.policy_io import load_layer_policy, params_hash, save_policy
 
@@ -143,42 +144,105 @@ def train_bpnet(
     """Collects BP-Net's pairs with the frozen layers 1-2 and fits it (``out/bpnet``).
 
     With ``cfg.workers`` > 1 the episodes run in that many processes (the same pairs: see
-    :func:`rl.bpnet.collect_pairs_parallel`), which load layers 1-2 from ``out/layer{1,2}``."""
+    :func:`rl.bpnet.collect_pairs_parallel`), which load layers 1-2 from ``out/layer{1,2}``.
+    ``history.json``, written last, marks a finished BP-Net (``--resume`` keeps it).
+
+    Raises:
+        TrainingInterrupted: SIGINT / SIGTERM during the collection or the fit (nothing of
+            BP-Net written; ``--resume`` starts it again), or while its files were written
+            (then written whole: ``--resume`` goes on with layer 3).
+    """
     folder = out / "bpnet"
     if resume and (folder / "history.json").exists():
         return BpNet.load(folder), json.loads((folder / "history.json").read_text())
-    t0 = time.perf_counter()
-    files = [out / f"layer{k}" / "policy.json" for k in (1, 2)]
-    if cfg.workers > 1 and all(f.exists() for f in files):
-        source = FrozenLayers.of(
-            scenario, cfg.noise_scale, [out / "layer1", out / "layer2"], [lower[1], lower[2]]
+    phase = ["data collection"]
+
+    def check() -> None:
+        if STOP.requested:
+            raise TrainingInterrupted(
+                f"train: stopped by {STOP.signal_name} in BP-Net's {phase[0]}; nothing of "
+                "BP-Net written, continue with --resume"
+            )
+
+    with STOP.armed():
+        (folder / "history.json").unlink(missing_ok=True)  # an earlier BP-Net's, if any
+        t0 = time.perf_counter()
+        files = [out / f"layer{k}" / "policy.json" for k in (1, 2)]
+        if cfg.workers > 1 and all(f.exists() for f in files):
+            source = FrozenLayers.of(
+                scenario, cfg.noise_scale, [out / "layer1", out / "layer2"], [lower[1], lower[2]]
+            )
+            X, Y, stats = collect_pairs_parallel(
+                source, cfg.bpnet_samples, cfg.seed + 1000, cfg.workers, progress, check=check
+            )
+        else:
+            env = PreGraspEnv(scenario, noise_scale=cfg.noise_scale)
+            pi_base, pi_grasp = frozen(lower[1]), frozen(lower[2])
+            X, Y, stats = collect_pairs(
+                env, pi_base, pi_grasp, cfg.bpnet_samples, cfg.seed + 1000, progress, check=check
+            )
+        collect_s = time.perf_counter() - t0
+        net = BpNet(seed=cfg.seed)
+        t0 = time.perf_counter()
+        phase[0] = "fit"
+        hist = net.fit(X, Y, epochs=cfg.bpnet_epochs, seed=cfg.seed, progress=progress, check=check)
+        check()
+        # A signal from here on lets the files be written whole first.
+        net.save(folder)
+        net.save_compact(folder)
+        record = {
+            "samples": len(X),
+            **stats,
+            "collect_seconds": collect_s,
+            "fit_seconds": time.perf_counter() - t0,
+            "train_mse": hist.train_mse,
+            "val_mse": hist.val_mse,
+            "constant_val_mse": hist.constant_val_mse,
+        }
+        tmp = folder / "history.json.tmp"
+        tmp.write_text(json.dumps(record, indent=2))
+        tmp.replace(folder / "history.json")
+    if STOP.requested:
+        raise TrainingInterrupted(
+            f"train: stopped by {STOP.signal_name} after BP-Net was written to {folder}; "
+            "continue with --resume"
         )
-        X, Y, stats = collect_pairs_parallel(
-            source, cfg.bpnet_samples, cfg.seed + 1000, cfg.workers, progress
-        )
-    else:
-        env = PreGraspEnv(scenario, noise_scale=cfg.noise_scale)
-        pi_base, pi_grasp = frozen(lower[1]), frozen(lower[2])
-        X, Y, stats = collect_pairs(
-            env, pi_base, pi_grasp, cfg.bpnet_samples, cfg.seed + 1000, progress
-        )
-    collect_s = time.perf_counter() - t0
-    net = BpNet(seed=cfg.seed)
-    t0 = time.perf_counter()
-    hist = net.fit(X, Y, epochs=cfg.bpnet_epochs, seed=cfg.seed, progress=progress)
-    net.save(folder)
-    net.save_compact(folder)
-    record = {
-        "samples": len(X),
-        **stats,
-        "collect_seconds": collect_s,
-        "fit_seconds": time.perf_counter() - t0,
-        "train_mse": hist.train_mse,
-        "val_mse": hist.val_mse,
-        "constant_val_mse": hist.constant_val_mse,
-    }
-    (folder / "history.json").write_text(json.dumps(record, indent=2))
     return net, record
+
+
+def _check_lower_from(src: Path, needed: list[int]) -> None:
+    """Raises ValueError unless ``src`` (``--lower-from``) is a training run or policy folder
+    with the layers ``needed`` from it."""
+    hint = "give the --out folder of a `drake-mm train` run, or a policy folder"
+    if not src.is_dir():
+        what = "a file" if src.exists() else "missing"
+        raise ValueError(f"train: --lower-from {src} is {what}, not a training run; {hint}")
+    for k in needed:
+        layer = src / f"layer{k}"
+        if not any((layer / f).is_file() for f in ("policy.json", "model.zip", "policy.zip")):
+            raise ValueError(
+                f"train: --lower-from {src} is not a training run or policy folder (no "
+                f"layer{k}/ with policy.json); {hint}"
+            )
+
+
+def _load_lower_from(src: Path, k: int):
+    """Layer ``k`` of another run (``--lower-from``), for acting only: its policy.pt +
+    policy.json; the run's SB3 zips go through pickle and are refused with how to convert
+    them (``train`` has no ``--trust-pickle``)."""
+    folder = src / f"layer{k}"
+    try:
+        return load_layer_policy(folder)
+    except CheckpointError:
+        zips = [z for z in ("model.zip", "policy.zip") if (folder / z).exists()]
+        if (folder / "policy.json").exists() or not zips:
+            raise
+        raise CheckpointError(
+            f"train: --lower-from {src}: {folder} has only SB3 {zips[0]} (pickle, which can run "
+            f"code when loaded), which train does not load from another run; convert it with "
+            f"`drake-mm export-policy {src}` (add --trust-pickle there only if you trust "
+            "those files), then run train again"
+        ) from None
 
 
 def train_pipeline(
@@ -201,15 +265,28 @@ def train_pipeline(
         extend: Resume, and continue finished layers whose budget grew (only the top trained
             layer: the layers above one were trained on it).
     """
+    cfg.validate()  # before any work
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     src = Path(lower_from) if lower_from is not None else out
+    for layer in layers:
+        if layer not in (1, 2, 3):
+            raise ValueError(f"unknown layer {layer}; layers are 1, 2, 3")
+    # The layers below the top trained one that come from another run (--lower-from).
+    from_src: list[int] = []
+    if src != out:
+        from_src = [k for k in range(1, max(layers, default=1)) if k not in layers]
+        _check_lower_from(src, from_src)
+    out.mkdir(parents=True, exist_ok=True)
     resume = resume or extend
     if resume:
         check_resume(out, cfg, src if src != out else None, extend, scenario)
     if extend:
         check_extend(out, cfg, layers)
     lower: dict = {}
+    for k in from_src:  # loaded (and checked) before any training
+        lower[k] = _load_lower_from(src, k)
+        pol = lower[k].policy if hasattr(lower[k], "policy") else lower[k]
+        save_policy(pol, out / f"layer{k}" / "policy")  # ``out``: a complete policy folder
     records: dict = {}
     write_manifest(out, command, cfg, src, records, scenario)  # train.json describes what runs
     for layer in sorted(set(layers)):
