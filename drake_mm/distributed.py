@@ -229,6 +229,43 @@ def cluster_cpus(ray) -> int:
     return max(1, int(ray.cluster_resources().get("CPU", 0)))
 
 
+def die_with_parent(parent: int) -> None:
+    """In a pool worker: end this process as soon as ``parent`` (the pid of the process that
+    started the pool) is gone, also when it was killed with SIGKILL and could not stop its
+    pool. A worker otherwise stays blocked on its task queue for ever (other workers hold the
+    queue's write end), and keeps multiprocessing's resource tracker alive with it.
+
+    Linux: the kernel sends SIGKILL when the thread that started the worker ends
+    (``prctl(PR_SET_PDEATHSIG)``; pools are started from the training's main thread).
+    Elsewhere: a daemon thread polls the parent's pid every half second.
+    """
+    import signal
+    import sys
+    import threading
+    import time
+
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            armed = libc.prctl(1, int(signal.SIGKILL), 0, 0, 0) == 0  # 1: PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            armed = False
+    else:
+        armed = False
+    if os.getppid() != parent:  # the parent died before the signal was armed
+        os._exit(1)
+    if not armed:
+
+        def watch() -> None:
+            while os.getppid() == parent:
+                time.sleep(0.5)
+            os._exit(1)
+
+        threading.Thread(target=watch, name="die-with-parent", daemon=True).start()
+
+
 __all__ = [
     "ALLOW_UNAUTHENTICATED_ENV",
     "ALLOW_UNAUTHENTICATED_FLAG",
@@ -240,6 +277,7 @@ __all__ = [
     "check_engine",
     "check_local_auth",
     "cluster_cpus",
+    "die_with_parent",
     "start_ray",
     "unauthenticated_allowed",
     "usable_cpus",

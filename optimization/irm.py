@@ -16,8 +16,6 @@ import hashlib
 import json
 import multiprocessing as mp
 import os
-import sys
-import threading
 import time
 import warnings
 from pathlib import Path
@@ -220,41 +218,15 @@ def _build_chunk(station: Station, poses: np.ndarray) -> dict:
 _WORKER_STATION: Station | None = None
 
 
-def _die_with_parent(parent: int) -> None:
-    """In a pool worker: end as soon as ``parent`` (the pid that started the pool) is gone,
-    also after a SIGKILL that left it no time to stop the pool (a worker would otherwise wait
-    on its task queue for ever, and keep multiprocessing's resource tracker alive). Linux:
-    ``prctl(PR_SET_PDEATHSIG, SIGKILL)``; elsewhere a daemon thread polls the parent's pid.
-    (The same rule as :func:`rl.bpnet.die_with_parent`.)"""
-    import signal
-
-    armed = False
-    if sys.platform.startswith("linux"):
-        import ctypes
-
-        try:  # 1: PR_SET_PDEATHSIG
-            armed = ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL), 0, 0, 0) == 0
-        except (OSError, AttributeError):
-            armed = False
-    if os.getppid() != parent:  # the parent died before the signal was armed
-        os._exit(1)
-    if not armed:
-
-        def watch() -> None:
-            while os.getppid() == parent:
-                time.sleep(0.5)
-            os._exit(1)
-
-        threading.Thread(target=watch, name="die-with-parent", daemon=True).start()
-
-
 def _worker_init(scenario: Scenario, parent: int) -> None:
     global _WORKER_STATION
     import signal
 
     # Ctrl-C reaches the whole process group: the parent stops the pool, workers stay quiet.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    _die_with_parent(parent)
+    from drake_mm.distributed import die_with_parent
+
+    die_with_parent(parent)
     _WORKER_STATION = make_station(scenario)
 
 

@@ -380,47 +380,14 @@ class RolloutSource(Protocol):
 _WORKER: dict = {}  # per worker process: the source it was built from and what it built
 
 
-def die_with_parent(parent: int) -> None:
-    """In a pool worker: end this process as soon as ``parent`` (the pid of the process that
-    started the pool) is gone, also when it was killed with SIGKILL and could not stop its
-    pool. A worker otherwise stays blocked on its task queue for ever (other workers hold the
-    queue's write end), and keeps multiprocessing's resource tracker alive with it.
-
-    Linux: the kernel sends SIGKILL when the thread that started the worker ends
-    (``prctl(PR_SET_PDEATHSIG)``; pools are started from the training's main thread).
-    Elsewhere: a daemon thread polls the parent's pid every half second.
-    """
-    import signal
-    import threading
-
-    if sys.platform.startswith("linux"):
-        import ctypes
-
-        try:
-            libc = ctypes.CDLL(None, use_errno=True)
-            armed = libc.prctl(1, int(signal.SIGKILL), 0, 0, 0) == 0  # 1: PR_SET_PDEATHSIG
-        except (OSError, AttributeError):
-            armed = False
-    else:
-        armed = False
-    if os.getppid() != parent:  # the parent died before the signal was armed
-        os._exit(1)
-    if not armed:
-
-        def watch() -> None:
-            while os.getppid() == parent:
-                time.sleep(0.5)
-            os._exit(1)
-
-        threading.Thread(target=watch, name="die-with-parent", daemon=True).start()
-
-
 def _worker_init(parent: int) -> None:
     """A data worker's start: dies with ``parent``; Ctrl-C (sent to the whole process group)
     is left to the parent, which stops the pool."""
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    from drake_mm.distributed import die_with_parent
+
     die_with_parent(parent)
 
 
@@ -503,8 +470,9 @@ def collect_pairs_parallel(
     """:func:`collect_pairs` with the episodes run by ``workers`` processes: the same pairs
     (episode k still uses seed + k, and the pairs are taken in episode order), in about
     1 / ``workers`` of the time. ``block`` episodes go to a worker at a time. The workers
-    end with this process, also when it is killed (:func:`die_with_parent`); ``check`` is
-    called at least every 0.2 s and may raise to stop the collection."""
+    end with this process, also when it is killed
+    (:func:`drake_mm.distributed.die_with_parent`); ``check`` is called at least every 0.2 s
+    and may raise to stop the collection."""
     if workers < 1 or block < 1:
         raise ValueError(f"workers and block must be positive, got {workers} and {block}")
     outcomes = _parallel_outcomes(source, seed, workers, block, check)

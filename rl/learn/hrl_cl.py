@@ -129,6 +129,7 @@ def train_hrl_cl(
     """Trains HRL or CL into ``out`` (resumable like ``ours``); returns the manifest."""
     if method not in ("hrl", "cl"):
         raise ValueError(f"train_hrl_cl trains hrl or cl, not {method!r}")
+    cfg.validate()  # before any work
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     resume = resume or extend
