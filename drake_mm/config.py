@@ -264,6 +264,97 @@ def _non_finite(obj, path: str = "") -> tuple[str, object] | None:
 IRM_MAX_CELLS = 50_000_000  # grid cells of one map (the default grid has about 1 million)
 
 
+@dc.dataclass(frozen=True)
+class Range:
+    """An interval of allowed values, closed unless ``open_low`` / ``open_high`` say
+    otherwise; ``str`` writes it as ``[lo, hi]``, ``(lo, hi]``, ..."""
+
+    low: float
+    high: float
+    open_low: bool = False
+    open_high: bool = False
+
+    def __contains__(self, value: float) -> bool:
+        above = value > self.low if self.open_low else value >= self.low
+        below = value < self.high if self.open_high else value <= self.high
+        return above and below
+
+    def __str__(self) -> str:
+        return (
+            f"{'(' if self.open_low else '['}{self.low:g}, {self.high:g}"
+            f"{')' if self.open_high else ']'}"
+        )
+
+
+def _positive(high: float) -> Range:
+    return Range(0.0, high, open_low=True)
+
+
+_TWO_PI = 2 * math.pi
+
+#: The allowed range of every numeric scenario key (each number of a list key). Upper bounds
+#: on the keys that set loop counts, sample counts or allocations (steps, substeps, seeds,
+#: poses, intervals, distances, noise) keep one ``evaluate`` episode of every method within
+#: seconds; the others are generous physical limits (a bound a user cannot reach is no bound).
+#: Lower bounds on speeds and the step keep motions from lasting days.
+RANGES: dict[str, Range] = {
+    "base.v_max": Range(0.01, 10.0),
+    "base.omega_max": Range(0.01, 10.0),
+    "arm.velocity_max": Range(0.01, 10.0),
+    "arm.acceleration_max": Range(0.01, 100.0),
+    "arm.tucked": Range(-_TWO_PI, _TWO_PI),
+    "control.dt": Range(0.1, 10.0),
+    "control.horizon": Range(1, 200),
+    "control.collision_substeps": Range(1, 50),
+    "noise.position_per_m": Range(0.0, 0.1),
+    "noise.yaw_per_m": Range(0.0, 0.1),
+    "sampler.start_distance": _positive(20.0),
+    "sampler.heading_error_deg": Range(0.0, 180.0),
+    "sampler.object_yaw": Range(-_TWO_PI, _TWO_PI),
+    "ik.position_tolerance": _positive(0.1),
+    "ik.orientation_tolerance": _positive(1.0),
+    "ik.minimum_distance": Range(0.0, 0.5),
+    "ik.influence_distance": Range(0.0, 1.0),
+    "ik.duplicate_tolerance": _positive(math.pi),
+    "irm.position_step": _positive(1.0),
+    "irm.yaw_step_deg": _positive(360.0),
+    # The TCP reaches ~1.3 m from the base centre: beyond 3 m a map cell is always empty.
+    "irm.radius_min": _positive(3.0),
+    "irm.radius_max": _positive(3.0),
+    "irm.workers": Range(1, 16),  # processes of ~0.5 GB each
+    "navigation.table_margin": Range(0.0, 1.0),
+    "navigation.nlp_intervals": Range(2, 200),
+    "navigation.final_approach": Range(0.0, 2.0),
+    "navigation.barrier_rate": _positive(1.0),
+    "planners.pbp_radius": _positive(10.0),
+    "planners.pbp_count": Range(1, 360),
+    "planners.mni_ik_weight": Range(0.0, 1e4),
+    "planners.mnmm_manipulability_weight": Range(0.0, 1e6),
+    "planners.mnmm_pregrasp_offset": Range(0.0, 1.0),
+    "planners.mnmm_seeds": Range(1, 20),
+    "planners.mnmm_min_distance": Range(0.0, 0.5),
+    "planners.max_replans": Range(0, 20),
+    "planners.max_steps": Range(1, 400),
+    **{f"rewards.alpha{k}": Range(-1e9, 1e9) for k in range(1, 8)},
+    "rewards.tau_time": Range(0.0, 1e9),
+    # A threshold on a score in [0, 1]: 1 would never grasp.
+    "rewards.tau_grasp": Range(0.0, 1.0, open_high=True),
+    "rewards.no_grasp_penalty": Range(-1e9, 1e9),
+    "rewards.scale": _positive(1.0),
+}
+
+
+def _out_of_range(s: Scenario) -> str:
+    """The error of the first numeric key outside its :data:`RANGES` entry ('' if none)."""
+    for key, allowed in RANGES.items():
+        block, name = key.split(".")
+        value = getattr(getattr(s, block), name)
+        values = value if isinstance(value, list) else [value]
+        if not all(v in allowed for v in values):
+            return f"scenario: {key} must be in {allowed}, got {value}"
+    return ""
+
+
 def _validate(s: Scenario) -> Scenario:
     def need(ok: bool, msg: str) -> None:
         if not ok:
@@ -292,32 +383,25 @@ def _validate(s: Scenario) -> Scenario:
             abs(dot) < 1e-9 * max(1.0, math.hypot(*a) * math.hypot(*c)),
             f"scenario: grasps[{g.name}] approach and closing must be orthogonal",
         )
-    need(
-        s.base.v_max > 0 and s.base.omega_max > 0,
-        f"scenario: base.v_max and base.omega_max must be positive, got {s.base.v_max}, "
-        f"{s.base.omega_max}",
-    )
     for key in ("velocity_max", "acceleration_max"):
         value = getattr(s.arm, key)
         vals = value if isinstance(value, list) else [value]
+        if any(isinstance(v, str) for v in vals):  # a text the loader split into characters
+            value = "".join(str(v) for v in vals)
         need(
-            len(vals) in (1, 6) and all(math.isfinite(x) and x > 0 for x in vals),
-            f"scenario: arm.{key} must be one positive number or six, got {value}",
+            len(vals) in (1, 6) and not isinstance(value, str),
+            f"scenario: arm.{key} must be one number or six, each in {RANGES['arm.' + key]}, "
+            f"got {value!r}",
         )
         if isinstance(value, list) and len(value) == 1:
             setattr(s.arm, key, float(value[0]))
     need(len(s.arm.tucked) == 6, "scenario: arm.tucked must have 6 joint angles")
-    need(s.control.dt > 0, "scenario: control.dt must be positive")
-    need(s.control.horizon >= 1, "scenario: control.horizon must be >= 1")
-    need(s.control.collision_substeps >= 1, "scenario: control.collision_substeps must be >= 1")
-    need(
-        s.noise.position_per_m >= 0 and s.noise.yaw_per_m >= 0,
-        f"scenario: noise.position_per_m and noise.yaw_per_m must be >= 0, got "
-        f"{s.noise.position_per_m}, {s.noise.yaw_per_m}",
-    )
+    # Every number within its range (RANGES), then the relations between numbers.
+    bad_range = _out_of_range(s)
+    need(not bad_range, bad_range)
     lo, hi = [*s.sampler.start_distance, math.nan, math.nan][:2]
     need(
-        len(s.sampler.start_distance) == 2 and 0 < lo <= hi,
+        len(s.sampler.start_distance) == 2 and lo <= hi,
         f"scenario: sampler.start_distance must be [min, max] with 0 < min <= max, "
         f"got {s.sampler.start_distance}",
     )
@@ -325,50 +409,11 @@ def _validate(s: Scenario) -> Scenario:
         len(s.sampler.object_yaw) == 2 and s.sampler.object_yaw[0] <= s.sampler.object_yaw[1],
         "scenario: sampler.object_yaw must be [min, max]",
     )
-    need(s.irm.position_step > 0 and s.irm.yaw_step_deg > 0, "scenario: irm steps must be > 0")
-    need(0 < s.irm.radius_min < s.irm.radius_max, "scenario: irm needs 0 < radius_min < radius_max")
-    need(s.irm.workers >= 1, "scenario: irm.workers must be >= 1")
-    need(0 < s.navigation.barrier_rate <= 1, "scenario: navigation.barrier_rate must be in (0, 1]")
-    need(s.planners.max_replans >= 0, "scenario: planners.max_replans must be >= 0")
-    need(s.planners.pbp_count >= 1, "scenario: planners.pbp_count must be >= 1")
-    need(s.planners.max_steps >= 1, "scenario: planners.max_steps must be >= 1")
-    need(s.planners.mnmm_seeds >= 1, "scenario: planners.mnmm_seeds must be >= 1")
+    need(s.irm.radius_min < s.irm.radius_max, "scenario: irm needs 0 < radius_min < radius_max")
     need(
         s.planners.mnmm_solver in MNMM_SOLVERS,
         f"scenario: planners.mnmm_solver must be one of {', '.join(MNMM_SOLVERS)}, got "
         f"{s.planners.mnmm_solver!r}",
-    )
-    for key in ("pbp_radius",):
-        need(getattr(s.planners, key) > 0, f"scenario: planners.{key} must be > 0")
-    for key in (
-        "mni_ik_weight",
-        "mnmm_manipulability_weight",
-        "mnmm_pregrasp_offset",
-        "mnmm_min_distance",
-    ):
-        need(getattr(s.planners, key) >= 0, f"scenario: planners.{key} must be >= 0")
-    need(s.navigation.table_margin >= 0, "scenario: navigation.table_margin must be >= 0")
-    need(s.navigation.final_approach >= 0, "scenario: navigation.final_approach must be >= 0")
-    need(s.navigation.nlp_intervals >= 2, "scenario: navigation.nlp_intervals must be >= 2")
-    need(
-        0 <= s.rewards.tau_grasp < 1,
-        f"scenario: rewards.tau_grasp must be in [0, 1) (a threshold on a score in [0, 1]), "
-        f"got {s.rewards.tau_grasp}",
-    )
-    need(s.rewards.scale > 0, "scenario: rewards.scale must be > 0")
-    need(s.rewards.tau_time >= 0, "scenario: rewards.tau_time must be >= 0")
-    need(
-        0 <= s.sampler.heading_error_deg <= 180,
-        f"scenario: sampler.heading_error_deg must be in [0, 180], got "
-        f"{s.sampler.heading_error_deg}",
-    )
-    for key in ("position_tolerance", "orientation_tolerance", "duplicate_tolerance"):
-        need(getattr(s.ik, key) > 0, f"scenario: ik.{key} must be > 0")
-    for key in ("minimum_distance", "influence_distance"):
-        need(getattr(s.ik, key) >= 0, f"scenario: ik.{key} must be >= 0")
-    need(
-        all(abs(q) <= 2 * math.pi for q in s.arm.tucked),
-        f"scenario: arm.tucked must be within the joint limits +-2 pi, got {s.arm.tucked}",
     )
     ring = math.pi * (s.irm.radius_max**2 - s.irm.radius_min**2)
     cells = ring / s.irm.position_step**2 * (360.0 / s.irm.yaw_step_deg)
@@ -422,7 +467,8 @@ def load_scenario(
         msg = " ".join(str(e).split())
         where = _locate_bad_key(scenario_file, scenario_name, scenario_text)
         prefix = f"invalid scenario value at '{where}'" if where else "invalid scenario"
-        raise ScenarioError(f"{prefix}: {msg}") from None
+        allowed = f" ({where} must be in {RANGES[where]})" if where in RANGES else ""
+        raise ScenarioError(f"{prefix}: {msg}{allowed}") from None
     return _validate(scenario)
 
 

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from drake_mm.config import Scenario, ScenarioError, load_scenario
+from drake_mm.config import RANGES, Scenario, ScenarioError, load_scenario
 
 
 def test_defaults_load():
@@ -200,3 +200,76 @@ def test_shipped_default_yaml_spells_out_the_defaults():
     assert load_scenario(str(path), "default") == Scenario()
     gt = load_scenario(str(path), "ground_truth")
     assert gt.noise.position_per_m == 0.0 and gt.noise.yaw_per_m == 0.0
+
+
+def _scalar_keys(obj=None, path=()):
+    """Dotted keys of every number (or list of numbers) of the scenario, grasps aside."""
+    obj = Scenario() if obj is None else obj
+    for f in dc.fields(obj):
+        v = getattr(obj, f.name)
+        if dc.is_dataclass(v):
+            yield from _scalar_keys(v, (*path, f.name))
+        elif isinstance(v, bool) or isinstance(v, str):
+            continue
+        elif isinstance(v, int | float) or (
+            isinstance(v, list) and v and not dc.is_dataclass(v[0])
+        ):
+            yield ".".join((*path, f.name))
+
+
+def test_every_numeric_key_has_a_range_and_the_defaults_lie_inside():
+    assert set(RANGES) == set(_scalar_keys())
+    for name in ("default", "ground_truth", "authors-limits"):
+        load_scenario(scenario_name=name)  # every packaged variant inside its ranges
+
+
+def _yaml(key: str, value) -> str:
+    block, name = key.split(".")
+    default = getattr(getattr(Scenario(), block), name)
+    if isinstance(default, list):
+        value = [value] * len(default)
+    elif isinstance(default, int):
+        value = int(value)
+    return f"{block}: {{{name}: {value}}}"
+
+
+@pytest.mark.parametrize("key", sorted(RANGES))
+def test_a_value_outside_a_range_names_the_key_and_the_range(key):
+    allowed = RANGES[key]
+    span = allowed.high - allowed.low
+    for value in (allowed.high + max(1.0, span), allowed.low - max(1.0, span)):
+        msg = _raises_naming(key, scenario_text=_yaml(key, value))
+        assert f"must be in {allowed}" in msg and "\n" not in msg, msg
+    for value in (allowed.low, allowed.high):  # closed ends are allowed
+        if not (allowed.open_low if value == allowed.low else allowed.open_high):
+            try:
+                load_scenario(scenario_text=_yaml(key, value))
+            except ScenarioError as e:  # only a relation between keys may refuse it
+                assert key not in str(e) or "must be in" not in str(e), str(e)
+
+
+@pytest.mark.parametrize(
+    "text, key, allowed",
+    [
+        # The issue's hangs and allocation: each was accepted and made one episode run for
+        # minutes (or asked for 7 TiB); now each is refused at load, naming its range.
+        ("control: {collision_substeps: 1000000000000}", "control.collision_substeps", "[1, 50]"),
+        ("planners: {pbp_count: 1000000000000}", "planners.pbp_count", "[1, 360]"),
+        ("sampler: {start_distance: [1e12, 1e12]}", "sampler.start_distance", "(0, 20]"),
+        ("control: {horizon: 1000000000000}", "control.horizon", "[1, 200]"),
+        ("control: {dt: 1e-6}", "control.dt", "[0.1, 10]"),
+        ("noise: {position_per_m: 1e12}", "noise.position_per_m", "[0, 0.1]"),
+        ("irm: {workers: 10000}", "irm.workers", "[1, 16]"),
+    ],
+)
+def test_the_values_that_hung_an_episode_are_refused_with_their_range(text, key, allowed):
+    msg = _raises_naming(key, scenario_text=text)
+    assert f"{key} must be in {allowed}" in msg, msg
+
+
+@pytest.mark.parametrize("text", ["2e-100", "abcdef", "a", "1e12"])
+def test_a_text_for_the_joint_limits_is_an_error_not_a_crash(text):
+    # The typed loader splits a text into characters for a list[float] | float field; six of
+    # them used to reach the checks as strings (a TypeError and a traceback).
+    msg = _raises_naming("arm.velocity_max", scenario_text=f"arm: {{velocity_max: {text}}}")
+    assert "[0.01, 10]" in msg and repr(text) in msg, msg
