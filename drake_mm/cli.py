@@ -6,11 +6,17 @@ problem and exit with status 2.
 """
 
 import argparse
+import ipaddress
 import json
 import math
+import os
+import re
+import socket
 import sys
+import tempfile
 from collections.abc import Sequence
 from importlib.metadata import entry_points
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -40,6 +46,27 @@ def _finite_float(text: str) -> float:
     return value
 
 
+def _bounded_float(lo: float, hi: float, unit: str = ""):
+    """An argparse type: a finite number in [lo, hi] (the error names the range)."""
+    suffix = f" {unit}" if unit else ""
+
+    def parse(text: str) -> float:
+        value = _finite_float(text)
+        if not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"must be in [{lo:g}, {hi:g}]{suffix}, got {value:g}")
+        return value
+
+    return parse
+
+
+#: |x|, |y| (m) and |yaw| (rad) of a pose given on the command line: the scene is a table at
+#: the origin with start poses a few metres away.
+POSE_LIMIT = 100.0
+_pose_value = _bounded_float(-POSE_LIMIT, POSE_LIMIT, "(m for x and y, rad for a yaw)")
+#: UR5e joint range (rad), the one ``arm.tucked`` is held to.
+_joint_angle = _bounded_float(-2 * math.pi, 2 * math.pi, "rad (the UR5e joint range)")
+
+
 def _positive_int(text: str) -> int:
     try:
         value = int(text)
@@ -48,6 +75,58 @@ def _positive_int(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
     return value
+
+
+#: Scenes of one evaluation (and of report's and fig6's): scenes are sampled up front.
+MAX_EPISODES = 100_000
+
+
+def episodes_int(text: str) -> int:
+    """A number of episodes: an integer in 1..MAX_EPISODES."""
+    value = _positive_int(text)
+    if value > MAX_EPISODES:
+        raise argparse.ArgumentTypeError(f"must be in 1-{MAX_EPISODES}, got {value}")
+    return value
+
+
+#: Largest ``--noise`` scale: 100 x the paper's 1 % of the distance is a standard deviation
+#: equal to the distance itself (an estimate anywhere in the room).
+MAX_NOISE_SCALE = 100.0
+
+
+def noise_flag(text: str) -> str:
+    """``--noise``: paper, none or a scale in [0, MAX_NOISE_SCALE]; returned as given."""
+    from drake_mm.evaluation import noise_scale
+
+    try:
+        value = noise_scale(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    if value > MAX_NOISE_SCALE:
+        raise argparse.ArgumentTypeError(
+            f"the noise scale must be in [0, {MAX_NOISE_SCALE:g}] (x the paper's noise), got {text}"
+        )
+    return text
+
+
+NOISE_HELP = f"paper (default), none, or a scale in [0, {MAX_NOISE_SCALE:g}] of the paper's noise"
+
+_HOST_LABEL = re.compile(r"(?!-)[A-Za-z0-9-]{1,63}(?<!-)")
+
+
+def _host(text: str) -> str:
+    """``--host``: an IP address or a host name (letters, digits, '-' and '.')."""
+    try:
+        ipaddress.ip_address(text)
+        return text
+    except ValueError:
+        pass
+    name = text[:-1] if text.endswith(".") else text
+    if not name or len(name) > 253 or not all(_HOST_LABEL.fullmatch(x) for x in name.split(".")):
+        raise argparse.ArgumentTypeError(
+            f"not a valid host name or IP address: {text!r} (e.g. localhost, 127.0.0.1, 0.0.0.0)"
+        )
+    return text
 
 
 def seed_int(text: str) -> int:
@@ -102,15 +181,15 @@ def _base_pose_flag(p: argparse.ArgumentParser, default=None) -> None:
     p.add_argument(
         "--base-pose",
         nargs=3,
-        type=_finite_float,
+        type=_pose_value,
         metavar=("X", "Y", "THETA"),
         default=default,
         required=default is None,
-        help="base frame pose in the world: x (m), y (m), yaw (rad)",
+        help=f"base frame pose in the world: x (m), y (m), yaw (rad), each within +-{POSE_LIMIT:g}",
     )
     p.add_argument(
         "--object-yaw",
-        type=_finite_float,
+        type=_pose_value,
         default=0.0,
         metavar="PSI",
         help="object yaw on the table (rad), default 0",
@@ -139,6 +218,17 @@ def _positive_float(text: str) -> float:
     value = _finite_float(text)
     if value <= 0:
         raise argparse.ArgumentTypeError(f"must be > 0, got {value:g}")
+    return value
+
+
+MAX_SPEED = 100.0  # playback speed of a recording
+MAX_HOLD = 60.0  # s, show's hold at each IK solution
+
+
+def _speed(text: str) -> float:
+    value = _positive_float(text)
+    if value > MAX_SPEED:
+        raise argparse.ArgumentTypeError(f"must be > 0 and <= {MAX_SPEED:g}, got {value:g}")
     return value
 
 
@@ -191,9 +281,10 @@ def add_recording_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--png", help="top-view PNG (default: beside --html, same name, .png)")
     p.add_argument(
         "--speed",
-        type=_positive_float,
+        type=_speed,
         default=1.0,
-        help="playback speed of the recording (1 = real episode time, the default)",
+        help=f"playback speed of the recording (1 = real episode time, the default; at most "
+        f"{MAX_SPEED:g})",
     )
     p.add_argument(
         "--port",
@@ -203,6 +294,7 @@ def add_recording_flags(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--host",
+        type=_host,
         default="localhost",
         help="address Meshcat listens on (default localhost: only this machine can connect; "
         "0.0.0.0 opens it to the network, with a warning)",
@@ -232,21 +324,66 @@ def open_meshcat(args):
     return start_meshcat(args.port, host=host)
 
 
-def check_recording_outputs(args) -> None:
-    """Output paths are checked before any work (a folder, or an unwritable place, is an
-    error now rather than after the episode)."""
-    from pathlib import Path
+def check_output(flag: str, value: str | os.PathLike, *, folder: bool = False) -> Path:
+    """Checks, before any work, that an output (``--out``, ``--html``, ``--png``, ...) can be
+    written: a file path must not be a folder, a folder path not a file, and the nearest
+    existing folder above it must accept new files. Creates nothing.
 
+    Raises:
+        CliError: one line naming the flag and the path.
+    """
+    path = Path(value)
+    if folder and path.exists() and not path.is_dir():
+        raise CliError(f"drake-mm: {flag} {value} exists and is not a folder")
+    if not folder and path.is_dir():
+        raise CliError(f"drake-mm: {flag} {value} is a directory; give a file name")
+    nearest = (path if folder else path.parent).absolute()
+    while not nearest.exists():
+        nearest = nearest.parent
+    if not nearest.is_dir():
+        raise CliError(f"drake-mm: {flag} {value}: {nearest} is not a directory")
+    try:  # an unnamed temporary file: root, read-only mounts and ACLs all answer truthfully
+        with tempfile.TemporaryFile(dir=nearest):
+            pass
+    except OSError:
+        raise CliError(
+            f"drake-mm: {flag} {value} cannot be written ({nearest} is not writable)"
+        ) from None
+    return path
+
+
+def check_recording_outputs(args) -> None:
+    """The outputs and the Meshcat address of a recording command, checked before any work:
+    ``--html`` / ``--png`` writable (a folder, or an unwritable place, is an error now rather
+    than after the episode), ``--host`` an address of this machine when a live Meshcat will
+    be started."""
     for flag in ("html", "png"):
         value = getattr(args, flag, None)
-        if not value:
+        if value:
+            check_output(f"--{flag}", value)
+    host = getattr(args, "host", None)
+    if host and not getattr(args, "html", None):
+        _check_host(host)
+
+
+def _check_host(host: str) -> None:
+    """Raises CliError unless ``host`` resolves to an address this machine can listen on
+    (tried with a socket bound to a free port, then closed)."""
+    try:
+        infos = socket.getaddrinfo(host, None, type=socket.SOCK_STREAM)
+    except (OSError, UnicodeError) as e:
+        raise CliError(f"drake-mm: --host {host} is not a valid host: {e}") from None
+    for family, kind, proto, _, address in infos:
+        try:
+            with socket.socket(family, kind, proto) as probe:
+                probe.bind((address[0], 0, *address[2:]))
+            return
+        except OSError:
             continue
-        path = Path(value)
-        if path.is_dir():
-            raise CliError(f"drake-mm: --{flag} {value} is a directory; give a file name")
-        parent = path.parent if str(path.parent) else Path(".")
-        if parent.exists() and not parent.is_dir():
-            raise CliError(f"drake-mm: --{flag} {value}: {parent} is not a directory")
+    raise CliError(
+        f"drake-mm: --host {host} is not an address of this machine (Meshcat cannot listen on "
+        f"{infos[0][4][0] if infos else host})"
+    )
 
 
 def finish_recording(meshcat, args, page: dict, traces, station, irm=None) -> None:
@@ -335,8 +472,11 @@ def cmd_show(args) -> int:
     from drake_mm.station import make_station
     from drake_mm.timing import joint_motion_time, motion_progress
 
-    if args.seconds_per_solution < 0:
-        raise CliError("drake-mm show: --seconds-per-solution must be >= 0")
+    if not 0 <= args.seconds_per_solution <= MAX_HOLD:
+        raise CliError(
+            f"drake-mm show: --seconds-per-solution must be >= 0 and <= {MAX_HOLD:g}, got "
+            f"{args.seconds_per_solution:g}"
+        )
     check_recording_outputs(args)
     scenario = _scenario(args)
     probe = make_station(scenario)
@@ -494,9 +634,15 @@ def cmd_evaluate(args) -> int:
         return 0
     if not args.out:
         raise CliError("drake-mm evaluate: the following arguments are required: --out")
+    check_output("--out", args.out, folder=True)
     scenario = _scenario(args)
-    if args.methods:
-        methods = args.methods.split(",")
+    if args.methods is not None:  # given, even empty: "" is an error, not every method
+        from drake_mm.evaluation import check_methods
+
+        try:
+            methods = check_methods(args.methods.split(","))
+        except ValueError as e:
+            raise CliError(f"drake-mm evaluate: --methods {args.methods!r}: {e}") from None
     else:  # every registered method that can run here (a learned one needs its policy)
         from drake_mm.evaluation import noise_scale
         from drake_mm.methods import MethodContext
@@ -544,15 +690,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     fk = sub.add_parser("fk", help="forward kinematics: arm base, flange and TCP in the world")
     fk.add_argument(
-        "--base-pose", nargs=3, type=_finite_float, required=True, metavar=("X", "Y", "THETA")
+        "--base-pose", nargs=3, type=_pose_value, required=True, metavar=("X", "Y", "THETA")
     )
     fk.add_argument(
         "--q",
         nargs=6,
-        type=_finite_float,
+        type=_joint_angle,
         required=True,
         metavar=("Q1", "Q2", "Q3", "Q4", "Q5", "Q6"),
-        help="UR5e joint angles (rad, official DH convention)",
+        help="UR5e joint angles (rad, official DH convention, each within +-2 pi)",
     )
     fk.add_argument("--json", action="store_true")
     _add_scenario_flags(fk)
@@ -565,7 +711,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--seconds-per-solution",
         type=_finite_float,
         default=1.0,
-        help="hold at each IK solution (s, >= 0)",
+        help=f"hold at each IK solution (s, 0-{MAX_HOLD:g})",
     )
     _add_scenario_flags(show)
     show.set_defaults(func=cmd_show)
@@ -579,12 +725,14 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument(
         "--list-methods", action="store_true", help="print the registered methods and exit"
     )
-    ev.add_argument("--episodes", type=_positive_int, default=2000)
+    ev.add_argument("--episodes", type=episodes_int, default=2000, help=f"scenes, 1-{MAX_EPISODES}")
     ev.add_argument("--seed", type=seed_int, default=0)
     ev.add_argument(
         "--noise",
+        type=noise_flag,
         default="paper",
-        help="paper (default), none, or a number: the scale of the paper's noise",
+        help=f"paper (default), none, or a number in [0, {MAX_NOISE_SCALE:g}]: the scale of "
+        "the paper's noise",
     )
     ev.add_argument("--no-replan", action="store_true", help="switch re-planning off")
     ev.add_argument(
@@ -620,7 +768,7 @@ def build_parser() -> argparse.ArgumentParser:
     cmp.add_argument("--methods", required=True, help="comma-separated registered method names")
     cmp.add_argument("--seed", type=seed_int, default=0)
     cmp.add_argument("--scene", type=_scene_index, default=0, help="scene index in the seed's list")
-    cmp.add_argument("--noise", default="paper", help="paper (default), none, or a number")
+    cmp.add_argument("--noise", type=noise_flag, default="paper", help=NOISE_HELP)
     cmp.add_argument("--no-replan", action="store_true", help="switch re-planning off")
     _add_policy_flags(cmp)
     add_recording_flags(cmp)

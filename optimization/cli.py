@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from drake_mm.cli import (
+    NOISE_HELP,
     CliError,
     _add_scenario_flags,
     _scenario,
@@ -16,6 +17,7 @@ from drake_mm.cli import (
     add_recording_flags,
     check_recording_outputs,
     finish_recording,
+    noise_flag,
     open_meshcat,
     seed_int,
 )
@@ -103,7 +105,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     sp.add_argument(
         "--scene", type=_scene_index, default=0, help="index of the scene in the seed's list"
     )
-    sp.add_argument("--noise", default="paper", help="paper (default), none, or a number")
+    sp.add_argument("--noise", type=noise_flag, default="paper", help=NOISE_HELP)
     sp.add_argument("--no-replan", action="store_true")
     add_recording_flags(sp)
     _add_scenario_flags(sp)

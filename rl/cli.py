@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from drake_mm.cli import (
+    NOISE_HELP,
     TRUST_PICKLE_HELP,
     CliError,
     _add_scenario_flags,
@@ -16,8 +17,11 @@ from drake_mm.cli import (
     _scenario,
     _scene_index,
     add_recording_flags,
+    check_output,
     check_recording_outputs,
+    episodes_int,
     finish_recording,
+    noise_flag,
     open_meshcat,
     seed_int,
 )
@@ -86,6 +90,7 @@ def cmd_train(args) -> int:
     from rl.learn.hrl_cl import train_hrl_cl
     from rl.learn.pipeline import train_pipeline
 
+    check_output("--out", args.out, folder=True)
     scenario = _scenario(args)
     try:
         layers = tuple(int(x) for x in args.layers.split(","))
@@ -168,10 +173,8 @@ def cmd_sweep(args) -> int:
         raise CliError(f"sweep: --cpus-per-trial must be >= 1, got {args.cpus_per_trial}")
     args.seed = 0
     cfg = train_config(args)  # checks the budget flags once, before any trial starts
+    check_output("--out", args.out, folder=True)
     _scenario(args)  # and the scenario
-    from drake_mm.evaluation import check_out_dir
-
-    check_out_dir(Path(args.out))
     common: list[str] = []
     for flag in (
         "steps_per_layer",
@@ -238,6 +241,11 @@ def cmd_report(args) -> int:
     learning = Path(args.learning) if args.learning else RESULTS / "learning"
     if args.learning and not learning.is_dir():
         raise CliError(f"report: --learning {learning} is not a folder")
+    check_output("--out", args.out, folder=True)
+    if learning.is_dir():
+        from rl.report import learning_numbers
+
+        learning_numbers(learning)  # a malformed curve or done.json: an error before any run
     command = "drake-mm " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     path = report(
         Path(args.out),
@@ -312,6 +320,7 @@ def cmd_fig6(args) -> int:
     from rl.policy import RESULTS
 
     torch.set_num_threads(1)
+    check_output("--out", args.out, folder=True)
     scenario = _scenario(args)
     policies = {
         "without r_arm^s": Path(args.no_shaping_policy or RESULTS / "policy-noshaping"),
@@ -341,6 +350,7 @@ def cmd_export_policy(args) -> int:
         if args.folder and args.policy and Path(args.folder) != Path(args.policy):
             raise CliError("export-policy: give the policy folder once (FOLDER or --policy)")
         folder = Path(args.folder or args.policy or DEFAULT_POLICY)
+        check_output("--onnx", args.onnx, folder=True)
         for f in export_onnx(folder, args.onnx, _scenario(args)):
             print(f"wrote {f}")
         return 0
@@ -498,15 +508,19 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         help="regenerate the paper's evaluation (Table I, Figs. 5-7, a noise study) beside "
         "the paper's numbers, with the claims that hold and those that do not",
     )
-    rp.add_argument("--episodes", type=int, default=2000, help="Table I scenes (default 2000)")
+    rp.add_argument(
+        "--episodes", type=episodes_int, default=2000, help="Table I scenes (default 2000)"
+    )
     rp.add_argument("--seed", type=seed_int, default=0, help="scene seed (default 0)")
     rp.add_argument(
         "--study-episodes",
-        type=int,
+        type=episodes_int,
         default=200,
         help="scenes per point of Fig. 7 and the noise study (default 200)",
     )
-    rp.add_argument("--fig6-episodes", type=int, default=500, help="Fig. 6 episodes (default 500)")
+    rp.add_argument(
+        "--fig6-episodes", type=episodes_int, default=500, help="Fig. 6 episodes (default 500)"
+    )
     rp.add_argument(
         "--learning",
         default=None,
@@ -526,7 +540,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "--method", default="ours", help="learned method (ours, ours-3j, ...; default ours)"
     )
     spo.add_argument("--policy", help="policy folder (default: the method's shipped policy)")
-    spo.add_argument("--noise", default="paper", help="paper (default), none, or a number")
+    spo.add_argument("--noise", type=noise_flag, default="paper", help=NOISE_HELP)
     spo.add_argument("--trust-pickle", action="store_true", help=TRUST_PICKLE_HELP)
     add_recording_flags(spo)
     _add_scenario_flags(spo)
@@ -540,7 +554,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "--no-shaping-policy",
         help="policy whose pi_arm was trained without r_arm^s (default: results/policy-noshaping)",
     )
-    f6.add_argument("--episodes", type=int, default=500)
+    f6.add_argument("--episodes", type=episodes_int, default=500)
     f6.add_argument("--seed", type=seed_int, default=2, help="scene seed (not an evaluation seed)")
     f6.add_argument("--out", required=True)
     _add_scenario_flags(f6)

@@ -190,16 +190,25 @@ def fig6(
     seed: int = 1,
     progress: bool = True,
 ) -> dict:
-    """Collects, summarises and plots every policy; writes ``fig6.png`` and ``fig6.json``."""
+    """Collects, summarises and plots every policy; writes ``fig6.png`` and ``fig6.json``.
+
+    Raises:
+        OSError: ``out`` cannot be written (checked before any episode runs).
+        CheckpointError: a policy folder is missing or damaged (every policy is loaded
+            before the first episode).
+    """
+    from drake_mm.evaluation import check_out_dir
+
+    out = check_out_dir(Path(out))
+    loaded = {label: LayeredPolicy(folder) for label, folder in policies.items()}
     results: dict[str, dict] = {}
     for label, folder in policies.items():
-        data = collect(LayeredPolicy(folder), scenario, episodes, seed, progress=progress)
+        data = collect(loaded[label], scenario, episodes, seed, progress=progress)
         if data["used"] == 0:
             raise ValueError(
                 f"fig6: policy {folder} had no successful episode of >= {BACK + 1} steps"
             )
         results[label] = {"data": data, "summary": summarise(data), "policy": str(folder)}
-    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     plot(results, out / "fig6.png")
     record = {

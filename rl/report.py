@@ -23,12 +23,14 @@ import csv
 import dataclasses as dc
 import json
 import math
+import re
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
 from drake_mm.config import Scenario
+from drake_mm.errors import DrakeMmError
 
 # Paper Table I: navigation mean, std; manipulation mean, std; total; success (%).
 PAPER_TABLE = {
@@ -282,9 +284,88 @@ def _evaluate(methods, episodes, seed, noise, replan, workers, scenario, out, pr
     return evaluate(cfg, scenario, out, progress=progress)
 
 
+class LearningFolderError(DrakeMmError, ValueError):
+    """A file of a ``--learning`` sweep folder that cannot be read as the sweep wrote it."""
+
+
+#: Columns of a stage's ``curve.csv`` (as training writes them; ``manip_time`` may be empty).
+CURVE_COLUMNS = ("steps", "success", "return", "manip_time", "wall_s")
+_TRIAL = re.compile(r"seed(\d+)")
+
+
+def _trials(method_dir: Path) -> list[Path]:
+    """The trial folders ``seed<N>`` of a method, in seed order (anything else is ignored)."""
+    found = [p for p in method_dir.iterdir() if p.is_dir() and _TRIAL.fullmatch(p.name)]
+    return sorted(found, key=lambda p: int(p.name[4:]))
+
+
+def read_curve(path: Path) -> list[dict]:
+    """The rows of a stage's ``curve.csv``, checked: every column of :data:`CURVE_COLUMNS`,
+    an integer step count >= 0, a success rate in [0, 1], finite numbers.
+
+    Raises:
+        LearningFolderError: one line naming the file (and the line) that is malformed.
+    """
+
+    def bad(why: str) -> LearningFolderError:
+        return LearningFolderError(f"malformed learning curve {path}: {why}")
+
+    try:
+        with open(path, newline="") as f:
+            reader = csv.DictReader(f)
+            fields = reader.fieldnames or []
+            missing = [c for c in CURVE_COLUMNS if c not in fields]
+            if missing:
+                raise bad(
+                    f"no column {', '.join(missing)} (columns: {', '.join(fields) or 'none'})"
+                )
+            rows = []
+            for line, r in enumerate(reader, start=2):
+                try:
+                    row = {
+                        "steps": int(r["steps"]),
+                        "success": float(r["success"]),
+                        "return": float(r["return"]),
+                        "manip_time": float(r["manip_time"]) if r["manip_time"] else None,
+                        "wall_s": float(r["wall_s"]),
+                    }
+                except (TypeError, ValueError):
+                    raise bad(f"line {line} is not numbers: {dict(r)}") from None
+                numbers = [v for v in row.values() if v is not None]
+                if not all(math.isfinite(v) for v in numbers) or row["steps"] < 0:
+                    raise bad(f"line {line} has a negative step or a non-finite number")
+                if not 0 <= row["success"] <= 1:
+                    raise bad(f"line {line}: success {row['success']} is not in [0, 1]")
+                rows.append(row)
+    except (OSError, UnicodeDecodeError, csv.Error) as e:
+        raise bad(" ".join(str(e).split())) from None
+    return rows
+
+
+def _read_json(path: Path, keys: dict[str, type | tuple[type, ...]]) -> dict:
+    """A JSON object with ``keys`` of the given types, else LearningFolderError naming it."""
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as e:
+        raise LearningFolderError(f"malformed {path}: {' '.join(str(e).split())}") from None
+    if not isinstance(data, dict):
+        raise LearningFolderError(f"malformed {path}: not a JSON object")
+    for key, kind in keys.items():
+        if not isinstance(data.get(key), kind) or isinstance(data.get(key), bool):
+            raise LearningFolderError(f"malformed {path}: {key!r} missing or of the wrong type")
+    return data
+
+
 def learning_numbers(learning: Path) -> dict:
     """Per method from a sweep folder: final validation success (mean over finished seeds),
-    the best success ever reached, CL's stage-1 final success."""
+    the best success ever reached, CL's stage-1 final success.
+
+    Every file Fig. 5 reads (each stage's ``curve.csv`` and ``done.json``, each trial's
+    ``train.json``) is checked here, so ``report`` calls it before any evaluation.
+
+    Raises:
+        LearningFolderError: a malformed file, named.
+    """
     from rl.hrl_cl import stage_names
     from rl.sweep import trial_done
 
@@ -292,21 +373,23 @@ def learning_numbers(learning: Path) -> dict:
     for method_dir in sorted(p for p in learning.iterdir() if p.is_dir()):
         m = method_dir.name
         finals, best, stage1, seen = [], 0.0, [], False
-        for trial in sorted(method_dir.glob("seed*")):
+        for trial in _trials(method_dir):
+            if (trial / "train.json").exists():
+                _read_json(trial / "train.json", {"config": dict})
             for stage in stage_names(m):
                 path = trial / stage / "curve.csv"
                 if path.exists():
-                    with open(path) as f:
-                        for r in csv.DictReader(f):
-                            seen = True
-                            if stage == stage_names(m)[-1] or m != "cl":
-                                best = max(best, float(r["success"]))
-            if trial_done(trial, m):
-                done = json.loads((trial / stage_names(m)[-1] / "done.json").read_text())
-                finals.append(done["final_success"])
-                if m == "cl":
-                    d1 = json.loads((trial / "stage1" / "done.json").read_text())
-                    stage1.append(d1["final_success"])
+                    for r in read_curve(path):
+                        seen = True
+                        if stage == stage_names(m)[-1] or m != "cl":
+                            best = max(best, r["success"])
+                done_path = trial / stage / "done.json"
+                if done_path.exists():
+                    done = _read_json(done_path, {"final_success": (int, float), "steps": int})
+                    if stage == stage_names(m)[-1] and trial_done(trial, m):
+                        finals.append(done["final_success"])
+                    if m == "cl" and stage == "stage1" and trial_done(trial, m):
+                        stage1.append(done["final_success"])
         if not seen:
             continue
         res[m] = {
@@ -339,6 +422,9 @@ def report(
     out = check_out_dir(Path(out))
     if quick:  # one process: worker start-up would dominate
         episodes, study_episodes, fig6_episodes, workers = min(episodes, 4), 2, 6, 1
+    learning = Path(learning) if learning is not None else None
+    if learning is not None and learning.is_dir():  # read first: a malformed file fails now
+        learned = learning_numbers(learning)
     methods, skipped = available_methods(scenario)
     out.mkdir(parents=True, exist_ok=True)
     numbers: dict = {"table": {}, "fig7": {}, "noise": {}}
@@ -380,9 +466,8 @@ def report(
             )
             numbers["noise"][key] = {m: _row(s, m) for m in methods}
     # Fig. 5.
-    learning = Path(learning) if learning is not None else None
     if learning is not None and learning.is_dir():
-        numbers["learning"] = learning_numbers(learning)
+        numbers["learning"] = learned
         _fig5(learning, out)
     # Fig. 6.
     from rl.policy import RESULTS
@@ -433,7 +518,7 @@ def _fig5(learning: Path, out: Path) -> None:
     from rl.sweep import aggregate, plot_fig5
 
     methods = [p.name for p in sorted(learning.iterdir()) if p.is_dir()]
-    seeds = sorted({int(s.name[4:]) for m in methods for s in (learning / m).glob("seed*")})
+    seeds = sorted({int(t.name[4:]) for m in methods for t in _trials(learning / m)})
     rows = aggregate(learning, methods, seeds) if seeds else []
     if rows:
         cfg = {}

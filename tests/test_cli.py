@@ -169,3 +169,192 @@ def test_layer_envs_refuse_a_wrong_action_shape():
         env.step([0.1, 0.2, 0.3])
     with pytest.raises(ValueError, match="finite"):
         env.step([float("nan"), 0.0])
+
+
+# -- ranges of the command-line numbers (each was accepted before) ---------------------------
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["ik", "--base-pose", "1e300", "0", "0"], "must be in [-100, 100]"),
+        (["ik", "--base-pose", "-0.95", "0", "0", "--object-yaw", "1e300"], "[-100, 100]"),
+        (["fk", "--base-pose", "0", "0", "0", "--q", "1e300", *"00000"], "[-6.28319, 6.28319]"),
+        (["evaluate", "--noise", "1e300", "--out", "x"], "noise scale must be in [0, 100]"),
+        (["compare-episode", "--methods", "pbp", "--noise", "1e300"], "must be in [0, 100]"),
+        (["show-plan", "--method", "pbp", "--noise", "1e300"], "must be in [0, 100]"),
+        (["show-policy", "--noise", "1e300"], "must be in [0, 100]"),
+        (["evaluate", "--episodes", "1000000000000", "--out", "x"], "must be in 1-100000"),
+        (["fig6", "--episodes", "0", "--out", "x"], "must be >= 1"),
+        (["show", "--speed", "1e300"], "<= 100"),
+        (["show", "--seconds-per-solution", "1e300", "--no-wait"], "<= 60"),
+    ],
+)
+def test_a_number_outside_its_range_is_a_one_line_error(argv, needle, capsys):
+    rc, _out, err = run(capsys, *argv)
+    assert rc == 2 and needle in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_an_empty_method_list_is_an_error_not_every_method(tmp_path, capsys):
+    # It used to run all ten methods.
+    out = tmp_path / "ev"
+    for methods in ("", " , "):
+        rc, _out, err = run(capsys, "evaluate", "--methods", methods, "--out", str(out))
+        assert rc == 2 and "no method given" in err and "--methods" in err, err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("command", ["show", "show-plan --method pbp", "show-policy"])
+def test_an_invalid_host_says_so(command, capsys):
+    # It used to say "could not listen on any port (busy?)" after the episode.
+    rc, _out, err = run(capsys, *command.split(), "--host", "not a host", "--no-wait")
+    assert rc == 2 and "not a valid host name or IP address: 'not a host'" in err, err
+    assert "busy" not in err
+    rc, _out, err = run(capsys, *command.split(), "--host", "192.0.2.1", "--no-wait")
+    assert rc == 2 and "--host 192.0.2.1 is not an address of this machine" in err, err
+
+
+def test_the_hosts_a_meshcat_can_listen_on_pass_the_check():
+    from drake_mm.cli import _check_host
+
+    for host in ("localhost", "127.0.0.1", "0.0.0.0"):
+        _check_host(host)
+
+
+# -- outputs checked before any work, in every subcommand ------------------------------------
+UNWRITABLE = "/proc/drake-mm-no-such-folder"  # nothing can create files in /proc, not even root
+
+OUTPUTS = [
+    ["show", "--no-wait", "--html", f"{UNWRITABLE}/scene.html"],
+    ["show", "--no-wait", "--png", f"{UNWRITABLE}/scene.png"],
+    ["show-plan", "--method", "pbp", "--html", f"{UNWRITABLE}/plan.html"],
+    ["show-policy", "--html", f"{UNWRITABLE}/policy.html"],
+    ["show-policy", "--no-wait", "--png", f"{UNWRITABLE}/policy.png"],
+    ["compare-episode", "--methods", "ours,pbp", "--html", f"{UNWRITABLE}/cmp.html"],
+    ["evaluate", "--methods", "pbp", "--episodes", "1", "--out", UNWRITABLE],
+    ["train", "--out", UNWRITABLE],
+    ["sweep", "--engine", "local", "--out", UNWRITABLE],
+    ["report", "--quick", "--out", UNWRITABLE],
+    ["fig6", "--episodes", "1", "--out", UNWRITABLE],
+    ["export-policy", "--onnx", UNWRITABLE],
+]
+
+
+@pytest.mark.parametrize("argv", OUTPUTS, ids=[" ".join(a[:1] + a[-2:-1]) for a in OUTPUTS])
+def test_an_unwritable_output_fails_before_any_work(argv, capsys, monkeypatch):
+    # Every command reads its scenario before it starts working: an output error that comes
+    # first comes before any work. (fig6 --out, show-policy --html and compare-episode --html
+    # used to fail only after their episodes.)
+    import drake_mm.cli
+    import optimization.cli
+    import rl.cli
+
+    def no_work(args):
+        raise AssertionError("the command started working before checking its output")
+
+    for module in (drake_mm.cli, optimization.cli, rl.cli):
+        monkeypatch.setattr(module, "_scenario", no_work)
+    rc, _out, err = run(capsys, *argv)
+    assert rc == 2 and len(err.strip().splitlines()) == 1, err
+    assert UNWRITABLE in err and "cannot be written" in err, err
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["fig6", "--episodes", "1", "--out", "{file}"],
+        ["evaluate", "--methods", "pbp", "--out", "{file}"],
+        ["show-policy", "--html", "{file}/policy.html", "--no-wait"],
+        ["compare-episode", "--methods", "pbp", "--html", "{file}/cmp.html", "--no-wait"],
+    ],
+)
+def test_an_output_under_or_onto_a_file_fails_before_any_work(argv, tmp_path, capsys):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    argv = [a.replace("{file}", str(blocker)) for a in argv]
+    rc, _out, err = run(capsys, *argv)
+    assert rc == 2 and str(blocker) in err and len(err.strip().splitlines()) == 1, err
+    assert "not a folder" in err or "not a directory" in err, err
+
+
+# -- report --learning: a malformed sweep file is named, before any evaluation ---------------
+GOOD_CURVE = "steps,success,return,manip_time,wall_s\n0,0.0,-0.7,,0.0\n2000,0.5,187.3,3.1,45.2\n"
+
+
+@pytest.mark.parametrize(
+    "name, text, needle",
+    [
+        ("layer1/curve.csv", "steps,succes\n0,0.5\n", "no column success"),
+        ("layer1/curve.csv", GOOD_CURVE + "4000,half,1,,2\n", "line 4 is not numbers"),
+        ("layer1/curve.csv", GOOD_CURVE + "4000,1.5,1,,2\n", "not in [0, 1]"),
+        ("layer1/curve.csv", b"\xff\xfe\x00steps", "can't decode"),
+        ("layer1/done.json", "[]", "not a JSON object"),
+        ("layer1/done.json", '{"steps": 10}', "'final_success' missing"),
+        ("layer1/done.json", "{", "malformed"),
+        ("train.json", '{"command": "x"}', "'config' missing"),
+    ],
+    ids=[
+        "curve-no-column",
+        "curve-text",
+        "curve-success-above-1",
+        "curve-binary",
+        "done-list",
+        "done-no-final",
+        "done-truncated",
+        "train-no-config",
+    ],
+)
+def test_a_malformed_learning_folder_is_one_line_naming_the_file_before_any_run(
+    name, text, needle, tmp_path, capsys, monkeypatch
+):
+    # A malformed curve.csv used to be a KeyError, and only after every evaluation had run.
+    import rl.report
+
+    trial = tmp_path / "learning" / "ours" / "seed0"
+    for k in (1, 2, 3):
+        (trial / f"layer{k}").mkdir(parents=True)
+        (trial / f"layer{k}" / "curve.csv").write_text(GOOD_CURVE)
+    if isinstance(text, bytes):
+        (trial / name).write_bytes(text)
+    else:
+        (trial / name).write_text(text)
+
+    def no_run(*args, **kwargs):
+        raise AssertionError("an evaluation ran before the learning folder was read")
+
+    monkeypatch.setattr(rl.report, "_evaluate", no_run)
+    out = tmp_path / "report"
+    argv = ["report", "--quick", "--quiet", "--learning", str(tmp_path / "learning")]
+    rc, _out, err = run(capsys, *argv, "--out", str(out))
+    assert rc == 2 and len(err.strip().splitlines()) == 1, err
+    assert str(trial / name) in err and needle in err, err
+    with pytest.raises(rl.report.LearningFolderError, match=re.escape(str(trial / name))):
+        rl.report.report(out, None, learning=tmp_path / "learning", quick=True, progress=False)
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_a_well_formed_learning_folder_gives_its_numbers(tmp_path):
+    from rl.report import learning_numbers
+
+    trial = tmp_path / "ours" / "seed0"
+    for k in (1, 2, 3):
+        (trial / f"layer{k}").mkdir(parents=True)
+        (trial / f"layer{k}" / "curve.csv").write_text(GOOD_CURVE)
+        (trial / f"layer{k}" / "done.json").write_text('{"steps": 2000, "final_success": 0.5}')
+    (trial / "train.json").write_text('{"config": {}}')
+    (tmp_path / "ours" / "not-a-trial").mkdir()  # ignored, as the sweep ignores it
+    assert learning_numbers(tmp_path) == {
+        "ours": {"seeds_finished": 1, "final_success_mean": 0.5, "max_success": 0.5}
+    }
+
+
+def test_fig6_loads_both_policies_before_any_episode(tmp_path, capsys, monkeypatch):
+    # The second policy used to be loaded only after the first one's episodes had run.
+    import rl.fig6
+
+    def no_episodes(*args, **kwargs):
+        raise AssertionError("episodes ran before both policies were loaded")
+
+    monkeypatch.setattr(rl.fig6, "collect", no_episodes)
+    missing = tmp_path / "missing-policy"
+    argv = ["fig6", "--policy", str(missing), "--episodes", "1", "--out", str(tmp_path / "f6")]
+    rc, _out, err = run(capsys, *argv)
+    assert rc == 2 and str(missing) in err and len(err.strip().splitlines()) == 1, err

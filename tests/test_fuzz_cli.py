@@ -7,7 +7,16 @@ import pytest
 
 from drake_mm.cli import build_parser, main
 
-GARBAGE = ["abc", "nan", "", "1e999", "0x10", "1.5.2", "inf"]
+GARBAGE = [
+    "abc",
+    "nan",
+    "",
+    "1e999",
+    "0x10",
+    "1.5.2",
+    "inf",
+    "1e300",
+]  # 1e300: finite, out of range
 
 
 def _typed_flags():
