@@ -18,7 +18,7 @@ import time
 from collections import deque
 from collections.abc import Callable, Generator, Iterator
 from pathlib import Path
-from typing import Protocol
+from typing import Protocol, cast
 
 import numpy as np
 import torch
@@ -275,7 +275,7 @@ def _check_meta(meta, path: Path) -> list[np.ndarray]:
             )
         )
         if ok and key.endswith("_std"):
-            ok = min(value) > 0
+            ok = min(cast(list, value)) > 0
         if not ok:
             positive = " positive" if key.endswith("_std") else ""
             what = (

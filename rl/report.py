@@ -26,6 +26,7 @@ import math
 import re
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -322,7 +323,7 @@ def read_curve(path: Path) -> list[dict]:
             rows = []
             for line, r in enumerate(reader, start=2):
                 try:
-                    row = {
+                    row: dict[str, Any] = {
                         "steps": int(r["steps"]),
                         "success": float(r["success"]),
                         "return": float(r["return"]),
