@@ -314,6 +314,8 @@ def test_sigterm_writes_a_checkpoint_and_resume_finishes(tmp_path, capsys):
     cfg = _small_cfg(steps_per_layer=[900, 400, 400], eval_every=300, checkpoint_every=100_000)
     real = stage_mod.evaluate_layer
     calls = {"n": 0}
+    # Whatever this process had before (SIG_DFL, or the handler an earlier ray.init left).
+    before = signal.getsignal(signal.SIGTERM)
 
     def signalling(*a, **k):
         calls["n"] += 1
@@ -327,7 +329,7 @@ def test_sigterm_writes_a_checkpoint_and_resume_finishes(tmp_path, capsys):
             train_pipeline(tmp_path, scenario, cfg, layers=(1,), progress=False)
     finally:
         stage_mod.evaluate_layer = real
-    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # handlers restored
+    assert signal.getsignal(signal.SIGTERM) is before  # handlers restored
     ckpts = list((tmp_path / "layer1" / "checkpoints").glob("sac_*_steps.zip"))
     assert len(ckpts) == 1 and not (tmp_path / "layer1" / "done.json").exists()
     # train.json already describes the run that was interrupted.
