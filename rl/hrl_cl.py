@@ -35,7 +35,7 @@ from gymnasium import spaces
 
 from rl.envs import TERMS, PreGraspEnv
 from rl.errors import CheckpointError
-from rl.layers import frozen
+from rl.layers import check_policy_spaces, frozen
 from rl.policy_io import load_layer_policy
 
 # The extrinsic terms of eqs. (2), (4), (6), in the order rl.envs.TERMS lists them.
@@ -104,7 +104,8 @@ class SinglePolicy:
     """The trained single policy of HRL or CL (the last stage) acting on the full env.
 
     Raises:
-        CheckpointError: missing or damaged files.
+        CheckpointError: missing or damaged files, or spaces that are not those of the full
+            environment (:func:`rl.layers.check_policy_spaces`).
     """
 
     def __init__(self, folder: str | Path, method: str, trust_pickle: bool = False):
@@ -113,12 +114,13 @@ class SinglePolicy:
             raise CheckpointError(f"policy folder not found: {self.folder}")
         name = stage_names(method)[-1]
         policy = load_layer_policy(self.folder / name, trust_pickle=trust_pickle)
-        self.pi = frozen(policy)
         n = int(policy.action_space.shape[0]) - 3
         if n not in (3, 6):
             raise CheckpointError(
                 f"{self.folder}/{name} acts on {n + 3} dimensions; expected a full action"
             )
+        check_policy_spaces(policy, name, n, self.folder / name)
+        self.pi = frozen(policy)
         self.arm_joints = n
 
     def act(self, obs: np.ndarray) -> np.ndarray:

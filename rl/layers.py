@@ -10,7 +10,9 @@ own terms (scaled by ``rewards.scale``):
 * Layer 3, ``ArmLayerEnv``: obs (s_obj, s_arm, a_base, a_grasp) (7 + n); action a_arm (n, the
   env's ``arm_joints``); reward eq. (6) plus the BP-Net shaped reward eq. (7).
 
-Frozen policies are callables ``obs -> action`` (deterministic); see :func:`frozen`.
+Frozen policies are callables ``obs -> action`` (deterministic); see :func:`frozen`. A loaded
+policy is checked against the spaces of the environment it acts in (:func:`layer_spaces`,
+:func:`check_policy_spaces`).
 """
 
 from collections.abc import Callable
@@ -19,7 +21,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from rl.envs import PreGraspEnv, pose_from_obs
+from rl.envs import PreGraspEnv, arm_joint_indices, pose_from_obs
+from rl.errors import CheckpointError
 
 Policy = Callable[[np.ndarray], np.ndarray]
 
@@ -59,6 +62,83 @@ def frozen(model) -> Policy:
         return np.asarray(action, dtype=float)
 
     return act
+
+
+#: ``PreGraspEnv``'s observation bounds before the arm joints: p_x, p_y (m), cos, sin of the
+#: object's yaw in B; each arm joint is within +-2 pi (rad). ``tests/test_policy_io.py`` keeps
+#: them equal to the environment's own.
+_OBS_OBJ_BOUND = (10.0, 10.0, 1.0, 1.0)
+
+
+def layer_spaces(layer: str, arm_joints: int) -> tuple[spaces.Box, spaces.Box]:
+    """The (observation, action) spaces of the environment that a policy folder's policy
+    acts in, without building it.
+
+    Args:
+        layer: The policy's folder name: ``layer1`` / ``layer2`` / ``layer3`` (the layers of
+            ``ours``: :class:`BaseLayerEnv`, :class:`GraspLayerEnv`, :class:`ArmLayerEnv`),
+            ``hrl`` or ``stage1`` / ``stage2`` / ``stage3`` (CL; :class:`rl.hrl_cl.StageEnv`,
+            the full observation).
+        arm_joints: Pre-actively moved arm joints n (3 or 6).
+
+    Returns:
+        Box spaces (float32): the observation (4 for layer 1, 6 for layer 2, 7 + n for
+        layer 3, 4 + n for HRL / CL) and the action in [-1, 1] (2, 1, n; HRL / CL stage 1:
+        2, stage 2: 3, stage 3 and HRL: 3 + n).
+
+    Raises:
+        ValueError: an unknown layer name or joint count.
+    """
+    n = len(arm_joint_indices(arm_joints))
+    hi = np.r_[_OBS_OBJ_BOUND, np.full(n, 2 * np.pi)].astype(np.float32)  # the full obs
+    one = np.ones(3, np.float32)
+    obs_hi = {
+        "layer1": hi[:4],
+        "layer2": np.r_[hi[:4], one[:2]],
+        "layer3": np.r_[hi, one],
+    }.get(layer, hi)
+    actions = {"layer1": 2, "layer2": 1, "layer3": n, "stage1": 2, "stage2": 3}
+    actions.update(stage3=3 + n, hrl=3 + n)
+    if layer not in actions:
+        raise ValueError(f"unknown policy layer {layer!r}; known: {', '.join(actions)}")
+    obs_hi = obs_hi.astype(np.float32)
+    observation = spaces.Box(-obs_hi, obs_hi, dtype=np.float32)
+    return observation, spaces.Box(-1.0, 1.0, shape=(actions[layer],), dtype=np.float32)
+
+
+def check_policy_spaces(policy, layer: str, arm_joints: int, where) -> None:
+    """Raises unless a loaded policy's spaces are those of its layer's environment
+    (:func:`layer_spaces`): a policy of another layer, joint count or action scale would act
+    on the wrong numbers.
+
+    Args:
+        policy: An SB3 policy or model (its ``observation_space`` / ``action_space``).
+        where: The policy's folder, for the message.
+
+    Raises:
+        CheckpointError: naming the folder, the space and the first mismatch.
+    """
+    expected = dict(zip(("observation", "action"), layer_spaces(layer, arm_joints)))
+    for kind, want in expected.items():
+        got = getattr(policy, f"{kind}_space")
+        shape = tuple(getattr(got, "shape", None) or ())
+        if shape != want.shape:
+            why = f"has shape {shape}, the {layer} environment's has {want.shape}"
+        else:
+            why = ""
+            for bound in ("low", "high"):
+                v = np.asarray(getattr(got, bound), np.float32)
+                w = getattr(want, bound)
+                off = np.flatnonzero(v != w)
+                if off.size and not why:
+                    i = int(off[0])
+                    why = f"has {bound}[{i}] = {v[i]:g}, the {layer} environment's has {w[i]:g}"
+            if not why:
+                continue
+        raise CheckpointError(
+            f"policy {where} does not fit the {layer} environment ({arm_joints} arm joints): "
+            f"its {kind} space {why}"
+        )
 
 
 class _Layer(gym.Env):
@@ -191,4 +271,12 @@ class ArmLayerEnv(_Layer):
         return self._layer_obs(), self._reward(info), terminated, truncated, info
 
 
-__all__ = ["ArmLayerEnv", "BaseLayerEnv", "GraspLayerEnv", "frozen", "pose_from_obs"]
+__all__ = [
+    "ArmLayerEnv",
+    "BaseLayerEnv",
+    "GraspLayerEnv",
+    "check_policy_spaces",
+    "frozen",
+    "layer_spaces",
+    "pose_from_obs",
+]

@@ -9,7 +9,7 @@ import numpy as np
 from drake_mm.scenes import Scene
 from rl.envs import PreGraspEnv
 from rl.errors import CheckpointError
-from rl.layers import frozen
+from rl.layers import check_policy_spaces, frozen
 from rl.policy_io import load_layer_policy
 
 RESULTS = Path(__file__).resolve().parent.parent / "results"
@@ -29,7 +29,8 @@ class LayeredPolicy:
         arm_joints: Number of arm joints pi_arm commands (3 or 6), read off its action space.
 
     Raises:
-        CheckpointError: a layer is missing or corrupt.
+        CheckpointError: a layer is missing or corrupt, or its spaces are not those of its
+            layer's environment (:func:`rl.layers.check_policy_spaces`).
     """
 
     def __init__(self, folder: str | Path = DEFAULT_POLICY, trust_pickle: bool = False):
@@ -37,15 +38,15 @@ class LayeredPolicy:
         if not self.folder.is_dir():
             raise CheckpointError(f"policy folder not found: {self.folder}")
         t = trust_pickle
-        self.pi_base = frozen(load_layer_policy(self.folder / "layer1", trust_pickle=t))
-        self.pi_grasp = frozen(load_layer_policy(self.folder / "layer2", trust_pickle=t))
-        arm = load_layer_policy(self.folder / "layer3", trust_pickle=t)
-        self.pi_arm = frozen(arm)
-        self.arm_joints = int(arm.action_space.shape[0])
+        layers = [load_layer_policy(self.folder / f"layer{k}", trust_pickle=t) for k in (1, 2, 3)]
+        self.arm_joints = int(layers[2].action_space.shape[0])
         if self.arm_joints not in (3, 6):
             raise CheckpointError(
                 f"{self.folder}/layer3 commands {self.arm_joints} arm joints; expected 3 or 6"
             )
+        for k, layer in enumerate(layers, 1):  # each fits the environment it was trained in
+            check_policy_spaces(layer, f"layer{k}", self.arm_joints, self.folder / f"layer{k}")
+        self.pi_base, self.pi_grasp, self.pi_arm = (frozen(layer) for layer in layers)
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Full action (3 + n,) for the full observation (4 + n,), n = ``arm_joints``."""

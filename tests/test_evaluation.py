@@ -92,7 +92,9 @@ def test_unknown_method_is_a_clear_error(tmp_path, capsys):
         ValueError, match="registered: ours, ours-3j, ours-nocheck, ours-eager, pbp, mdi, mni, mnmm"
     ):
         check_methods(["pbp", "ours2"])
-    rc = main(["evaluate", "--methods", "pbp,nope", "--episodes", "2", "--out", str(tmp_path / "out")])
+    rc = main(
+        ["evaluate", "--methods", "pbp,nope", "--episodes", "2", "--out", str(tmp_path / "out")]
+    )
     assert rc == 2 and "nope" in capsys.readouterr().err
     with pytest.raises(ValueError, match="more than once: pbp"):
         check_methods(["pbp", "mdi", "PBP"])

@@ -210,3 +210,89 @@ def test_a_zip_the_run_did_not_write_is_never_unpickled(tmp_path, capsys):
     with pytest.raises(CheckpointError, match="changed since the run wrote it"):
         load_layer_policy(tmp_path / "run" / "layer1", run_files=True)
     assert not marker.exists()
+
+
+def _copy_policy_folder(src, dst):
+    for k in (1, 2, 3):
+        save_policy(load_layer_policy(src / f"layer{k}"), dst / f"layer{k}" / "policy")
+
+
+def _policy_with_spaces(observation, action):
+    """A fresh SB3 policy with the given spaces (what another run or an edit would give)."""
+    from stable_baselines3.sac.policies import SACPolicy
+
+    return SACPolicy(observation, action, lambda _: 1e-3, net_arch=[8, 8])
+
+
+@pytest.mark.parametrize("arm_joints", [3, 6])
+def test_layer_spaces_are_those_of_the_environments_built(arm_joints):
+    """:func:`rl.layers.layer_spaces` (no environment built) against the spaces of the layer
+    environments and HRL / CL's stage environments actually built, and the observations they
+    return."""
+    from rl.envs import PreGraspEnv
+    from rl.hrl_cl import StageEnv
+    from rl.layers import ArmLayerEnv, BaseLayerEnv, GraspLayerEnv, layer_spaces
+
+    env = PreGraspEnv(arm_joints=arm_joints)
+    stay = lambda obs: np.zeros(2)  # noqa: E731
+    no_grasp = lambda obs: np.array([-1.0])  # noqa: E731
+    built = {
+        "layer1": BaseLayerEnv(env),
+        "layer2": GraspLayerEnv(env, stay),
+        "layer3": ArmLayerEnv(env, stay, no_grasp),
+        "stage1": StageEnv(env, 1),
+        "stage2": StageEnv(env, 2),
+        "stage3": StageEnv(env, 3),
+        "hrl": StageEnv(env, 3),
+    }
+    for name, layer_env in built.items():
+        observation, action = layer_spaces(name, arm_joints)
+        assert observation == layer_env.observation_space, name
+        assert action == layer_env.action_space, name
+        obs, _ = layer_env.reset(seed=0)
+        assert observation.contains(obs), name
+    with pytest.raises(ValueError, match="unknown policy layer 'layer4'"):
+        layer_spaces("layer4", arm_joints)
+
+
+def _narrow_action(folder):
+    """Layer 3 with its action bounds halved: an actor that commands half the joint speed."""
+    from gymnasium import spaces
+
+    policy = load_layer_policy(folder / "layer3")
+    policy.action_space = spaces.Box(-0.5, 0.5, shape=policy.action_space.shape)
+    return "layer3", policy, r"action space has low\[0\] = -0.5, the layer3 environment's has -1"
+
+
+def _wider_observation(folder):
+    """Layer 2 that observes seven numbers (another layer's network) instead of six."""
+    from gymnasium import spaces
+
+    obs = spaces.Box(-10.0, 10.0, shape=(7,), dtype=np.float32)
+    policy = _policy_with_spaces(obs, spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32))
+    return "layer2", policy, r"observation space has shape \(7,\), the layer2 environment's has"
+
+
+@pytest.mark.parametrize("edit", [_narrow_action, _wider_observation])
+def test_a_policy_whose_spaces_do_not_fit_its_layer_is_refused(tmp_path, edit):
+    """Spaces that differ from the layer environment's, written by the project's own writer
+    (a valid hash: the file loads), loaded silently into ``ours`` before; now a one-line
+    CheckpointError names the layer and the mismatch."""
+    _copy_policy_folder(DEFAULT_POLICY_3J, tmp_path)
+    layer, policy, message = edit(tmp_path)
+    save_policy(policy, tmp_path / layer / "policy")
+    load_policy(tmp_path / layer / "policy")  # the file itself is intact
+    with pytest.raises(CheckpointError, match=rf"{tmp_path / layer} does not fit.*{message}"):
+        LayeredPolicy(tmp_path)
+
+
+def test_an_hrl_policy_whose_observation_bounds_differ_is_refused(tmp_path):
+    from gymnasium import spaces
+
+    from rl.hrl_cl import SinglePolicy
+
+    obs = spaces.Box(-20.0, 20.0, shape=(10,), dtype=np.float32)  # the env's are +-10 / +-1
+    act = spaces.Box(-1.0, 1.0, shape=(9,), dtype=np.float32)
+    save_policy(_policy_with_spaces(obs, act), tmp_path / "hrl" / "policy")
+    with pytest.raises(CheckpointError, match=r"hrl does not fit.*observation space has low\[0\]"):
+        SinglePolicy(tmp_path, "hrl")
