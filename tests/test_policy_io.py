@@ -296,3 +296,28 @@ def test_an_hrl_policy_whose_observation_bounds_differ_is_refused(tmp_path):
     save_policy(_policy_with_spaces(obs, act), tmp_path / "hrl" / "policy")
     with pytest.raises(CheckpointError, match=r"hrl does not fit.*observation space has low\[0\]"):
         SinglePolicy(tmp_path, "hrl")
+
+
+def test_lower_from_a_layer_whose_spaces_do_not_fit_is_refused_before_training(tmp_path):
+    """``train --layers 2 --lower-from SRC``: SRC's layer 1 observing five numbers was taken
+    as pi_base before (and failed inside training); now refused before any step."""
+    from gymnasium import spaces
+
+    from drake_mm.config import Scenario
+    from rl.learn.config import TrainConfig
+    from rl.learn.pipeline import train_pipeline
+
+    obs = spaces.Box(-10.0, 10.0, shape=(5,), dtype=np.float32)
+    act = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+    save_policy(_policy_with_spaces(obs, act), tmp_path / "src" / "layer1" / "policy")
+    cfg = TrainConfig(steps_per_layer=[100, 100, 100], shaping=False)
+    with pytest.raises(CheckpointError, match=r"layer1 does not fit the layer1 environment"):
+        train_pipeline(
+            tmp_path / "run",
+            Scenario(),
+            cfg,
+            layers=(2,),
+            progress=False,
+            lower_from=tmp_path / "src",
+        )
+    assert not (tmp_path / "run" / "layer2").exists()

@@ -22,7 +22,7 @@ from drake_mm.config import Scenario
 from rl.bpnet import BpNet, collect_pairs, collect_pairs_parallel, fit_seconds
 from rl.envs import PreGraspEnv
 from rl.errors import CheckpointError
-from rl.layers import ArmLayerEnv, BaseLayerEnv, GraspLayerEnv, frozen
+from rl.layers import ArmLayerEnv, BaseLayerEnv, GraspLayerEnv, check_policy_spaces, frozen
 from rl.learn.config import TrainConfig
 from rl.learn.runfiles import check_extend, check_resume, write_manifest, write_run_curve
 from rl.learn.stage import StageSpec, train_stage
@@ -285,6 +285,7 @@ def train_pipeline(
     lower: dict = {}
     for k in from_src:  # loaded (and checked) before any training
         lower[k] = _load_lower_from(src, k)
+        check_policy_spaces(lower[k], f"layer{k}", cfg.arm_joints, src / f"layer{k}")
         pol = lower[k].policy if hasattr(lower[k], "policy") else lower[k]
         save_policy(pol, out / f"layer{k}" / "policy")  # ``out``: a complete policy folder
     records: dict = {}
