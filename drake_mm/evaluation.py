@@ -16,6 +16,7 @@ import math
 import multiprocessing as mp
 import os
 import sys
+import tempfile
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -304,7 +305,9 @@ def _write_atomic(path: Path, text: str) -> None:
 
 def check_out_dir(out: Path) -> Path:
     """Checks, before any episode runs, that ``out`` is (or can be created as) a writable
-    folder; creates nothing.
+    folder; leaves nothing behind. Writability is tried, not asked: an unnamed temporary
+    file is created in the nearest existing folder (``os.access`` says yes to root even where
+    nothing can be created, e.g. in ``/proc``).
 
     Raises:
         OSError: naming the path, when it or its nearest existing parent is a file or cannot
@@ -318,8 +321,14 @@ def check_out_dir(out: Path) -> Path:
         parent = parent.parent
     if not parent.is_dir():
         raise NotADirectoryError(f"--out {out}: {parent} is not a folder")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise PermissionError(f"--out {out} cannot be written ({parent} is not writable)")
+    try:
+        with tempfile.TemporaryFile(dir=parent):
+            pass
+    except OSError as e:
+        why = e.strerror or type(e).__name__
+        raise PermissionError(
+            f"--out {out} cannot be written ({parent} is not writable: {why})"
+        ) from None
     return out
 
 

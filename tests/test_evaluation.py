@@ -231,3 +231,21 @@ def test_progress_in_a_log_is_plain_lines_with_an_eta(irm, capsys):
     assert len(lines) == 10  # one per tenth of the 10 episodes
     assert lines[-1].startswith("evaluate pbp,mdi: 10/10 episodes (100 %),")
     assert all(re.search(r"\d+:\d\d elapsed, ETA \d+:\d\d$", ln) for ln in lines)
+
+
+def test_check_out_dir_tries_writing_instead_of_asking_os_access(tmp_path):
+    """``os.access`` says yes to root for folders where nothing can be created (``/proc``):
+    ``evaluate(out=...)``, ``report`` and ``fig6`` passed the check and failed after the work
+    before; the check now creates (and removes) a file there, and leaves nothing elsewhere."""
+    from pathlib import Path
+
+    from drake_mm.evaluation import check_out_dir
+
+    with pytest.raises(PermissionError, match=r"/proc/drake-mm-out cannot be written \(/proc "):
+        check_out_dir(Path("/proc/drake-mm-out"))
+    target = tmp_path / "a" / "b"
+    assert check_out_dir(target) == target
+    assert list(tmp_path.iterdir()) == []  # nothing created, no probe left behind
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(NotADirectoryError, match="is not a folder"):
+        check_out_dir(tmp_path / "file" / "out")
