@@ -7,6 +7,8 @@ YAML text. All values are SI (m, s, rad) unless the field name says otherwise.
 
 import dataclasses as dc
 import math
+import numbers
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
@@ -267,16 +269,24 @@ IRM_MAX_CELLS = 50_000_000  # grid cells of one map (the default grid has about 
 @dc.dataclass(frozen=True)
 class Range:
     """An interval of allowed values, closed unless ``open_low`` / ``open_high`` say
-    otherwise; ``str`` writes it as ``[lo, hi]``, ``(lo, hi]``, ..."""
+    otherwise; ``str`` writes it as ``[lo, hi]``, ``(lo, hi]``, ... A value is in it when it
+    is a finite real number (an integer where ``integral``) within the bounds; a bool or a
+    string never is."""
 
     low: float
     high: float
     open_low: bool = False
     open_high: bool = False
+    integral: bool = False
 
-    def __contains__(self, value: float) -> bool:
-        above = value > self.low if self.open_low else value >= self.low
-        below = value < self.high if self.open_high else value <= self.high
+    def __contains__(self, value: object) -> bool:
+        if isinstance(value, bool) or not isinstance(value, numbers.Real):
+            return False
+        v = float(value)
+        if not math.isfinite(v) or (self.integral and not isinstance(value, numbers.Integral)):
+            return False
+        above = v > self.low if self.open_low else v >= self.low
+        below = v < self.high if self.open_high else v <= self.high
         return above and below
 
     def __str__(self) -> str:
@@ -284,6 +294,26 @@ class Range:
             f"{'(' if self.open_low else '['}{self.low:g}, {self.high:g}"
             f"{')' if self.open_high else ']'}"
         )
+
+
+def first_out_of_range(obj: object, ranges: Mapping[str, Range]) -> tuple[str, object] | None:
+    """The first key of ``ranges`` whose value in ``obj`` is outside its range, and that value
+    (None if every one is inside): the one range check of the scenario (:data:`RANGES`) and of
+    a training run's configuration (``rl.learn.config.RANGES``).
+
+    Args:
+        obj: A dataclass (e.g. :class:`Scenario`).
+        ranges: Attribute paths of ``obj`` (``"control.horizon"``, ``"seed"``) -> their range;
+            every number of a list value must be in it.
+    """
+    for key, allowed in ranges.items():
+        value = obj
+        for name in key.split("."):
+            value = getattr(value, name)
+        values = value if isinstance(value, list) else [value]
+        if not all(v in allowed for v in values):
+            return key, value
+    return None
 
 
 def _positive(high: float) -> Range:
@@ -346,13 +376,8 @@ RANGES: dict[str, Range] = {
 
 def _out_of_range(s: Scenario) -> str:
     """The error of the first numeric key outside its :data:`RANGES` entry ('' if none)."""
-    for key, allowed in RANGES.items():
-        block, name = key.split(".")
-        value = getattr(getattr(s, block), name)
-        values = value if isinstance(value, list) else [value]
-        if not all(v in allowed for v in values):
-            return f"scenario: {key} must be in {allowed}, got {value}"
-    return ""
+    bad = first_out_of_range(s, RANGES)
+    return f"scenario: {bad[0]} must be in {RANGES[bad[0]]}, got {bad[1]}" if bad else ""
 
 
 def _validate(s: Scenario) -> Scenario:

@@ -4,6 +4,7 @@ impossible BP-Net sizes, damaged BP-Net metadata, and ``--lower-from`` folders t
 The signal tests synchronise on what the child itself writes (a marker file per worker, a
 progress line), never on a sleep: each signal lands inside the work by construction."""
 
+import dataclasses as dc
 import json
 import os
 import shutil
@@ -336,6 +337,35 @@ def test_impossible_train_config_values_are_rejected_with_field_and_range(field,
     with pytest.raises(ValueError, match=message):
         cfg.validate()
     assert TrainConfig().validate() == TrainConfig()
+
+
+def test_every_train_config_range_is_checked_by_the_scenario_s_range_loop():
+    """TrainConfig and the scenario share one range check (``drake_mm.config.Range`` and
+    ``first_out_of_range``): every field's bounds hold and are refused one step outside,
+    integer fields refuse fractions and bools and take numpy integers (refused before: the
+    old loop only knew Python ints), each message names the field and its flag."""
+    import math
+
+    import numpy as np
+
+    from rl.learn.config import RANGES
+
+    for name, (allowed, flag) in RANGES.items():
+        integral = TrainConfig.__annotations__[name] is int
+        assert allowed.integral == integral, name
+        inside = [allowed.low] + ([allowed.high] if math.isfinite(allowed.high) else [])
+        outside = [allowed.low - 1, math.inf, True, "1"]
+        if math.isfinite(allowed.high):
+            outside.append(allowed.high + 1)
+        if integral:
+            inside.append(np.int64(allowed.low))
+            outside.append(allowed.low + 0.5)
+        for value in inside:
+            assert dc.replace(TrainConfig(), **{name: value}).validate(), (name, value)
+        for value in outside:
+            field = rf"{name} \({flag}\)" if flag else name
+            with pytest.raises(ValueError, match=rf"train: {field} must be an? (integer|number)"):
+                dc.replace(TrainConfig(), **{name: value}).validate()
 
 
 def test_train_bpnet_samples_0_is_refused_before_any_training(tmp_path, capsys):

@@ -16,35 +16,43 @@ Beyond the paper (the shipped six-joint ``ours``; each a ``TrainConfig`` field):
 import dataclasses as dc
 import math
 
+from drake_mm.config import Range, first_out_of_range
+
 #: Seed of the fixed validation scenes of the learning curves (never an evaluation seed).
 EVAL_SEED = 12345
+
+
+def _int(low: int, high: float = math.inf) -> Range:
+    return Range(low, high, integral=True)
+
 
 #: Fewest BP-Net pairs a run may ask for: what :meth:`rl.bpnet.BpNet.fit` needs (its
 #: ``MIN_SAMPLES``; a test keeps the two equal, this module stays free of torch).
 BPNET_MIN_SAMPLES = 10
 
-#: The range of every numeric field, ``(low, high)`` inclusive (None: no upper bound), and the
-#: ``train`` flag that sets it, where one does. The upper bounds keep a run within a machine:
-#: BP-Net's pairs are held in memory (64 bytes each), and an epoch over them takes seconds.
-RANGES: dict[str, tuple[float, float | None, str]] = {
-    "seed": (0, 2**32 - 1, "--seed"),
-    "learning_rate": (1e-12, 1.0, ""),
-    "arm_learning_rate": (1e-12, 1.0, ""),
-    "gamma": (0.0, 1.0, ""),
-    "batch_size": (1, 1_000_000, ""),
-    "learning_starts": (0, None, "--learning-starts"),
-    "train_freq": (1, None, ""),
-    "gradient_steps": (1, 1000, ""),
-    "buffer_size": (1, None, ""),
-    "eval_every": (1, None, "--eval-every"),
-    "eval_episodes": (1, 100_000, "--eval-episodes"),
-    "checkpoint_every": (1, None, "--checkpoint-every"),
-    "bpnet_samples": (BPNET_MIN_SAMPLES, 10_000_000, "--bpnet-samples"),
-    "bpnet_epochs": (1, 10_000, ""),
-    "noise_scale": (0.0, 100.0, ""),
-    "grasp_bias": (-20.0, 20.0, ""),
-    "layer2_learning_starts": (0, None, ""),
-    "workers": (1, 1024, "--workers"),
+#: The range of every numeric field and the ``train`` flag that sets it, where one does (the
+#: scenario's :class:`~drake_mm.config.Range`, checked by the same loop). The upper bounds keep
+#: a run within a machine: BP-Net's pairs are held in memory (64 bytes each), and an epoch over
+#: them takes seconds.
+RANGES: dict[str, tuple[Range, str]] = {
+    "seed": (_int(0, 2**32 - 1), "--seed"),
+    "learning_rate": (Range(1e-12, 1.0), ""),
+    "arm_learning_rate": (Range(1e-12, 1.0), ""),
+    "gamma": (Range(0.0, 1.0), ""),
+    "batch_size": (_int(1, 1_000_000), ""),
+    "learning_starts": (_int(0), "--learning-starts"),
+    "train_freq": (_int(1), ""),
+    "gradient_steps": (_int(1, 1000), ""),
+    "buffer_size": (_int(1), ""),
+    "eval_every": (_int(1), "--eval-every"),
+    "eval_episodes": (_int(1, 100_000), "--eval-episodes"),
+    "checkpoint_every": (_int(1), "--checkpoint-every"),
+    "bpnet_samples": (_int(BPNET_MIN_SAMPLES, 10_000_000), "--bpnet-samples"),
+    "bpnet_epochs": (_int(1, 10_000), ""),
+    "noise_scale": (Range(0.0, 100.0), ""),
+    "grasp_bias": (Range(-20.0, 20.0), ""),
+    "layer2_learning_starts": (_int(0), ""),
+    "workers": (_int(1, 1024), "--workers"),
 }
 
 
@@ -88,17 +96,15 @@ class TrainConfig:
             ValueError: a value out of its range (:data:`RANGES`) or of another type; the
                 message names the field, its ``train`` flag and the range.
         """
-        for name, (low, high, flag) in RANGES.items():
-            value = getattr(self, name)
-            integral = TrainConfig.__annotations__[name] is int
-            ok = isinstance(value, int | float) and not isinstance(value, bool)
-            ok = ok and (not integral or isinstance(value, int))
-            ok = ok and math.isfinite(value) and value >= low and (high is None or value <= high)
-            if not ok:
-                kind = "an integer" if integral else "a number"
-                span = f"from {low} to {high}" if high is not None else f"of at least {low}"
-                field = f"{name} ({flag})" if flag else name
-                raise ValueError(f"train: {field} must be {kind} {span}, got {value!r}")
+        bad = first_out_of_range(self, {name: r for name, (r, _) in RANGES.items()})
+        if bad is not None:
+            name, value = bad
+            allowed, flag = RANGES[name]
+            kind = "an integer" if allowed.integral else "a number"
+            low, high = allowed.low, allowed.high
+            span = f"from {low} to {high}" if math.isfinite(high) else f"of at least {low}"
+            field = f"{name} ({flag})" if flag else name
+            raise ValueError(f"train: {field} must be {kind} {span}, got {value!r}")
         steps = self.steps_per_layer
         if not (
             isinstance(steps, list | tuple)
