@@ -222,6 +222,67 @@ class RewardConfig:
     scale: float = 1e-4
 
 
+#: The execution rules, in the order they act in one step (see :mod:`drake_mm.execution`).
+RULES = ("grasp_check", "stall_grasp", "eager_grasp", "final_servo", "base_lookahead")
+#: The rules a rule builds on.
+RULE_NEEDS = {
+    "stall_grasp": "grasp_check",
+    "eager_grasp": "grasp_check",
+    "base_lookahead": "final_servo",
+}
+#: The rules that apply to a planner's executor: check before committing the grasp, servo the
+#: arm during the last approach step (a planner chooses its own base motion and grasp instant).
+PLANNER_RULES = ("grasp_check", "final_servo")
+
+
+def check_rules(names) -> tuple[str, ...]:
+    """The rule names ``names`` in :data:`RULES` order.
+
+    Raises:
+        ValueError: an unknown or repeated name, or a rule without the rule it builds on.
+    """
+    names = [str(n).strip() for n in names]
+    unknown = [n for n in names if n not in RULES]
+    if unknown:
+        raise ValueError(f"unknown rule {unknown[0]!r}; the rules are {', '.join(RULES)}")
+    if len(set(names)) != len(names):
+        raise ValueError(f"a rule is named twice in {names}")
+    for n in names:
+        if n in RULE_NEEDS and RULE_NEEDS[n] not in names:
+            raise ValueError(f"{n} needs {RULE_NEEDS[n]}")
+    return tuple(r for r in RULES if r in names)
+
+
+@dc.dataclass
+class ExecutionConfig:
+    """The execution rules (:mod:`drake_mm.execution`): what a method may do with its commands
+    between deciding and acting. Written once, offered to every method where it applies.
+
+    Attributes:
+        rules: The rules of the hybrid methods (``ours``, the planners' ``-servo`` variants,
+            which take those of :data:`PLANNER_RULES`) and of ``drake-mm train --execution
+            ours``; names of :data:`RULES`, each with the rules it needs (:data:`RULE_NEEDS`).
+        sigmas: Margin of the grasp check, in noise standard deviations of the estimate.
+        stall_distance: A base that moved less than this in one control step has stopped (m).
+        servo_fractions: Fractions of the full one-step arm servo, tried largest first.
+        lookahead_grid: Normalised (a_v, a_omega) grid sizes the base lookahead tries.
+    """
+
+    rules: list[str] = dc.field(
+        default_factory=lambda: [
+            "grasp_check",
+            "stall_grasp",
+            "eager_grasp",
+            "final_servo",
+            "base_lookahead",
+        ]
+    )
+    sigmas: float = 2.0
+    stall_distance: float = 0.01
+    servo_fractions: list[float] = dc.field(default_factory=lambda: [1.0, 0.75, 0.5, 0.25])
+    lookahead_grid: list[int] = dc.field(default_factory=lambda: [3, 5])
+
+
 @dc.dataclass
 class Scenario:
     """Everything that defines a drake-mm world. See ``drake_mm/scenarios/default.yaml``."""
@@ -238,6 +299,7 @@ class Scenario:
     navigation: NavigationConfig = dc.field(default_factory=NavigationConfig)
     planners: PlannerConfig = dc.field(default_factory=PlannerConfig)
     rewards: RewardConfig = dc.field(default_factory=RewardConfig)
+    execution: ExecutionConfig = dc.field(default_factory=ExecutionConfig)
 
 
 #: Values of ``planners.mnmm_solver``.
@@ -371,6 +433,11 @@ RANGES: dict[str, Range] = {
     "rewards.tau_grasp": Range(0.0, 1.0, open_high=True),
     "rewards.no_grasp_penalty": Range(-1e9, 1e9),
     "rewards.scale": _positive(1.0),
+    "execution.sigmas": Range(0.0, 10.0),
+    "execution.stall_distance": Range(0.0, 1.0),
+    "execution.servo_fractions": _positive(1.0),
+    # Each grid size is a count of commands tried per step (their product, up to 441).
+    "execution.lookahead_grid": Range(1, 21),
 }
 
 
@@ -439,6 +506,14 @@ def _validate(s: Scenario) -> Scenario:
         s.planners.mnmm_solver in MNMM_SOLVERS,
         f"scenario: planners.mnmm_solver must be one of {', '.join(MNMM_SOLVERS)}, got "
         f"{s.planners.mnmm_solver!r}",
+    )
+    try:
+        check_rules(s.execution.rules)
+    except ValueError as e:
+        raise ScenarioError(f"scenario: execution.rules: {e}") from None
+    need(
+        len(s.execution.servo_fractions) > 0 and len(s.execution.lookahead_grid) == 2,
+        "scenario: execution needs at least one servo fraction and lookahead_grid [n_v, n_omega]",
     )
     ring = math.pi * (s.irm.radius_max**2 - s.irm.radius_min**2)
     cells = ring / s.irm.position_step**2 * (360.0 / s.irm.yaw_step_deg)

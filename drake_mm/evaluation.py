@@ -25,6 +25,7 @@ import numpy as np
 
 from drake_mm.config import Scenario
 from drake_mm.methods import (
+    ROW_DEFAULTS,
     ROW_FIELDS,
     MethodContext,
     MethodSpec,
@@ -125,7 +126,7 @@ class _Runner:
             self.methods[spec.name] = spec.build(mc)
 
     def run(self, method: str, scene: Scene) -> dict:
-        row = self.methods[method].run(scene)
+        row = {**ROW_DEFAULTS, **self.methods[method].run(scene)}
         missing = [k for k in ROW_FIELDS if k not in row]
         if missing:
             raise RuntimeError(f"method {method!r} returned a row without {missing}")
@@ -204,6 +205,14 @@ def _stats(values: list[float]) -> dict:
     return {"mean": round(float(v.mean()), 6), "std": round(float(v.std()), 6)}
 
 
+def policy_grasp_share(rows: list[dict]) -> float | None:
+    """The share of a learned method's grasps that its policy decided (the others were fired
+    by an execution rule); None for methods whose grasps no policy decides (planners)."""
+    by = [r.get("grasp_by", "") for r in rows]
+    policy, rule = by.count("policy"), by.count("rule")
+    return round(policy / (policy + rule), 6) if policy + rule else None
+
+
 def summarise(rows: list[dict], methods: list[str]) -> dict:
     """Per-method statistics; times over successful episodes, success rate over all.
 
@@ -231,6 +240,7 @@ def summarise(rows: list[dict], methods: list[str]) -> dict:
                 for f in sorted({r["failure"] for r in rs if r["failure"]})
             },
         }
+        out[m]["policy_grasp_share"] = policy_grasp_share(rs)
         if rs and "bound_total_time" in rs[0]:
             ratios = [r["total_time"] / r["bound_total_time"] for r in ok]
             out[m]["ratio_to_bound"] = _stats(ratios)

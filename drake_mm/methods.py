@@ -9,7 +9,9 @@ convention Gymnasium and pytest plugins use; a script or test may also call
 ``drake_mm.bounds``). The harness (:mod:`drake_mm.evaluation`) and the CLI only look names up.
 
 Episode rows have the columns of :data:`ROW_FIELDS` (times in s; ``nav_time``, ``manip_time``,
-``total_time`` are NaN-free for successful episodes).
+``total_time`` are NaN-free for successful episodes; ``grasp_by`` says who decided the grasp:
+a learned ``policy``, an execution ``rule`` that fired it, a ``planner``; optional, see
+:data:`ROW_DEFAULTS`).
 """
 
 import dataclasses as dc
@@ -38,7 +40,12 @@ ROW_FIELDS = (
     "final_x",
     "final_y",
     "final_theta",
+    "grasp_by",
 )
+#: Row fields a method may leave out, with the value the harness writes then.
+ROW_DEFAULTS = {"grasp_by": ""}
+#: Values of ``grasp_by``: who decided the episode's grasp ('' when there was none).
+GRASP_BY = ("policy", "rule", "planner", "")
 
 
 class Method(Protocol):

@@ -7,6 +7,15 @@ estimate -> re-plan from where the robot stands, up to ``planners.max_replans`` 
 The grasp succeeds when the IK set for the *true* object pose at the final base pose is
 non-empty and nothing collided; its time is the synchronised minimum-time motion from the arm
 configuration at the grasp decision to the fastest IK solution.
+
+With execution rules (:mod:`drake_mm.execution`; the ``-servo`` methods), the planner gets the
+tools the hybrid ``ours`` has where they apply to a plan: ``grasp_check`` commits the grasp on
+arrival only if the IK set is non-empty for the fresh estimate *and* its +-k sigma shifts
+(else it re-plans), and ``final_servo`` replaces the arm command of the last step of each
+planned path by the supervisor's servo toward the fastest IK solution for the latest estimate
+at the pose that step reaches (the same fractions and collision check as ``ours``; the
+pre-grasp motion is then given up). Rules a planner has no use for (eager and stall grasp, the
+base lookahead: the plan chooses its own base motion and grasp instant) are not applied.
 """
 
 import dataclasses as dc
@@ -14,6 +23,7 @@ import dataclasses as dc
 import numpy as np
 
 from drake_mm.collision import CollisionChecker
+from drake_mm.execution import NO_RULES, Rules, Supervisor
 from drake_mm.scenes import Scene
 from drake_mm.se2 import compose
 from drake_mm.stepped import SteppedScene
@@ -21,6 +31,8 @@ from drake_mm.timing import nearest_equivalent
 from optimization.arm_motion import plan_arm_motion, segment_collision_free
 from optimization.navigation import SafetyFilter
 from optimization.planners.base import Plan, Planner, PlanningContext, grasp_time_from
+
+NO_TRUE_IK = "no IK solution for the true object pose"
 
 
 @dc.dataclass
@@ -41,6 +53,9 @@ class Episode:
     path: np.ndarray = dc.field(repr=False, default_factory=lambda: np.zeros((0, 3)))
     plans: list[Plan] = dc.field(repr=False, default_factory=list)
     arm_path: np.ndarray = dc.field(repr=False, default_factory=lambda: np.zeros((0, 6)))
+    grasped: bool = False
+    servo_steps: int = 0  # plan paths whose last step servoed the arm (``final_servo``)
+    grasp_estimate: np.ndarray | None = None  # the object estimate (W) the grasp was decided on
 
     @property
     def total_time(self) -> float:
@@ -62,6 +77,7 @@ class Episode:
             "final_x": self.final_base_pose[0],
             "final_y": self.final_base_pose[1],
             "final_theta": self.final_base_pose[2],
+            "grasp_by": "planner" if self.grasped else "",
         }
 
 
@@ -72,9 +88,17 @@ class Executor:
         ctx: Planning context (station, IRM, IK-set solver).
         scene: The stepped scene to drive (must be built on ``ctx.station``).
         replan: Re-check and re-plan on arrival (None: the scenario's ``planners.replan``).
+        rules: Execution rules (only :data:`~drake_mm.config.PLANNER_RULES` apply; see the
+            module docstring).
     """
 
-    def __init__(self, ctx: PlanningContext, scene: SteppedScene, replan: bool | None = None):
+    def __init__(
+        self,
+        ctx: PlanningContext,
+        scene: SteppedScene,
+        replan: bool | None = None,
+        rules: Rules = NO_RULES,
+    ):
         self.ctx = ctx
         self.scene = scene
         sc = ctx.station.scenario
@@ -83,6 +107,8 @@ class Executor:
         self.max_steps = sc.planners.max_steps
         self.filter = SafetyFilter(ctx.station)
         self._checker = CollisionChecker(ctx.station)
+        self.rules = rules.for_planner()
+        self.supervisor = Supervisor(ctx.station, scene, ctx.solver, self.rules)
 
     def _arm_command(self, q: np.ndarray, waypoints: list[np.ndarray]) -> np.ndarray:
         """Synchronised joint velocities toward the first unreached waypoint (drops reached
@@ -110,15 +136,24 @@ class Executor:
             return [near]
         return plan_arm_motion(st, q, np.asarray(q_pregrasp, float), self._checker)
 
-    def run(self, planner: Planner, scene: Scene) -> Episode:
-        """One episode of ``planner`` on ``scene``."""
+    def _grasp_here(self, obs: np.ndarray, estimate: np.ndarray) -> bool:
+        """The arrival check: commit the grasp here (True) or re-plan. Without rules: the IK
+        set for the fresh estimate is non-empty; with ``grasp_check``: also for its shifts."""
+        if self.rules.grasp_check:
+            self.supervisor.observe(obs)
+            return self.supervisor.grasp_is_robust()
+        return self.ctx.solver.compute(self.scene.base_pose, estimate, reasons=False).count > 0
+
+    def run(self, planner: Planner, scene: Scene, method: str | None = None) -> Episode:
+        """One episode of ``planner`` on ``scene`` (``method``: the name the row carries,
+        default the planner's)."""
         st = self.ctx.station
         sim = self.scene
         obs = sim.reset(scene)
         estimate = compose(sim.base_pose, obs)
         poses, arm = [sim.base_pose.copy()], [sim.q_arm.copy()]
         plans: list[Plan] = []
-        replans, compute, failure = 0, 0.0, ""
+        replans, compute, failure, servo_steps = 0, 0.0, "", 0
         plan = planner.plan(sim.base_pose.copy(), estimate)
         while True:
             if plan is None:
@@ -130,14 +165,23 @@ class Executor:
             waypoints = (
                 [] if plan.q_pregrasp is None else self._pregrasp_motion(sim.q_arm, plan.q_pregrasp)
             )
-            for cmd in plan.path.commands(
-                st.scenario.base.v_max, st.scenario.base.omega_max, sim.dt
-            ):
+            commands = list(
+                plan.path.commands(st.scenario.base.v_max, st.scenario.base.omega_max, sim.dt)
+            )
+            for k, cmd in enumerate(commands):
                 if sim.steps >= self.max_steps:
                     failure = "step budget exhausted"
                     break
                 u, _ = self.filter.filter(sim.base_pose, cmd)
-                r = sim.step(u[0], u[1], self._arm_command(sim.q_arm, waypoints))
+                qdot = self._arm_command(sim.q_arm, waypoints)
+                if self.rules.final_servo and k == len(commands) - 1:
+                    self.supervisor.observe(obs)  # the latest estimate
+                    servo = self.supervisor.servo_command(u[0], u[1])
+                    if servo is not None:
+                        qdot, servo_steps = servo[0], servo_steps + 1
+                        waypoints.clear()  # the arm heads for the grasp itself
+                r = sim.step(u[0], u[1], qdot)
+                obs = r.observation
                 poses.append(r.base_pose.copy())
                 arm.append(r.q_arm.copy())
                 if r.collided:
@@ -151,6 +195,7 @@ class Executor:
                 if not waypoints:
                     break
                 r = sim.step(0.0, 0.0, qdot)
+                obs = r.observation
                 arm.append(r.q_arm.copy())
                 poses.append(r.base_pose.copy())
                 if r.collided:
@@ -158,10 +203,13 @@ class Executor:
                     break
             if failure or not self.replan:
                 break
-            estimate = compose(sim.base_pose, sim.observe())
-            if self.ctx.solver.compute(sim.base_pose, estimate, reasons=False).count > 0:
+            obs = sim.observe()
+            estimate = compose(sim.base_pose, obs)
+            if self._grasp_here(obs, estimate):
                 break
             if replans >= self.max_replans:
+                if self.rules.grasp_check:  # never grasps where the check fails
+                    failure = f"grasp check failed after {replans} re-plans"
                 break
             replans += 1
             plan = planner.plan(sim.base_pose.copy(), estimate)
@@ -169,10 +217,11 @@ class Executor:
         true_ik = self.ctx.solver.compute(sim.base_pose, sim.object_pose, reasons=False)
         success = not failure and true_ik.count > 0
         if not failure and true_ik.count == 0:
-            failure = "no IK solution for the true object pose"
+            failure = NO_TRUE_IK
         manip = grasp_time_from(st, sim.q_arm, true_ik.all_solutions()) if success else float("nan")
+        grasped = not failure or failure == NO_TRUE_IK
         return Episode(
-            planner.name,
+            method or planner.name,
             scene.index,
             success,
             failure,
@@ -186,4 +235,7 @@ class Executor:
             np.array(poses),
             plans,
             np.array(arm),
+            grasped=grasped,
+            servo_steps=servo_steps,
+            grasp_estimate=estimate.copy() if grasped else None,
         )

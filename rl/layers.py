@@ -1,6 +1,7 @@
 """Layer environments of the layered learning (paper Section IV-B, Fig. 2).
 
-Each wraps one :class:`~rl.envs.PreGraspEnv`, exposes that layer's own observation and action,
+Each wraps one :class:`~rl.envs.PreGraspEnv` (bare, or under execution rules:
+:class:`rl.execution.SupervisedEnv`), exposes that layer's own observation and action,
 drives the frozen lower layers (composite policies, eqs. (3) and (5)) and rewards the layer's
 own terms (scaled by ``rewards.scale``):
 
@@ -242,7 +243,6 @@ class ArmLayerEnv(_Layer):
         )
         self.action_space = spaces.Box(-1.0, 1.0, shape=(self.n_arm,), dtype=np.float32)
         self._a_base, self._a_grasp = np.zeros(2), -1.0
-        env.shaping = self._shaped if bpnet is not None else None
 
     def _layer_obs(self):
         s_obj = self._obs[:4]
@@ -254,11 +254,11 @@ class ArmLayerEnv(_Layer):
         """BP-Net's base pose for grasping, in W, from the current observation."""
         return self.bpnet.grasp_base_pose(self.env.scene.base_pose, self._obs[:4])
 
-    def _shaped(self, env: PreGraspEnv) -> float:
+    def _shaped(self) -> float:
         """Eq. (7) for the state after the step: IK set at BP-Net's predicted grasp base pose
         (object at the current estimate), gap in the infinity norm over s_arm."""
-        s_obj = env._obs()[:4]
-        base = self.bpnet.grasp_base_pose(env.scene.base_pose, s_obj)
+        env = self.env
+        base = self.bpnet.grasp_base_pose(env.scene.base_pose, self._obs[:4])
         sols = env.ik_solutions(base, env.object_estimate_world())
         if len(sols) == 0:
             return 0.0
@@ -268,6 +268,8 @@ class ArmLayerEnv(_Layer):
         a = self._action(action, self.n_arm)
         full = np.r_[self._a_base, a, self._a_grasp]
         self._obs, _, terminated, truncated, info = self.env.step(full)
+        if self.bpnet is not None and not info["grasped"] and not info["collided"]:
+            info["terms"]["arm_shaped"] = self._shaped()  # the environment leaves it 0
         return self._layer_obs(), self._reward(info), terminated, truncated, info
 
 

@@ -3,25 +3,21 @@
 
 from pathlib import Path
 
+from drake_mm.execution import NO_RULES, Rules
 from drake_mm.methods import MethodContext, MethodSpec
 from drake_mm.scenes import Scene
 
 
 class PolicyMethod:
-    """The composite layered policy pi_base -> pi_grasp -> pi_arm in the gymnasium env.
+    """The composite layered policy pi_base -> pi_grasp -> pi_arm in the gymnasium env,
+    its commands carried out under execution rules (:mod:`drake_mm.execution`).
 
     Args:
         mc: Method context; ``mc.policy`` is the policy folder (default ``default``).
         default: The shipped policy folder of this method.
         arm_joints: The number of arm joints this method's pi_arm must command.
         name: Method name written into the rows.
-        grasp_check: Carry out pi_grasp's decision only where the IK set for the object
-            estimate is robustly non-empty, and grasp at the first base pose where it is
-            (:class:`rl.envs.PreGraspEnv`, ``grasp_check``, ``stall_grasp`` and
-            ``eager_grasp``).
-        final_servo: With ``grasp_check``, also servo the arm toward the grasp on the step
-            after which the check is predicted to pass, and look one step ahead for a base
-            command that reaches such a pose (``final_servo``, ``base_lookahead``).
+        rules: The execution rules (default none: every decision carried out as made).
     """
 
     def __init__(
@@ -30,25 +26,17 @@ class PolicyMethod:
         default: Path,
         arm_joints: int,
         name: str,
-        grasp_check: bool = False,
-        final_servo: bool = False,
+        rules: Rules = NO_RULES,
     ):
         import torch
 
         from rl.envs import PreGraspEnv
+        from rl.execution import supervised
 
         torch.set_num_threads(1)
         self.policy = load_checked(mc, default, arm_joints, name)
-        self.env = PreGraspEnv(
-            mc.scenario,
-            noise_scale=mc.noise_scale,
-            arm_joints=arm_joints,
-            grasp_check=grasp_check,
-            stall_grasp=grasp_check,
-            eager_grasp=grasp_check,
-            final_servo=final_servo,
-            base_lookahead=final_servo,
-        )
+        env = PreGraspEnv(mc.scenario, noise_scale=mc.noise_scale, arm_joints=arm_joints)
+        self.env = supervised(env, rules)
         self.name = name
 
     def run(self, scene: Scene) -> dict:
@@ -62,7 +50,12 @@ class PolicyMethod:
 
         bpnet = self.policy.folder / "bpnet"
         return policy_trace(
-            self.env, self.policy, scene, method=self.name, seed=seed, bpnet_dir=bpnet
+            self.env,  # type: ignore[arg-type]  # a SupervisedEnv reads as its PreGraspEnv
+            self.policy,
+            scene,
+            method=self.name,
+            seed=seed,
+            bpnet_dir=bpnet,
         )
 
 
@@ -140,7 +133,8 @@ def _folders():
 
 
 def build_ours(mc: MethodContext) -> PolicyMethod:
-    return PolicyMethod(mc, _folders()[0], 6, "ours", grasp_check=True, final_servo=True)
+    rules = Rules.of(mc.scenario.execution.rules)
+    return PolicyMethod(mc, _folders()[0], 6, "ours", rules)
 
 
 def build_ours_nocheck(mc: MethodContext) -> PolicyMethod:
@@ -148,7 +142,8 @@ def build_ours_nocheck(mc: MethodContext) -> PolicyMethod:
 
 
 def build_ours_eager(mc: MethodContext) -> PolicyMethod:
-    return PolicyMethod(mc, _folders()[0], 6, "ours-eager", grasp_check=True)
+    rules = Rules(grasp_check=True, stall_grasp=True, eager_grasp=True)
+    return PolicyMethod(mc, _folders()[0], 6, "ours-eager", rules)
 
 
 def check_ours(mc: MethodContext) -> None:
@@ -165,8 +160,9 @@ def check_ours_3j(mc: MethodContext) -> None:
 
 OURS = MethodSpec(
     "ours",
-    "layered RL, pi_arm pre-positions all six joints, grasps where IK on the estimate is "
-    "robust, last-step arm servo and one-step base lookahead (shipped: results/policy)",
+    "layered RL, pi_arm pre-positions all six joints, under the scenario's execution rules "
+    "(default: grasps where IK on the estimate is robust, last-step arm servo, one-step base "
+    "lookahead; shipped: results/policy)",
     build_ours,
     check_ours,
     takes_policy=True,

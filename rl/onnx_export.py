@@ -65,15 +65,10 @@ def export_layer(policy, path: Path) -> Path:
 
 def composite_spec(folder: Path, scenario, n_arm: int) -> dict:
     """The glue of the three graphs, for a robot-side implementation."""
-    from rl.envs import (
-        GRASP_CHECK_SIGMAS,
-        LOOKAHEAD_GRID,
-        SERVO_FRACTIONS,
-        STALL_DISTANCE,
-        arm_joint_indices,
-    )
+    from rl.envs import arm_joint_indices
 
     sc = scenario
+    ex = sc.execution
     return {
         "format": SPEC_FORMAT,
         "source": str(folder),
@@ -103,13 +98,14 @@ def composite_spec(folder: Path, scenario, n_arm: int) -> dict:
             "grasp": f"(a_grasp + 1) / 2 > {sc.rewards.tau_grasp}",
         },
         "control_period_s": sc.control.dt,
+        "execution_rules": list(ex.rules),
         "grasp_check": (
             "method 'ours' grasps at the first base pose where the IK set is non-empty for "
             "the object estimate and for the estimate moved by "
-            f"+-{GRASP_CHECK_SIGMAS} noise standard deviations along x, y and yaw (sigma_xy = "
+            f"+-{ex.sigmas} noise standard deviations along x, y and yaw (sigma_xy = "
             f"{sc.noise.position_per_m} * d, sigma_yaw = {sc.noise.yaw_per_m} * d), whatever "
             "the grasp decision says (the check runs before each step; a base that moved less "
-            f"than {STALL_DISTANCE} m in its last step counts the same); a grasp decision "
+            f"than {ex.stall_distance} m in its last step counts the same); a grasp decision "
             "where the check fails is vetoed: that step drives with v, omega and holds the "
             "arm (qdot = 0)"
         ),
@@ -118,17 +114,18 @@ def composite_spec(folder: Path, scenario, n_arm: int) -> dict:
             "pose (v, omega) reaches in one control period, replaces qdot by "
             "f * clip((q* - q) / control_period_s, -rad_per_s, rad_per_s), q* the IK solution "
             "for the estimate at that pose with the shortest grasp time (nearest 2 pi-"
-            f"equivalent), f the largest of {list(SERVO_FRACTIONS)} whose straight joint path "
+            f"equivalent), f the largest of {list(ex.servo_fractions)} whose straight joint path "
             "is collision free along the base path with the object at the estimate and at "
             "its shifts; the arm's other commands are kept where none is"
         ),
         "base_lookahead": (
             "method 'ours', on a step whose (v, omega) does not reach a base pose where that "
             "check passes, takes the command of the grid a_v, a_omega in "
-            f"linspace(-1, 1, {LOOKAHEAD_GRID[0]}) x linspace(-1, 1, {LOOKAHEAD_GRID[1]}) "
-            "nearest to pi_base's (Euclidean, normalised) whose end pose passes it and whose "
-            "base path (arm held) is collision free for the estimate and its shifts, if any; "
-            "only where the estimate is within reach + v_max * control_period_s"
+            f"linspace(-1, 1, {ex.lookahead_grid[0]}) x linspace(-1, 1, {ex.lookahead_grid[1]}) "
+            "or pi_base's own whose end pose passes it and whose base path (arm held) is "
+            "collision free for the estimate and its shifts, the one that leaves the least "
+            "grasp time after a full one-step servo toward its end pose (pi_base's on ties), "
+            "if any; only where the estimate is within reach + v_max * control_period_s"
         ),
     }
 

@@ -9,6 +9,7 @@ import numpy as np
 from drake_mm.scenes import Scene
 from rl.envs import PreGraspEnv
 from rl.errors import CheckpointError
+from rl.execution import SupervisedEnv
 from rl.layers import check_policy_spaces, frozen
 from rl.policy_io import load_layer_policy
 
@@ -59,11 +60,17 @@ class LayeredPolicy:
 
 
 def run_policy_episode(
-    env: PreGraspEnv, policy: LayeredPolicy, scene: Scene, method: str = "ours", on_step=None
+    env: PreGraspEnv | SupervisedEnv,
+    policy: LayeredPolicy,
+    scene: Scene,
+    method: str = "ours",
+    on_step=None,
 ) -> dict:
     """One episode of the composite policy; a row in the harness's episodes.csv format.
 
     ``on_step(env)``, if given, is called after the reset and after every step (recordings).
+    ``grasp_by`` is ``rule`` for a grasp an execution rule fired (``env`` a
+    :class:`~rl.execution.SupervisedEnv`), ``policy`` for one pi_grasp decided.
     """
     obs, _ = env.reset(options={"scene": scene})
     compute = 0.0
@@ -89,6 +96,7 @@ def run_policy_episode(
         failure = "no grasp within the horizon"
     base = env.scene.base_pose
     manip = info["manip_time"] if info["success"] else float("nan")
+    grasp_by = ("rule" if info.get("grasp_by_rule") else "policy") if info["grasped"] else ""
     return {
         "method": method,
         "scene": scene.index,
@@ -104,4 +112,5 @@ def run_policy_episode(
         "final_x": base[0],
         "final_y": base[1],
         "final_theta": base[2],
+        "grasp_by": grasp_by,
     }

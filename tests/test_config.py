@@ -212,7 +212,7 @@ def _scalar_keys(obj=None, path=()):
         elif isinstance(v, bool) or isinstance(v, str):
             continue
         elif isinstance(v, int | float) or (
-            isinstance(v, list) and v and not dc.is_dataclass(v[0])
+            isinstance(v, list) and v and not isinstance(v[0], str) and not dc.is_dataclass(v[0])
         ):
             yield ".".join((*path, f.name))
 

@@ -105,8 +105,8 @@ def test_list_methods_prints_every_registered_method(capsys):
     lines = capsys.readouterr().out.splitlines()
     names = [ln.split()[0] for ln in lines]
     assert names == [
-        *("ours", "ours-3j", "ours-nocheck", "ours-eager", "pbp", "mdi", "mni", "mnmm", "hrl"),
-        *("cl", "BOUND"),
+        *("ours", "ours-3j", "ours-nocheck", "ours-eager", "pbp", "mdi", "mni", "mnmm"),
+        *("mnmm-servo", "pbp-servo", "mni-servo", "hrl", "cl", "BOUND"),
     ]
     assert all(len(ln.split()) > 2 for ln in lines)  # a description on every line
 

@@ -6,8 +6,10 @@ import pytest
 
 from drake_mm.config import Scenario
 from drake_mm.evaluation import EvaluationConfig, evaluate
+from drake_mm.execution import Rules
 from drake_mm.scenes import sample_scenes
 from rl.envs import PreGraspEnv
+from rl.execution import supervised
 from rl.learn.config import EVAL_SEED
 from rl.policy import DEFAULT_POLICY, DEFAULT_POLICY_3J, LayeredPolicy, run_policy_episode
 
@@ -27,9 +29,8 @@ def test_shipped_policies_succeed_on_fresh_scenes(shipped):
     scenes = sample_scenes(scenario.sampler, 150, FRESH_SEED)
     # As registered: ``ours`` (six joints) with the eager grasp check, ``ours-3j`` as in the paper.
     check = n == 6
-    env = PreGraspEnv(
-        scenario, 1.0, arm_joints=n, grasp_check=check, stall_grasp=check, eager_grasp=check
-    )
+    rules = Rules(grasp_check=check, stall_grasp=check, eager_grasp=check)
+    env = supervised(PreGraspEnv(scenario, 1.0, arm_joints=n), rules)
     rows = [run_policy_episode(env, policy, s) for s in scenes]
     success = np.mean([r["success"] for r in rows])
     # The target for ours is 97 % on fresh scenes. Measured: ours 100 % on these 150

@@ -79,6 +79,14 @@ default:
     tau_grasp: 0.8
     no_grasp_penalty: -50000.0
     scale: 0.0001
+  # Execution rules (drake_mm/execution.py): those of ours / train --execution ours; the
+  # -servo planners take grasp_check and final_servo of them.
+  execution:
+    rules: [grasp_check, stall_grasp, eager_grasp, final_servo, base_lookahead]
+    sigmas: 2.0                 # grasp check margin, noise standard deviations
+    stall_distance: 0.01        # m in one control step: the base has stopped
+    servo_fractions: [1.0, 0.75, 0.5, 0.25]
+    lookahead_grid: [3, 5]      # (a_v, a_omega) values the base lookahead tries
 # A named variant: ground-truth observations (Fig. 7 of the paper).
 ground_truth:
   noise:

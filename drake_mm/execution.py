@@ -1,0 +1,306 @@
+"""Execution rules: what a method does with its commands between deciding and acting.
+
+A method decides a command each control step — a base twist (v, omega), arm joint velocities,
+a grasp or not. The :class:`Supervisor` may change it before the stepped scene carries it out,
+by the rules of the scenario's ``execution`` block (:class:`~drake_mm.config.ExecutionConfig`).
+The rules are written once, here, and offered to every method: the learned policies take them
+through :class:`rl.execution.SupervisedEnv`, the planners through their executor
+(:mod:`optimization.executor`, the ``-servo`` methods). With k = ``execution.sigmas``:
+
+* ``grasp_check``: a grasp decision is carried out only if the IK set at the current base pose
+  is non-empty for the robot's *own estimate* of the object and for the estimate moved by +-k
+  standard deviations of the noise model along each of x, y and yaw of the base frame (seven
+  IK sets: the IK the grasp motion needs anyway, made robust to the estimate's error);
+  otherwise the step drives on with the same base command and the arm held still (vetoed).
+* ``stall_grasp``: a base that has stopped approaching (moved less than
+  ``execution.stall_distance`` in its last step) grasps where the check passes.
+* ``eager_grasp``: the robot grasps at the first base pose where the check passes: driving on
+  from there costs a whole control step and the arm gains nothing it could not do in the
+  grasp motion itself.
+* ``final_servo``: on the step after which the check is predicted to pass (the base pose the
+  commanded (v, omega) reaches, with the current estimate), the arm command is replaced by a
+  servo toward the fastest IK solution for the estimate at that pose: the joint velocities
+  that reach it in one step (within the velocity limits), scaled by the largest of
+  ``execution.servo_fractions`` whose straight joint path, sampled at the collision substeps
+  along the base's path, is collision free with the object at the estimate and at each of its
+  +-k sigma shifts (0 where none is free). The arm was pre-positioned during the drive; on the
+  last step the robot knows where it will stop, so the arm can head for the grasp itself.
+* ``base_lookahead``: a step from which some command of the ``execution.lookahead_grid`` or the
+  method's own (v, omega) reaches a base pose where the check passes (a grid command also along
+  a base path that is collision free with the arm held, for the estimate and its shifts) takes,
+  of those, the command that leaves the least grasp time after a full one-step servo toward
+  that pose (the method's own on ties): a one-step model-based planner on top of the method.
+
+No rule reads the true object pose: every decision is made on the estimate the caller hands in
+(:meth:`Supervisor.observe`).
+"""
+
+import dataclasses as dc
+from collections.abc import Iterable
+from typing import NamedTuple
+
+import numpy as np
+
+from drake_mm.config import PLANNER_RULES, RULES, ExecutionConfig, check_rules
+from drake_mm.ik_set import IkSetSolver
+from drake_mm.se2 import compose
+from drake_mm.station import Station
+from drake_mm.stepped import SteppedScene, integrate_unicycle
+from drake_mm.timing import grasp_time
+
+REACH = 1.45  # base-centre distance to the object beyond which |IK| = 0 (IRM radius_max)
+
+
+class Command(NamedTuple):
+    """One control step's command: base twist, arm joint velocities (6,), grasp or not."""
+
+    v: float
+    omega: float
+    qdot: np.ndarray
+    grasp: bool
+
+
+@dc.dataclass(frozen=True)
+class Rules:
+    """Which execution rules are on (see the module docstring)."""
+
+    grasp_check: bool = False
+    stall_grasp: bool = False
+    eager_grasp: bool = False
+    final_servo: bool = False
+    base_lookahead: bool = False
+
+    @classmethod
+    def of(cls, names: Iterable[str]) -> "Rules":
+        """The rules named (names of :data:`~drake_mm.config.RULES`).
+
+        Raises:
+            ValueError: an unknown name, or a rule without the rule it builds on.
+        """
+        return cls(**dict.fromkeys(check_rules(list(names)), True))
+
+    def names(self) -> tuple[str, ...]:
+        """The names of the rules that are on, in :data:`~drake_mm.config.RULES` order."""
+        return tuple(r for r in RULES if getattr(self, r))
+
+    def for_planner(self) -> "Rules":
+        """The rules of these that apply to a planner's executor (grasp check, servo)."""
+        return Rules.of(r for r in self.names() if r in PLANNER_RULES)
+
+
+NO_RULES = Rules()
+
+
+@dc.dataclass
+class Decision:
+    """What the rules did to one step's command (the ``info`` keys of a supervised step)."""
+
+    grasp_vetoed: bool = False
+    grasp_on_stall: bool = False
+    grasp_eager: bool = False
+    arm_servo: float = 0.0  # the servo fraction used; 0: the method's own arm command
+    base_lookahead: bool = False
+
+    @property
+    def grasp_by_rule(self) -> bool:
+        """Whether a grasp of this step was fired by a rule, not decided by the method."""
+        return self.grasp_on_stall or self.grasp_eager
+
+
+class Supervisor:
+    """The execution rules on one stepped scene.
+
+    Args:
+        station: The station the scene is built on.
+        scene: The stepped scene the commands act on (read, never stepped here).
+        solver: IK-set solver of ``station``.
+        rules: The rules that are on.
+        config: Their numbers (default: the scenario's ``execution`` block).
+        arm_joints: The joints the method moves (a servo moves only these).
+    """
+
+    def __init__(
+        self,
+        station: Station,
+        scene: SteppedScene,
+        solver: IkSetSolver,
+        rules: Rules = NO_RULES,
+        config: ExecutionConfig | None = None,
+        arm_joints: tuple[int, ...] = (0, 1, 2, 3, 4, 5),
+    ):
+        self.station, self.scene, self.solver = station, scene, solver
+        self.rules = rules
+        self.config = config or station.scenario.execution
+        self.arm_joints = tuple(arm_joints)
+        arm = station.scenario.arm
+        self.v_arm, self.a_arm = arm.velocity_limits(), arm.acceleration_limits()
+        self.estimate = np.zeros(3)  # the latest object estimate, in the base frame
+        self._stalled = False
+        self._shifts_cache: tuple | None = None
+        self._ik_memo: dict[tuple, np.ndarray] = {}
+
+    # -- state ------------------------------------------------------------------------------
+    def reset(self, estimate_B: np.ndarray) -> None:
+        """A new episode, with its first object estimate (base frame)."""
+        self._stalled = False
+        self.observe(estimate_B)
+
+    def observe(self, estimate_B: np.ndarray, moved: np.ndarray | None = None) -> None:
+        """The latest object estimate (base frame) and the base's displacement (x, y, theta)
+        in the step that led to it (None: no step)."""
+        self.estimate = np.asarray(estimate_B, float).copy()
+        if moved is not None:
+            self._stalled = bool(np.hypot(moved[0], moved[1]) < self.config.stall_distance)
+        self._ik_memo.clear()  # answers of the previous step
+
+    # -- the queries the rules are made of ---------------------------------------------------
+    def ik_solutions(self, base_pose, object_pose) -> np.ndarray:
+        """IK solutions (K, 6) at a base pose for an object pose (both planar, in W); the
+        answers of one step are remembered (the rules ask for the same sets repeatedly)."""
+        base = np.asarray(base_pose, float)
+        obj = np.asarray(object_pose, float)
+        key = (*base, *obj)
+        hit = self._ik_memo.get(key)
+        if hit is not None:
+            return hit
+        if np.hypot(*(base[:2] - obj[:2])) > REACH:
+            sols = np.zeros((0, 6))
+        else:
+            sols = self.solver.compute(base, obj, reasons=False).all_solutions()
+        sols.setflags(write=False)
+        self._ik_memo[key] = sols
+        return sols
+
+    def estimate_and_shifts(self, sigmas: float | None = None) -> list[np.ndarray]:
+        """The object estimate in W, then the estimate moved by +-``sigmas`` (default
+        ``execution.sigmas``) noise standard deviations along x, y and yaw of the current base
+        frame (up to 7 poses)."""
+        sigmas = self.config.sigmas if sigmas is None else sigmas
+        est, base = self.estimate, self.scene.base_pose
+        key = (sigmas, *est, *base)
+        if self._shifts_cache is not None and self._shifts_cache[0] == key:
+            return self._shifts_cache[1]
+        s_xy, s_yaw = self.scene.noise.sigmas(np.hypot(est[0], est[1]))
+        shifts = [np.zeros(3)]
+        for axis, s in ((0, s_xy), (1, s_xy), (2, s_yaw)):
+            if s > 0:
+                for sign in (-1.0, 1.0):
+                    shifts.append(sign * sigmas * s * np.eye(3)[axis])
+        poses = [compose(base, est + d) for d in shifts]
+        self._shifts_cache = (key, poses)
+        return poses
+
+    def grasp_is_robust(self, sigmas: float | None = None, base_pose=None) -> bool:
+        """Whether the IK set at a base pose (default: here) is non-empty for the object
+        estimate and for each of its shifts (:meth:`estimate_and_shifts`)."""
+        base = self.scene.base_pose if base_pose is None else np.asarray(base_pose, float)
+        return all(len(self.ik_solutions(base, o)) > 0 for o in self.estimate_and_shifts(sigmas))
+
+    def servo_velocity(self, sols: np.ndarray) -> np.ndarray:
+        """Joint velocities (6,) of the full one-step servo from the current arm toward the
+        fastest of the IK solutions ``sols`` (within the velocity limits; only the moved
+        joints)."""
+        sim, st = self.scene, self.station
+        q = sim.q_arm
+        target = grasp_time(q, sols, self.v_arm, self.a_arm, st.arm_lower, st.arm_upper).target
+        j = list(self.arm_joints)
+        qdot = np.zeros(6)
+        qdot[j] = np.clip((target - q)[j] / sim.dt, -self.v_arm[j], self.v_arm[j])
+        return qdot
+
+    def path_collides(self, v: float, omega: float, qdot: np.ndarray, objects) -> bool:
+        """Whether the step under (v, omega, qdot) from here collides at any collision substep
+        with the object at any of ``objects`` (the same instants and clipping as the step)."""
+        sim, st = self.scene, self.station
+        start, q0 = sim.base_pose, sim.q_arm
+        for k in range(1, sim.substeps + 1):
+            t = sim.dt * k / sim.substeps
+            pose = integrate_unicycle(start, v, omega, t)
+            q = np.clip(q0 + qdot * t, st.arm_lower, st.arm_upper)
+            if any(self.solver.in_collision(pose, o, q) for o in objects):
+                return True
+        return False
+
+    def servo_left(self, end_pose, objects) -> float:
+        """Grasp time (s) the full one-step servo toward ``end_pose`` would leave (path
+        collisions ignored), for the estimate (``objects[0]``) and the current arm."""
+        st = self.station
+        sols = self.ik_solutions(end_pose, objects[0])
+        q_end = self.scene.q_arm + self.servo_velocity(sols) * self.scene.dt
+        return grasp_time(q_end, sols, self.v_arm, self.a_arm, st.arm_lower, st.arm_upper).time
+
+    # -- the rules ---------------------------------------------------------------------------
+    def lookahead_command(self, v: float, omega: float) -> tuple[float, float] | None:
+        """The one-step base lookahead: the (v, omega) to take instead of the method's, or
+        None to keep the method's."""
+        sim, sc = self.scene, self.station.scenario
+        est = self.estimate
+        if np.hypot(est[0], est[1]) > REACH + sc.base.v_max * sim.dt:
+            return None
+        start = sim.base_pose.copy()
+        n_v, n_w = self.config.lookahead_grid
+        grid = np.array([(a, b) for a in np.linspace(-1, 1, n_v) for b in np.linspace(-1, 1, n_w)])
+        # The method's own command first: it is kept on ties.
+        v_c = np.r_[v, (grid[:, 0] + 1.0) / 2.0 * sc.base.v_max]
+        w_c = np.r_[omega, grid[:, 1] * sc.base.omega_max]
+        ends = np.array([integrate_unicycle(start, a, b, sim.dt) for a, b in zip(v_c, w_c)])
+        objects = self.estimate_and_shifts()
+        # Necessary for the check, for every command at once: an IK branch for the estimate.
+        candidates = np.flatnonzero(self.solver.reachable(ends, objects[0]))
+        best: tuple[float, int] | None = None
+        for k in candidates:
+            if not self.grasp_is_robust(base_pose=ends[k]):
+                continue
+            # The method's own path is checked by the step itself; a grid one with the arm held.
+            if k > 0 and self.path_collides(v_c[k], w_c[k], np.zeros(6), objects):
+                continue
+            left = self.servo_left(ends[k], objects)
+            if best is None or left < best[0] - 1e-9:
+                best = (left, int(k))
+        if best is None or best[1] == 0:
+            return None
+        return float(v_c[best[1]]), float(w_c[best[1]])
+
+    def servo_command(self, v: float, omega: float) -> tuple[np.ndarray, float] | None:
+        """The last-step arm servo: (qdot (6,), fraction), or None if the check is not
+        predicted to pass after this step, or no fraction's path is free."""
+        sim = self.scene
+        pred = integrate_unicycle(sim.base_pose, v, omega, sim.dt)
+        if not self.grasp_is_robust(base_pose=pred):
+            return None
+        objects = self.estimate_and_shifts()
+        full = self.servo_velocity(self.ik_solutions(pred, objects[0]))
+        for fraction in self.config.servo_fractions:
+            qdot = fraction * full
+            if not self.path_collides(v, omega, qdot, objects):
+                return qdot, float(fraction)
+        return None
+
+    def supervise(self, command: Command) -> tuple[Command, Decision]:
+        """One step of a policy under the rules: the command to carry out, and what the rules
+        did. Call :meth:`observe` with the step's estimate after carrying it out."""
+        r = self.rules
+        v, omega, qdot, grasp = command
+        d = Decision()
+        if grasp and r.grasp_check:
+            d.grasp_vetoed = not self.grasp_is_robust()
+            grasp = not d.grasp_vetoed
+        elif (r.eager_grasp or (r.stall_grasp and self._stalled)) and self.grasp_is_robust():
+            # Robust here: the base has stopped (stall), or every further step only adds time.
+            grasp = True
+            d.grasp_on_stall = r.stall_grasp and self._stalled
+            d.grasp_eager = not d.grasp_on_stall
+        if grasp:
+            return Command(v, omega, qdot, True), d
+        if d.grasp_vetoed:
+            # A vetoed grasp drives on with the base command and holds the arm.
+            return Command(v, omega, np.zeros(6), False), d
+        if r.base_lookahead:
+            base_command = self.lookahead_command(v, omega)
+            if base_command is not None:
+                (v, omega), d.base_lookahead = base_command, True
+        if r.final_servo:
+            servo = self.servo_command(v, omega)
+            if servo is not None:
+                qdot, d.arm_servo = servo
+        return Command(v, omega, qdot, False), d

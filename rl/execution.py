@@ -1,0 +1,77 @@
+"""The execution rules around the gymnasium environment: :class:`SupervisedEnv` carries out each
+decoded action through the :class:`~drake_mm.execution.Supervisor` (the rules themselves live in
+:mod:`drake_mm.execution`, shared with the planners' executor)."""
+
+import gymnasium as gym
+
+from drake_mm.config import Scenario
+from drake_mm.execution import NO_RULES, Decision, Rules, Supervisor
+from rl.envs import PreGraspEnv
+
+#: Values of ``drake-mm train --execution``: the scenario's ``execution.rules``, or none.
+EXECUTIONS = ("ours", "none")
+
+
+def execution_rules(execution: str, scenario: Scenario) -> Rules:
+    """The rules of ``--execution`` ``execution`` (see :data:`EXECUTIONS`)."""
+    if execution == "none":
+        return NO_RULES
+    if execution == "ours":
+        return Rules.of(scenario.execution.rules)
+    raise ValueError(f"execution must be one of {', '.join(EXECUTIONS)}, got {execution!r}")
+
+
+class SupervisedEnv(gym.Wrapper):
+    """A :class:`~rl.envs.PreGraspEnv` whose actions are carried out under execution rules.
+
+    Each ``step`` decodes the action, lets the supervisor change the command (veto or fire a
+    grasp, replace the base or arm command) and carries out the result; ``info`` gains the
+    keys of :class:`~drake_mm.execution.Decision` (``grasp_vetoed``, ``grasp_on_stall``,
+    ``grasp_eager``, ``arm_servo``, ``base_lookahead``) and ``grasp_by_rule``. Attributes of
+    the environment read through (``wrapped.scene`` is the environment's scene).
+
+    Args:
+        env: The environment (unwrapped: the supervisor reads its scene).
+        rules: The rules that are on.
+    """
+
+    def __init__(self, env: PreGraspEnv, rules: Rules):
+        if not isinstance(env, PreGraspEnv):
+            raise TypeError(f"SupervisedEnv wraps a PreGraspEnv, got {type(env).__name__}")
+        super().__init__(env)
+        self.rules = rules
+        self.supervisor = Supervisor(
+            env.station, env.scene, env.solver, rules, arm_joints=env.arm_joints
+        )
+        self.last_decision = Decision()
+
+    def __getattr__(self, name: str):
+        # Only called for names the wrapper lacks: the environment's attributes read through.
+        if name.startswith("__") or name in ("env", "supervisor"):
+            raise AttributeError(name)
+        return getattr(self.env, name)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        self.supervisor.reset(self.env.estimate)  # type: ignore[attr-defined]
+        self.last_decision = Decision()
+        return obs, info
+
+    def step(self, action):
+        env: PreGraspEnv = self.env  # type: ignore[assignment]
+        command, decision = self.supervisor.supervise(env.decode(action))
+        before = env.scene.base_pose.copy()
+        obs, reward, terminated, truncated, info = env.execute(command)
+        if not command.grasp:
+            self.supervisor.observe(env.estimate, moved=env.scene.base_pose - before)
+        self.last_decision = decision
+        info.update(vars(decision), grasp_by_rule=decision.grasp_by_rule)
+        return obs, reward, terminated, truncated, info
+
+
+def supervised(env: PreGraspEnv, rules: Rules) -> PreGraspEnv | SupervisedEnv:
+    """``env`` under ``rules``: a :class:`SupervisedEnv`, or ``env`` itself without rules."""
+    return SupervisedEnv(env, rules) if rules != NO_RULES else env
+
+
+__all__ = ["EXECUTIONS", "SupervisedEnv", "execution_rules", "supervised"]

@@ -1,0 +1,403 @@
+"""The execution rules (drake_mm.execution), for the learned policy (rl.execution.SupervisedEnv)
+and for the planners' executor (the -servo methods)."""
+
+import numpy as np
+import pytest
+
+from drake_mm.config import Scenario, ScenarioError, load_scenario
+from drake_mm.execution import NO_RULES, Command, Rules
+from drake_mm.ik_set import IkSetSolver
+from drake_mm.noise import PoseNoiseModel
+from drake_mm.scenes import Scene, sample_scenes
+from drake_mm.se2 import compose, relative
+from drake_mm.stepped import SteppedScene, integrate_unicycle
+from drake_mm.timing import grasp_time
+from rl.envs import PreGraspEnv
+from rl.execution import SupervisedEnv, execution_rules
+
+EXEC = Scenario().execution
+OBJECT = (0.0, 0.0, 0.4)
+
+
+def _a(env, v=0.0, w=0.0, arm=None, grasp=-1.0):
+    """A normalised full action of ``env`` (its n arm joints): base, arm, grasp score."""
+    a = np.zeros(len(env.arm_joints))
+    if arm is not None:
+        a[: len(arm)] = arm
+    return np.r_[v, w, a, grasp]
+
+
+def _env_at(base_pose, noise=0.0, n=6, **rules) -> SupervisedEnv:
+    """A supervised env with the robot at ``base_pose`` and the object at OBJECT."""
+    env = SupervisedEnv(PreGraspEnv(noise_scale=noise, arm_joints=n), Rules(**rules))
+    env.reset(options={"scene": Scene(0, tuple(base_pose), OBJECT, seed=1)})
+    return env
+
+
+def _finish(env, action) -> dict:
+    """Steps ``action`` until the episode ends; the last info."""
+    for _ in range(env.horizon):
+        _, _, term, trunc, info = env.step(action)
+        if term or trunc:
+            break
+    return info
+
+
+def test_rules_are_named_and_need_what_they_build_on():
+    every = ["grasp_check", "stall_grasp", "eager_grasp", "final_servo", "base_lookahead"]
+    assert list(Rules.of(EXEC.rules).names()) == EXEC.rules == every
+    assert Rules.of(reversed(every)).names() == tuple(every)  # in the order they act
+    assert Rules.of(EXEC.rules).for_planner() == Rules(grasp_check=True, final_servo=True)
+    for names, need in (
+        (["eager_grasp"], "needs grasp_check"),
+        (["stall_grasp"], "needs grasp_check"),
+        (["base_lookahead"], "needs final_servo"),
+        (["servo"], "unknown rule 'servo'"),
+        (["grasp_check", "grasp_check"], "named twice"),
+    ):
+        with pytest.raises(ValueError, match=need):
+            Rules.of(names)
+        with pytest.raises(ScenarioError, match=f"execution.rules: .*{need}"):
+            load_scenario(scenario_text=f"{{execution: {{rules: {names}}}}}".replace("'", ""))
+    with pytest.raises(ScenarioError, match=r"execution\.sigmas must be in"):
+        load_scenario(scenario_text="{execution: {sigmas: -1}}")
+    assert execution_rules("none", Scenario()) == NO_RULES
+    with pytest.raises(ValueError, match="execution must be one of ours, none"):
+        execution_rules("all", Scenario())
+
+
+def test_ground_truth_check_accepts_exactly_where_the_true_ik_set_is_non_empty():
+    """Zero noise: the estimate is the true pose and has no shifts, so the supervisor accepts a
+    grasp exactly where an independent IK-set solver finds solutions for the true object; a
+    vetoed grasp is a driving step with the same base command and the arm held."""
+    solver = IkSetSolver(PreGraspEnv(noise_scale=0.0).station)
+    rng = np.random.default_rng(5)
+    poses = [(x, 0.05, 0.1) for x in np.linspace(-0.9, -1.5, 7)]
+    poses += [
+        (*(r * np.array([np.cos(b), np.sin(b)])), b + np.pi + e)
+        for r, b, e in zip(
+            rng.uniform(1.0, 1.5, 12), rng.uniform(-np.pi, np.pi, 12), rng.uniform(-0.6, 0.6, 12)
+        )
+    ]
+    outcomes = set()
+    for pose in poses:
+        valid = solver.compute(pose, OBJECT, reasons=False).count > 0
+        outcomes.add(valid)
+        checked = _env_at(pose, grasp_check=True)
+        assert checked.supervisor.grasp_is_robust() == valid
+        plain = _env_at(pose)
+        arm = [0.5, -0.3, 0.2, 0.0, 0.0, 0.1]
+        _, _, term, _, info = checked.step(_a(checked, 0.5, 0.2, arm=arm, grasp=1.0))
+        assert info["grasped"] == valid == info["success"]
+        assert term == (valid or info["collided"])  # a vetoed grasp drives on
+        assert info["grasp_vetoed"] == (not valid) and not info["grasp_by_rule"]
+        if not valid:
+            plain.step(_a(plain, 0.5, 0.2, grasp=-1.0))
+            np.testing.assert_array_equal(checked.scene.base_pose, plain.scene.base_pose)
+            np.testing.assert_array_equal(checked.scene.q_arm, plain.scene.q_arm)
+    assert outcomes == {True, False}
+
+
+def test_grasp_check_margin_is_in_noise_standard_deviations():
+    env = _env_at((-0.95, 0.0, 0.0), noise=1.0, grasp_check=True)
+    sup = env.supervisor
+    assert env.ik_count() > 0
+    # Paper noise at ~1 m (1 cm, 0.01 rad): the estimate and its 2-sigma shifts all have IK.
+    assert sup.grasp_is_robust()
+    est = env.estimate
+    s_xy, s_yaw = env.scene.noise.sigmas(np.hypot(est[0], est[1]))
+    base = env.scene.base_pose
+    for axis, s in ((0, s_xy), (1, s_xy), (2, s_yaw)):
+        for sign in (-1, 1):
+            shifted = est + sign * EXEC.sigmas * s * np.eye(3)[axis]
+            assert env.solver.compute(base, compose(base, shifted), reasons=False).count > 0
+    # A margin of 100 sigma (1 m at this distance) puts a shifted object out of reach.
+    assert not sup.grasp_is_robust(sigmas=100.0)
+    # Ground truth: no shifts, the check is the true IK set.
+    assert _env_at((-0.95, 0.0, 0.0), grasp_check=True).supervisor.grasp_is_robust(sigmas=100.0)
+
+
+def test_a_stopped_base_grasps_where_the_check_passes():
+    for pose, valid in (((-0.95, 0.0, 0.0), True), ((-1.6, 0.0, 0.0), False)):
+        for stall in (True, False):
+            env = _env_at(pose, grasp_check=True, stall_grasp=stall)
+            assert (env.ik_count() > 0) == valid
+            # v = 0 (a_base[0] = -1), no turn, pi_grasp says no: the base stands still.
+            _, _, term, _, info = env.step(_a(env, -1.0, 0.0, grasp=-1.0))
+            assert not term and not info["grasp_on_stall"]  # one step to see it stopped
+            _, _, term, _, info = env.step(_a(env, -1.0, 0.0, grasp=-1.0))
+            assert info["grasp_on_stall"] == info["grasped"] == term == (stall and valid)
+            assert info["grasp_by_rule"] == info["grasp_on_stall"]
+            if term:
+                assert info["success"] and info["manip_time"] > 0
+    # A base still moving (10 cm per step) does not count as stopped.
+    env = _env_at((-1.3, 0.0, 0.0), grasp_check=True, stall_grasp=True)
+    for _ in range(2):
+        _, _, _, _, info = env.step(_a(env, 1.0, 0.0, grasp=-1.0))
+        assert not info["grasp_on_stall"]
+
+
+def test_eager_grasp_takes_the_first_pose_where_the_check_passes():
+    """Driving straight at the object with pi_grasp saying no: the eager rule grasps at the
+    first base pose where the robust check passes, and not one step earlier."""
+    for noise in (0.0, 1.0):
+        env = _env_at((-1.9, 0.0, 0.0), noise=noise, grasp_check=True, eager_grasp=True)
+        robust_before = []
+        for _ in range(env.horizon):
+            robust_before.append(env.supervisor.grasp_is_robust())
+            _, _, term, trunc, info = env.step(_a(env, 0.0, 0.0, grasp=-1.0))
+            if term or trunc:
+                break
+        assert info["grasp_eager"] and info["grasped"] and info["success"], info
+        assert robust_before[-1] and not any(robust_before[:-1])
+        assert len(robust_before) > 1  # it started out of reach
+        assert info["manip_time"] >= 0 and info["grasp_by_rule"]
+
+
+def _servo_env(pose, noise, servo=True, lookahead=False):
+    return _env_at(
+        pose,
+        noise=noise,
+        grasp_check=True,
+        eager_grasp=True,
+        final_servo=servo,
+        base_lookahead=lookahead,
+    )
+
+
+def _path_collides(env, v, w, qdot) -> bool:
+    """Whether the straight arm path under (v, w, qdot) from here collides, at the collision
+    substeps, with the object at the estimate or at any of its shifts (checked on a separate
+    solver of the same station)."""
+    sim, solver = env.scene, IkSetSolver(env.station)
+    objects = env.supervisor.estimate_and_shifts()
+    for k in range(1, sim.substeps + 1):
+        t = sim.dt * k / sim.substeps
+        pose = integrate_unicycle(sim.base_pose, v, w, t)
+        q = np.clip(sim.q_arm + qdot * t, env.station.arm_lower, env.station.arm_upper)
+        if any(solver.in_collision(pose, o, q) for o in objects):
+            return True
+    return False
+
+
+@pytest.mark.parametrize("noise", [0.0, 1.0])
+def test_final_servo_heads_for_the_grasp_on_the_predicted_last_step(noise):
+    """Driving straight in with pi_arm still: on the step after which the robust check is
+    predicted to pass, the arm moves toward the fastest IK solution for the estimate at the
+    predicted pose (the largest free fraction of the one-step servo), and on no other step;
+    the episode then grasps sooner after the base stops than without the servo."""
+    env = _servo_env((-1.9, 0.0, 0.0), noise)
+    st, sim, sup = env.station, env.scene, env.supervisor
+    v = 0.5 * env.scenario.base.v_max  # a_v = 0
+    servoed = 0
+    for _ in range(env.horizon):
+        q0 = sim.q_arm.copy()
+        pred = integrate_unicycle(sim.base_pose, v, 0.0, sim.dt)
+        predicted = not sup.grasp_is_robust() and sup.grasp_is_robust(base_pose=pred)
+        expected = None
+        if predicted:
+            sols = IkSetSolver(st).compute(pred, sup.estimate_and_shifts()[0], reasons=False)
+            sols = sols.all_solutions()
+            target = grasp_time(q0, sols, env.v_arm, env.a_arm, st.arm_lower, st.arm_upper).target
+            full = np.clip((target - q0) / sim.dt, -env.v_arm, env.v_arm)
+            free = [f for f in EXEC.servo_fractions if not _path_collides(env, v, 0.0, f * full)]
+            if free:
+                expected = (max(free), q0 + max(free) * full * sim.dt)
+        _, _, term, trunc, info = env.step(_a(env, 0.0, 0.0, grasp=-1.0))
+        if term or trunc:
+            break
+        if expected is None:
+            assert info["arm_servo"] == 0.0 and np.array_equal(sim.q_arm, q0)
+        else:
+            servoed += 1
+            assert info["arm_servo"] == expected[0]
+            np.testing.assert_allclose(sim.q_arm, expected[1], atol=1e-12)
+    assert servoed >= 1 and info["grasp_eager"] and info["success"], info
+    plain_info = _finish(_servo_env((-1.9, 0.0, 0.0), noise, servo=False), _a(env, 0.0, 0.0))
+    assert plain_info["nav_time"] == info["nav_time"]  # the same drive, the arm apart
+    assert info["manip_time"] < plain_info["manip_time"]
+
+
+def _left_after_servo(env, end):
+    """Grasp time a full one-step servo toward ``end`` leaves (hand computation)."""
+    st, sim = env.station, env.scene
+    est = env.supervisor.estimate_and_shifts()[0]
+    sols = IkSetSolver(st).compute(end, est, reasons=False).all_solutions()
+    lim = (env.v_arm, env.a_arm, st.arm_lower, st.arm_upper)
+    q = sim.q_arm
+    step = np.clip((grasp_time(q, sols, *lim).target - q) / sim.dt, -env.v_arm, env.v_arm)
+    return grasp_time(q + step * sim.dt, sols, *lim).time
+
+
+def test_base_lookahead_takes_the_command_leaving_the_least_grasp_time():
+    """In front of the object, pi_base says "stop": the lookahead drives, among the grid
+    commands whose end pose passes the check (brute force over the whole grid here), to the one
+    that leaves the servoed arm the least grasp time, and the next step grasps; a base far away
+    keeps its command."""
+    env = _servo_env((-1.3, 0.0, 0.0), 1.0, lookahead=True)
+    sim, sc, sup = env.scene, env.scenario, env.supervisor
+    assert not sup.grasp_is_robust()
+    start = sim.base_pose.copy()
+    ok = []
+    for a_v in np.linspace(-1, 1, EXEC.lookahead_grid[0]):
+        for a_w in np.linspace(-1, 1, EXEC.lookahead_grid[1]):
+            vc, wc = (a_v + 1) / 2 * sc.base.v_max, a_w * sc.base.omega_max
+            end = integrate_unicycle(start, vc, wc, sim.dt)
+            if sup.grasp_is_robust(base_pose=end) and not _path_collides(env, vc, wc, np.zeros(6)):
+                ok.append((_left_after_servo(env, end), end))
+    assert len(ok) >= 2, "the scene must offer a choice of robust poses within one step"
+    assert not sup.grasp_is_robust(base_pose=start)  # "stop" reaches none
+    best = min(ok, key=lambda x: x[0])[1]
+    _, _, term, _, info = env.step(_a(env, -1.0, 0.0, grasp=-1.0))
+    assert info["base_lookahead"] and not term
+    np.testing.assert_allclose(sim.base_pose, best, atol=1e-12)
+    _, _, term, _, info = env.step(_a(env, -1.0, 0.0, grasp=-1.0))
+    assert term and info["grasp_eager"] and info["success"]
+    # Far from the table no command is changed.
+    env = _servo_env((-3.5, 0.0, 0.0), 1.0, lookahead=True)
+    _, _, _, _, info = env.step(_a(env, -1.0, 0.0, grasp=-1.0))
+    assert not info["base_lookahead"]
+    np.testing.assert_allclose(env.scene.base_pose, (-3.5, 0.0, 0.0), atol=1e-12)
+
+
+def test_base_lookahead_keeps_the_methods_command_when_it_is_best():
+    """The method's own command is kept when no grid command leaves less grasp time (ties
+    included): driving on at the command the lookahead itself chose is not changed."""
+    env = _servo_env((-1.3, 0.0, 0.0), 0.0, lookahead=True)
+    probe = _servo_env((-1.3, 0.0, 0.0), 0.0, lookahead=True)
+    choice = probe.supervisor.lookahead_command(0.0, 0.0)
+    assert choice is not None
+    assert env.supervisor.lookahead_command(*choice) is None
+    a_v, a_w = 2 * choice[0] / env.scenario.base.v_max - 1, choice[1] / env.scenario.base.omega_max
+    _, _, _, _, info = env.step(_a(env, a_v, a_w, grasp=-1.0))
+    assert not info["base_lookahead"]
+    np.testing.assert_allclose(
+        env.scene.base_pose, integrate_unicycle((-1.3, 0.0, 0.0), *choice, env.scene.dt), atol=1e-12
+    )
+
+
+def test_the_rules_read_no_true_object_pose():
+    """One episode of the shipped ``ours`` (every rule on), then its observation stream replayed
+    to a second supervisor whose scene holds the object 8 cm and 0.3 rad away from where it
+    truly was: every command and decision is the same."""
+    from rl.policy import LayeredPolicy
+
+    scenario = Scenario()
+    policy = LayeredPolicy()
+    env = SupervisedEnv(PreGraspEnv(scenario), Rules.of(scenario.execution.rules))
+    scene = sample_scenes(scenario.sampler, 8, seed=11)[3]
+    obs, _ = env.reset(options={"scene": scene})
+    records = []
+    prev = env.scene.base_pose.copy()
+    while True:
+        state = (env.scene.base_pose.copy(), env.scene.q_arm.copy(), env.estimate, prev.copy())
+        command = env.decode(policy.act(obs))
+        out = env.supervisor.supervise(command)
+        records.append((state, command, out))
+        prev = env.scene.base_pose.copy()
+        # Carry the supervised command out as SupervisedEnv.step does.
+        obs, _, term, trunc, _ = env.execute(out[0])
+        if not out[0].grasp:
+            env.supervisor.observe(env.estimate, moved=env.scene.base_pose - prev)
+        if term or trunc:
+            break
+    assert any(o[1].base_lookahead or o[1].arm_servo or o[1].grasp_eager for *_, o in records)
+
+    replay = SupervisedEnv(PreGraspEnv(scenario), Rules.of(scenario.execution.rules))
+    moved_object = tuple(np.asarray(scene.object_pose) + np.array([0.08, -0.08, 0.3]))
+    sup = replay.supervisor
+    for i, ((base, q, est, before), command, (out_cmd, out_dec)) in enumerate(records):
+        replay.scene.reset(Scene(0, tuple(base), moved_object, seed=1), q_arm=q)
+        if i == 0:
+            sup.reset(est)
+        else:
+            sup.observe(est, moved=base - before)
+        got_cmd, got_dec = sup.supervise(command)
+        assert got_dec == out_dec, i
+        assert (got_cmd.v, got_cmd.omega, got_cmd.grasp) == (
+            out_cmd.v,
+            out_cmd.omega,
+            out_cmd.grasp,
+        )
+        np.testing.assert_array_equal(got_cmd.qdot, out_cmd.qdot)
+
+
+def test_ours_nocheck_carries_out_every_grasp_decision_as_made():
+    """The policy without rules: each episode ends at the first step where pi_grasp's score
+    says grasp (or earlier by a collision, or at the horizon), and its row says so."""
+    from drake_mm.evaluation import policy_grasp_share
+    from drake_mm.methods import MethodContext
+    from rl.methods import build_ours_nocheck
+
+    scenario = Scenario()
+    method = build_ours_nocheck(MethodContext(scenario))
+    assert isinstance(method.env, PreGraspEnv)  # no rules: the bare environment
+    decided: list[int] = []
+    act = method.policy.act
+
+    def recording(obs):
+        a = act(obs)
+        decided.append(int((a[-1] + 1) / 2 > scenario.rewards.tau_grasp))
+        return a
+
+    method.policy.act = recording
+    rows = []
+    for scene in sample_scenes(scenario.sampler, 6, seed=23):
+        decided.clear()
+        row = method.run(scene)
+        rows.append(row)
+        first = decided.index(1) + 1 if 1 in decided else None
+        if row["grasp_by"] == "policy":
+            assert first == row["steps"] + 1  # the grasp step does not move the robot
+        else:
+            assert row["grasp_by"] == "" and (first is None or row["failure"].startswith("coll"))
+    assert policy_grasp_share(rows) == 1.0
+
+
+def test_mnmm_servo_never_grasps_where_the_robust_check_fails():
+    """MNMM under the planner's rules on noisy scenes: every grasp it commits passes the check
+    recomputed independently (a fresh IK-set solver, the noise model's sigmas) for the
+    estimate it was decided on; a servoed last step appears; rows carry the method's name."""
+    from drake_mm.station import make_station
+    from optimization.executor import Executor
+    from optimization.irm import load_or_build_irm
+    from optimization.planners import PlanningContext, make_planner
+
+    scenario = Scenario()
+    station = make_station(scenario)
+    ctx = PlanningContext.create(station, load_or_build_irm(scenario, progress=False))
+    noise = PoseNoiseModel.from_config(scenario.noise, 3.0)  # often not robust on arrival
+    rules = Rules.of(scenario.execution.rules)
+    ex = Executor(ctx, SteppedScene(station, noise), rules=rules)
+    assert ex.rules == Rules(grasp_check=True, final_servo=True)
+    planner = make_planner("mnmm", ctx)
+    solver = IkSetSolver(station)
+    servoed = replanned = 0
+    for scene in sample_scenes(scenario.sampler, 8, seed=31):
+        ep = ex.run(planner, scene, "mnmm-servo")
+        assert ep.row()["method"] == "mnmm-servo"
+        servoed += ep.servo_steps
+        replanned += ep.replans
+        if not ep.grasped:
+            assert ep.row()["grasp_by"] == ""
+            continue
+        assert ep.row()["grasp_by"] == "planner"
+        base, est = ep.final_base_pose, ep.grasp_estimate
+        est_B = relative(base, est)
+        s_xy, s_yaw = noise.sigmas(np.hypot(est_B[0], est_B[1]))
+        shifts = [np.zeros(3)] + [
+            sign * EXEC.sigmas * s * np.eye(3)[axis]
+            for axis, s in ((0, s_xy), (1, s_xy), (2, s_yaw))
+            for sign in (-1.0, 1.0)
+        ]
+        for d in shifts:
+            assert solver.compute(base, compose(base, est_B + d), reasons=False).count > 0
+    assert servoed >= 1
+
+
+def test_command_is_what_decode_returns():
+    env = PreGraspEnv()
+    env.reset(seed=0)
+    c = env.decode(np.r_[1.0, -1.0, np.zeros(6), 1.0])
+    assert isinstance(c, Command) and c.grasp and c.v == env.scenario.base.v_max
+    assert c.omega == -env.scenario.base.omega_max and not c.qdot.any()
