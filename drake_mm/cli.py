@@ -386,7 +386,9 @@ def _check_host(host: str) -> None:
     )
 
 
-def finish_recording(meshcat, args, page: dict, traces, station, irm=None) -> None:
+def finish_recording(
+    meshcat, args, page: dict, traces, station, irm=None, irm_label="the first object estimate"
+) -> None:
     """Writes the page (``--html``) and the top view (``--png``, default beside the page), or
     keeps the live Meshcat up with the same camera until Enter (unless ``--no-wait``)."""
     from pathlib import Path
@@ -398,7 +400,7 @@ def finish_recording(meshcat, args, page: dict, traces, station, irm=None) -> No
         path = write_recording_html(meshcat, args.html, **page)
         print(f"wrote Meshcat recording {path} (open it in a browser; no server needed)")
     if png:
-        path = plot_top_view(png, traces, station, page["title"], irm=irm)
+        path = plot_top_view(png, traces, station, page["title"], irm=irm, irm_label=irm_label)
         print(f"wrote top view {path}")
     if not args.html:
         meshcat.SetCameraPose(page["eye"], page["target"])
@@ -461,13 +463,16 @@ def cmd_fk(args) -> int:
 
 def cmd_show(args) -> int:
     from drake_mm.ik_set import IkSetSolver
+    from drake_mm.palette import method_style
     from drake_mm.recording import (
         EpisodeTrace,
         LegendEntry,
         Recording,
-        framing_camera,
         legend_html,
+        paint_robot,
         playback_line,
+        scene_entries,
+        story_camera,
     )
     from drake_mm.station import make_station
     from drake_mm.timing import joint_motion_time, motion_progress
@@ -513,6 +518,7 @@ def cmd_show(args) -> int:
     rec = Recording(meshcat)
     rec.add("ik", station, times, [base_pose] * len(times), arms, object_pose)
     rec.publish()
+    base_colour, arm_colour = paint_robot(meshcat, station, method_style("ik"))
     print(f"|IK| = {ik.count} at base pose {base_pose.tolist()}; tucked, then each IK solution")
     for g in ik.grasps:
         print(f"  {g.name}: {len(g.solutions)} solution(s)")
@@ -525,11 +531,12 @@ def cmd_show(args) -> int:
         f"Solutions per grasp: {grasps}.",
         "The arm starts tucked and moves to every solution in turn, each motion in its real "
         f"duration at the scenario's joint limits, holding {hold:g} s at each.",
-        playback_line(args.speed, scenario.control.dt),
+        playback_line(args.speed),
     ]
     entries = [
-        LegendEntry("#E8D9B5", "table; the object sits at its centre"),
-        LegendEntry("#C0C0C0", "mobile base (grey) with the UR5e"),
+        LegendEntry(base_colour, "mobile base"),
+        LegendEntry(arm_colour, "UR5e arm"),
+        *scene_entries(station),
         LegendEntry("", "RGB triads (x red, y green, z blue): grasp frames, TCP, arm base"),
     ]
     trace = EpisodeTrace(
@@ -545,13 +552,13 @@ def cmd_show(args) -> int:
         np.array([base_pose]),
         np.array([tucked]),
     )
-    look = base_pose[:2] - object_pose[:2]
-    eye, target = framing_camera(np.vstack([base_pose[None, :2], np.zeros((1, 2))]), look)
+    camera = story_camera(rec, [trace])
     page = {
         "title": title,
         "legend": legend_html(title, lines, entries),
-        "eye": eye,
-        "target": target,
+        "eye": camera[0][1],
+        "target": camera[0][2],
+        "camera": camera,
         "duration": rec.duration,
         "speed": args.speed,
         "events": events,
@@ -601,7 +608,9 @@ def cmd_compare_episode(args) -> int:
     _, page = record_episodes(
         scenario, traces, meshcat, title=title, extras=extras, speed=args.speed
     )
-    finish_recording(meshcat, args, page, traces, make_station(scenario), irm=irm)
+    finish_recording(
+        meshcat, args, page, traces, make_station(scenario), irm=irm, irm_label=extras.irm_label
+    )
     return 0
 
 

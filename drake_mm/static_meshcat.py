@@ -43,6 +43,12 @@ def _color(rgba: Sequence[float]) -> int:
     return (r << 16) | (g << 8) | b
 
 
+def material_hex(rgba: Sequence[float]) -> str:
+    """ "#RRGGBB" of the material colour Meshcat sends for an (r, g, b[, a]) in [0, 1]: what
+    the viewer renders for a geometry of that colour (the viewer reads it as sRGB)."""
+    return f"#{_color(rgba):06X}"
+
+
 def _float32(a: np.ndarray) -> msgpack.ExtType:
     return msgpack.ExtType(_FLOAT32_ARRAY, np.asarray(a, "<f4").tobytes(order="F"))
 

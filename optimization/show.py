@@ -22,6 +22,23 @@ def irm_slice(ctx: PlanningContext, object_pose: np.ndarray) -> tuple[np.ndarray
     return world[first, :2], best
 
 
+def plan_times(ctx: PlanningContext, episode: Episode) -> list[float]:
+    """Episode time (s) at which each plan of ``episode`` was made: plan 1 at the start; each
+    next one once the base has run the previous plan's commands (one per control step) and
+    stood while the arm finished its pre-grasp motion (the executor's order of events)."""
+    st = ctx.station
+    base, dt = st.scenario.base, st.scenario.control.dt
+    path = np.asarray(episode.path, float)
+    last = len(path) - 1
+    out, step = [], 0
+    for plan in episode.plans:
+        out.append(step * dt)
+        step = min(step + len(plan.path.commands(base.v_max, base.omega_max, dt)), last)
+        while step < last and np.allclose(path[step + 1], path[step], atol=1e-12):
+            step += 1  # standing: the arm finishes its pre-grasp motion, then the re-plan
+    return out
+
+
 def trace_of(
     ctx: PlanningContext, episode: Episode, scene, seed: int | None, noise: str
 ) -> EpisodeTrace:
@@ -61,6 +78,7 @@ def trace_of(
             np.asarray(episode.plans[0].object_estimate, float) if episode.plans else None
         ),
         grasp_name=grasp_name,
+        plan_times=plan_times(ctx, episode),
     )
 
 

@@ -83,3 +83,61 @@ def dom(page: Path, t: float) -> str:
     return _run(
         ["--virtual-time-budget=12000", "--dump-dom", f"file://{Path(page).resolve()}#t={t}"]
     )
+
+
+_PROBE = """<script>
+(function () {
+  var frames = 0;
+  function run() {
+    var status = document.getElementById('drake-mm-status');
+    if (!status || status.textContent.indexOf('ready') !== 0 || ++frames < 10) {
+      requestAnimationFrame(run);
+      return;
+    }
+    var out;
+    try {
+      out = (function () { %s })();
+    } catch (e) {
+      out = {probe_error: String(e)};
+    }
+    var pre = document.createElement('pre');
+    pre.id = 'drake-mm-probe';
+    pre.textContent = JSON.stringify(out);
+    document.body.appendChild(pre);
+  }
+  requestAnimationFrame(run);
+})();
+</script>"""
+
+
+def probe(page: Path, t: float, script: str, size: tuple[int, int] = (WIDTH, HEIGHT)):
+    """Runs ``script`` (the body of a JavaScript function returning a JSON-able value) in a
+    copy of ``page`` opened paused at animation time ``t`` (s), once the viewer has drawn a
+    few frames; returns the value. The page itself is not changed."""
+    import html
+    import json
+    import re
+
+    page = Path(page)
+    text = page.read_text()
+    idx = text.rfind("</body>")
+    copy = page.with_name(page.stem + ".probe.html")
+    copy.write_text(text[:idx] + _PROBE % script + text[idx:])
+    try:
+        dom = _run(
+            [
+                f"--window-size={size[0]},{size[1]}",
+                "--virtual-time-budget=12000",
+                "--dump-dom",
+                f"file://{copy.resolve()}#t={t}",
+            ]
+        )
+    finally:
+        copy.unlink(missing_ok=True)
+    m = re.search(r'<pre id="drake-mm-probe">(.*?)</pre>', dom, re.S)
+    if m is None:
+        raise AssertionError("the probe did not run: " + dom[-2000:])
+    value = json.loads(html.unescape(m.group(1)))
+    if isinstance(value, dict) and "probe_error" in value:
+        raise AssertionError(f"the probe failed: {value['probe_error']}")
+    return value

@@ -2,7 +2,9 @@
 inside the page, the top-view PNG, compare-episode, and clean errors."""
 
 import itertools
+import json
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -109,8 +111,9 @@ def test_recording_plays_in_episode_time_without_links_coming_apart(meshcat, pol
     sc = Scenario()
     rec, page = record_episodes(sc, [tr], meshcat, title="t")
     track = rec.tracks[0]
-    # Real time: the animation lasts exactly the episode (to one animation frame).
-    assert rec.duration == pytest.approx(tr.nav_time + tr.manip_time, abs=1 / 64)
+    # Real time: the episode lasts exactly its time (to one animation frame), then a hold.
+    assert rec.episode_end == pytest.approx(tr.nav_time + tr.manip_time, abs=1 / 64)
+    assert rec.duration - rec.episode_end >= 1.5
     assert page["speed"] == 1.0
     assert _max_separation_as_meshcat_plays(rec, track) <= 0.005
     # The same episode with one keyframe per control step (the old recordings) separates:
@@ -169,8 +172,102 @@ def test_compare_episode_records_both_methods(tmp_path, capsys):
     for line in out.splitlines()[:2]:  # "ours: success; navigation ..." per method
         assert line.split(":")[0] in ("ours", "pbp")
         assert line in page
-    assert "ours: base colour" in page and "pbp: base colour" in page
+    assert "ours: robot base" in page and "pbp: robot base" in page
     assert (tmp_path / "cmp.png").stat().st_size > 10_000
+
+
+def _animation(page: str) -> dict:
+    """The page's set_animation message (decoded from the inlined msgpack)."""
+    import base64
+
+    import msgpack
+
+    for m in re.findall(r'fetch\("data:application/octet-binary;base64,([A-Za-z0-9+/=]*)"\)', page):
+        msg = msgpack.unpackb(base64.b64decode(m), strict_map_key=False)
+        if msg["type"] == "set_animation":
+            return msg
+    raise AssertionError("no animation in the page")
+
+
+def test_compare_page_runs_one_timeline_to_a_held_end(tmp_path):
+    from drake_mm.methods import MethodContext, get_method
+    from drake_mm.scenes import sample_scenes
+
+    html = tmp_path / "cmp.html"
+    argv = ["compare-episode", "--methods", "ours,mnmm", "--seed", "1", "--scene", "0"]
+    assert main([*argv, "--html", str(html)]) == 0
+    page = html.read_text()
+    cfg = json.loads(re.search(r"var cfg = (\{.*?\});", page).group(1))
+    # The episodes, run again (same seed, same scene): the reference for the timeline.
+    sc = Scenario()
+    scene = sample_scenes(sc.sampler, 1, 1)[0]
+    traces = {
+        m: get_method(m).build(MethodContext(sc, 1.0, True, None)).trace(scene, 1)
+        for m in ("ours", "mnmm")
+    }
+    longest = max(t.nav_time + t.manip_time for t in traces.values())
+    assert cfg["duration"] >= longest + 1.5
+    # Every path of every robot is keyed to the same last frame: all loop together.
+    anim = _animation(page)
+    fps = anim["animations"][0]["clip"]["fps"]
+    ends = {
+        a["path"]: max(k["time"] for k in a["clip"]["tracks"][0]["keys"])
+        for a in anim["animations"]
+    }
+    assert {p.split("/")[2] for p in ends} == {"robot0_ours", "robot1_mnmm"}
+    assert set(ends.values()) == {round(cfg["duration"] * fps)}
+
+    # The clock at 28.5 s (ours done, MNMM still at work) says so for each; at the end both
+    # grasps are reached and held.
+    def clock(t):
+        return [label for at, label in cfg["events"] if at <= t + 1e-6][-1]
+
+    ours, mnmm = traces["ours"], traces["mnmm"]
+    t = 0.5 * (ours.nav_time + ours.manip_time + len(mnmm.base_poses) * mnmm.dt)
+    assert "ours: grasp reached" in clock(t) and "mnmm: driving" not in clock(t)
+    end = clock(cfg["duration"])
+    for m, tr in traces.items():
+        assert f"{m}: grasp reached at {tr.nav_time + tr.manip_time:.1f} s, held" in end
+
+
+def test_replans_are_on_the_clock_when_the_base_reached_the_previous_goal():
+    from drake_mm.methods import MethodContext, get_method
+    from drake_mm.recording import trace_events
+    from drake_mm.scenes import sample_scenes
+
+    sc = Scenario()
+    tr = (
+        get_method("mnmm")
+        .build(MethodContext(sc, 1.0, True, None))
+        .trace(sample_scenes(sc.sampler, 1, 1)[0], 1)
+    )
+    assert len(tr.plans) >= 2 and len(tr.plan_times) == len(tr.plans)
+    assert tr.plan_times[0] == 0.0
+    for i in range(1, len(tr.plans)):
+        k = round(tr.plan_times[i] / tr.dt)
+        # Made where the previous plan had taken the base, which then moves again.
+        np.testing.assert_allclose(tr.base_poses[k][:2], tr.plans[i - 1][:2], atol=0.03)
+        assert not np.allclose(tr.base_poses[k + 1], tr.base_poses[k])
+    labels = [label for _, label in trace_events(tr)]
+    assert any(label.startswith("re-plan 1 at") for label in labels)
+
+
+def test_pages_name_no_absolute_path(tmp_path):
+    from drake_mm.recording import PROJECT_ROOT, display_path, no_absolute_paths
+
+    html = tmp_path / "policy.html"
+    assert main(["show-policy", "--seed", "1", "--html", str(html)]) == 0
+    page = html.read_text()
+    legend = page[page.index('<div id="drake-mm-legend">') :]
+    for root in {str(PROJECT_ROOT), str(tmp_path), str(Path.home())} - {"/"}:
+        assert root not in legend, root
+    assert "Policy: " in legend
+    # Inside the project: relative; elsewhere: by name.
+    assert display_path(PROJECT_ROOT / "results" / "policy") == "results/policy"
+    assert display_path(tmp_path / "my_policy") == "my_policy"
+    assert no_absolute_paths(f"Policy: {tmp_path}/p (6 joints), 1/2 m/s") == (
+        "Policy: p (6 joints), 1/2 m/s"
+    )
 
 
 @pytest.mark.parametrize(
