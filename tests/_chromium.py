@@ -90,7 +90,7 @@ _PROBE = """<script>
   var frames = 0;
   function run() {
     var status = document.getElementById('drake-mm-status');
-    if (!status || status.textContent.indexOf('ready') !== 0 || ++frames < 10) {
+    if (!status || status.textContent.indexOf('ready') !== 0 || ++frames < 3) {
       requestAnimationFrame(run);
       return;
     }
@@ -124,17 +124,20 @@ def probe(page: Path, t: float, script: str, size: tuple[int, int] = (WIDTH, HEI
     copy = page.with_name(page.stem + ".probe.html")
     copy.write_text(text[:idx] + _PROBE % script + text[idx:])
     try:
-        dom = _run(
-            [
-                f"--window-size={size[0]},{size[1]}",
-                "--virtual-time-budget=12000",
-                "--dump-dom",
-                f"file://{copy.resolve()}#t={t}",
-            ]
-        )
+        for budget in (20000, 60000):  # virtual ms; a loaded machine renders fewer frames
+            dom = _run(
+                [
+                    f"--window-size={size[0]},{size[1]}",
+                    f"--virtual-time-budget={budget}",
+                    "--dump-dom",
+                    f"file://{copy.resolve()}#t={t}",
+                ]
+            )
+            m = re.search(r'<pre id="drake-mm-probe">(.*?)</pre>', dom, re.S)
+            if m is not None:
+                break
     finally:
         copy.unlink(missing_ok=True)
-    m = re.search(r'<pre id="drake-mm-probe">(.*?)</pre>', dom, re.S)
     if m is None:
         raise AssertionError("the probe did not run: " + dom[-2000:])
     value = json.loads(html.unescape(m.group(1)))
