@@ -233,6 +233,9 @@ RULE_NEEDS = {
 #: The rules that apply to a planner's executor: check before committing the grasp, servo the
 #: arm during the last approach step (a planner chooses its own base motion and grasp instant).
 PLANNER_RULES = ("grasp_check", "final_servo")
+#: The executions a layered policy trains under (``drake-mm train --execution``): ``ours``
+#: (rules, see :func:`rl.execution.training_rules`) or ``none`` (the paper's).
+EXECUTIONS = ("ours", "none")
 
 
 def check_rules(names) -> tuple[str, ...]:

@@ -1,5 +1,6 @@
-"""``drake-mm`` subcommands of the learning side: ``train`` and ``show-policy`` (registered with
-the foundation's CLI through the ``drake_mm.commands`` entry point)."""
+"""``drake-mm`` subcommands of the learning side — ``train``, ``sweep``, ``report``,
+``show-policy``, ``fig6`` and ``export-policy`` — registered with the foundation's CLI through
+the ``drake_mm.commands`` entry point."""
 
 import argparse
 import sys
@@ -38,11 +39,15 @@ def train_config(args):
             raise CliError("train: --method ours-3j moves 3 arm joints; drop --arm-joints 6")
         arm_joints = 3
     arm_joints = 6 if arm_joints is None else arm_joints
+    execution = getattr(args, "execution", None)
+    if execution is None:  # the learning baselines train as the paper's
+        execution = "none" if method in ("hrl", "cl") else "ours"
     cfg = TrainConfig(
         seed=args.seed,
         arm_joints=arm_joints,
         shaping=not getattr(args, "no_shaping", False),
         method="ours" if method == "ours-3j" else method,
+        execution=execution,
     )
     if args.steps_per_layer:
         try:
@@ -416,8 +421,8 @@ def add_budget_flags(p: argparse.ArgumentParser) -> None:
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
-    """Adds ``train``, ``show-policy``, ``fig6`` and ``export-policy`` to the ``drake-mm``
-    subcommands."""
+    """Adds ``train``, ``sweep``, ``report``, ``show-policy``, ``fig6`` and ``export-policy``
+    to the ``drake-mm`` subcommands."""
     tr = sub.add_parser(
         "train",
         help="train a learned method: ours / ours-3j (layers pi_base, pi_grasp, BP-Net, pi_arm), "
@@ -441,6 +446,14 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     )
     tr.add_argument(
         "--no-shaping", action="store_true", help="train pi_arm without the BP-Net reward (7)"
+    )
+    tr.add_argument(
+        "--execution",
+        choices=["ours", "none"],
+        default=None,
+        help="the execution the layers train (and are then evaluated) under: ours (default: "
+        "the scenario's execution rules, pi_grasp deciding every grasp) or none (the paper's: "
+        "every action carried out as decided; the default for hrl and cl)",
     )
     tr.add_argument(
         "--lower-from",

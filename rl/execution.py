@@ -2,23 +2,49 @@
 decoded action through the :class:`~drake_mm.execution.Supervisor` (the rules themselves live in
 :mod:`drake_mm.execution`, shared with the planners' executor)."""
 
+import json
+from pathlib import Path
+
 import gymnasium as gym
 
-from drake_mm.config import Scenario
+from drake_mm.config import EXECUTIONS, Scenario
 from drake_mm.execution import NO_RULES, Decision, Rules, Supervisor
 from rl.envs import PreGraspEnv
+from rl.errors import CheckpointError
 
-#: Values of ``drake-mm train --execution``: the scenario's ``execution.rules``, or none.
-EXECUTIONS = ("ours", "none")
+#: Rules that fire a grasp on their own: a policy trained under rules decides its grasps.
+GRASP_FIRING = ("stall_grasp", "eager_grasp")
 
 
-def execution_rules(execution: str, scenario: Scenario) -> Rules:
-    """The rules of ``--execution`` ``execution`` (see :data:`EXECUTIONS`)."""
+def training_rules(execution: str, scenario: Scenario) -> Rules:
+    """The rules a policy of ``train --execution EXECUTION`` trains and is deployed with:
+    ``ours``: the scenario's ``execution.rules`` without :data:`GRASP_FIRING` (the check may
+    veto pi_grasp's decision, no rule makes it); ``none``: no rule."""
     if execution == "none":
         return NO_RULES
     if execution == "ours":
-        return Rules.of(scenario.execution.rules)
+        return Rules.of(r for r in scenario.execution.rules if r not in GRASP_FIRING)
     raise ValueError(f"execution must be one of {', '.join(EXECUTIONS)}, got {execution!r}")
+
+
+def policy_rules(folder: Path, scenario: Scenario) -> Rules:
+    """The rules ``ours`` executes the policy of ``folder`` with: those it was trained under
+    (its ``train.json``, ``config.execution``) for a policy trained under rules; the scenario's
+    ``execution.rules`` for one trained as the paper (``none``, or no record: the shipped
+    ``results/policy``)."""
+    path = Path(folder) / "train.json"
+    execution = "none"
+    if path.exists():
+        try:
+            execution = json.loads(path.read_text())["config"].get("execution", "none")
+        except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
+            raise CheckpointError(f"corrupt {path}: {e}") from None
+    if execution == "none":
+        return Rules.of(scenario.execution.rules)
+    try:
+        return training_rules(execution, scenario)
+    except ValueError as e:
+        raise CheckpointError(f"{path}: {e}") from None
 
 
 class SupervisedEnv(gym.Wrapper):
@@ -74,4 +100,11 @@ def supervised(env: PreGraspEnv, rules: Rules) -> PreGraspEnv | SupervisedEnv:
     return SupervisedEnv(env, rules) if rules != NO_RULES else env
 
 
-__all__ = ["EXECUTIONS", "SupervisedEnv", "execution_rules", "supervised"]
+__all__ = [
+    "EXECUTIONS",
+    "GRASP_FIRING",
+    "SupervisedEnv",
+    "policy_rules",
+    "supervised",
+    "training_rules",
+]

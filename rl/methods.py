@@ -17,7 +17,8 @@ class PolicyMethod:
         default: The shipped policy folder of this method.
         arm_joints: The number of arm joints this method's pi_arm must command.
         name: Method name written into the rows.
-        rules: The execution rules (default none: every decision carried out as made).
+        rules: The execution rules (default none: every decision carried out as made);
+            ``"policy"``: those the policy was trained for (:func:`rl.execution.policy_rules`).
     """
 
     def __init__(
@@ -26,15 +27,20 @@ class PolicyMethod:
         default: Path,
         arm_joints: int,
         name: str,
-        rules: Rules = NO_RULES,
+        rules: Rules | str = NO_RULES,
     ):
         import torch
 
         from rl.envs import PreGraspEnv
-        from rl.execution import supervised
+        from rl.execution import policy_rules, supervised
 
         torch.set_num_threads(1)
         self.policy = load_checked(mc, default, arm_joints, name)
+        if isinstance(rules, str):
+            if rules != "policy":
+                raise ValueError(f"rules must be Rules or 'policy', got {rules!r}")
+            rules = policy_rules(self.policy.folder, mc.scenario)
+        self.rules = rules
         env = PreGraspEnv(mc.scenario, noise_scale=mc.noise_scale, arm_joints=arm_joints)
         self.env = supervised(env, rules)
         self.name = name
@@ -133,8 +139,7 @@ def _folders():
 
 
 def build_ours(mc: MethodContext) -> PolicyMethod:
-    rules = Rules.of(mc.scenario.execution.rules)
-    return PolicyMethod(mc, _folders()[0], 6, "ours", rules)
+    return PolicyMethod(mc, _folders()[0], 6, "ours", "policy")
 
 
 def build_ours_nocheck(mc: MethodContext) -> PolicyMethod:
@@ -160,9 +165,9 @@ def check_ours_3j(mc: MethodContext) -> None:
 
 OURS = MethodSpec(
     "ours",
-    "layered RL, pi_arm pre-positions all six joints, under the scenario's execution rules "
-    "(default: grasps where IK on the estimate is robust, last-step arm servo, one-step base "
-    "lookahead; shipped: results/policy)",
+    "layered RL, pi_arm pre-positions all six joints, under execution rules (a policy trained "
+    "--execution ours: those it trained with; else the scenario's: grasps where IK on the "
+    "estimate is robust, last-step arm servo, one-step base lookahead; shipped: results/policy)",
     build_ours,
     check_ours,
     takes_policy=True,

@@ -13,7 +13,7 @@ from drake_mm.se2 import compose, relative
 from drake_mm.stepped import SteppedScene, integrate_unicycle
 from drake_mm.timing import grasp_time
 from rl.envs import PreGraspEnv
-from rl.execution import SupervisedEnv, execution_rules
+from rl.execution import SupervisedEnv, training_rules
 
 EXEC = Scenario().execution
 OBJECT = (0.0, 0.0, 0.4)
@@ -61,9 +61,8 @@ def test_rules_are_named_and_need_what_they_build_on():
             load_scenario(scenario_text=f"{{execution: {{rules: {names}}}}}".replace("'", ""))
     with pytest.raises(ScenarioError, match=r"execution\.sigmas must be in"):
         load_scenario(scenario_text="{execution: {sigmas: -1}}")
-    assert execution_rules("none", Scenario()) == NO_RULES
     with pytest.raises(ValueError, match="execution must be one of ours, none"):
-        execution_rules("all", Scenario())
+        training_rules("all", Scenario())
 
 
 def test_ground_truth_check_accepts_exactly_where_the_true_ik_set_is_non_empty():
@@ -401,3 +400,40 @@ def test_command_is_what_decode_returns():
     c = env.decode(np.r_[1.0, -1.0, np.zeros(6), 1.0])
     assert isinstance(c, Command) and c.grasp and c.v == env.scenario.base.v_max
     assert c.omega == -env.scenario.base.omega_max and not c.qdot.any()
+
+
+def test_training_executions_and_the_rules_a_policy_is_deployed_with(tmp_path):
+    """``train --execution ours`` trains (and ``ours`` then executes) a policy under the
+    scenario's rules without those that fire a grasp; a policy trained as the paper (or the
+    shipped one, without a record) is executed with the scenario's rules."""
+    import json
+
+    from rl.execution import policy_rules
+    from rl.learn.config import TrainConfig
+    from rl.learn.pipeline import make_layer_env
+
+    scenario = Scenario()
+    ours = training_rules("ours", scenario)
+    assert ours == Rules(grasp_check=True, final_servo=True, base_lookahead=True)
+    assert training_rules("none", scenario) == NO_RULES
+    custom = load_scenario(scenario_text="{execution: {rules: [grasp_check, eager_grasp]}}")
+    assert training_rules("ours", custom) == Rules(grasp_check=True)
+    from rl.policy import DEFAULT_POLICY
+    from rl.policy_io import load_layer_policy
+
+    lower = {k: load_layer_policy(DEFAULT_POLICY / f"layer{k}") for k in (1, 2)}
+    for layer in (1, 2, 3):
+        env = make_layer_env(layer, scenario, TrainConfig(), lower).env
+        assert isinstance(env, SupervisedEnv) and env.rules == ours
+        bare = make_layer_env(layer, scenario, TrainConfig(execution="none"), lower).env
+        assert isinstance(bare, PreGraspEnv)
+    for execution, expected in (("ours", ours), ("none", Rules.of(EXEC.rules))):
+        (tmp_path / "train.json").write_text(json.dumps({"config": {"execution": execution}}))
+        assert policy_rules(tmp_path, scenario) == expected
+    (tmp_path / "train.json").unlink()
+    assert policy_rules(tmp_path, scenario) == Rules.of(EXEC.rules)  # no record
+    with pytest.raises(ValueError, match=r"execution \(--execution\) must be one of ours, none"):
+        TrainConfig(execution="all").validate()
+    with pytest.raises(ValueError, match="hrl trains as the paper's baseline"):
+        TrainConfig(method="hrl").validate()
+    TrainConfig(method="hrl", execution="none").validate()

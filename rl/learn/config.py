@@ -11,12 +11,16 @@ Beyond the paper (the shipped six-joint ``ours``; each a ``TrainConfig`` field):
   validation scenes (seed :data:`EVAL_SEED`, never an evaluation seed) instead of the last one.
 * ``arm_learning_rate = 3e-4`` for layer 3 (layers 1-2 keep the paper's 1e-4).
 * ``shaping = False`` trains pi_arm without the BP-Net reward (Fig. 6 of the paper).
+* ``execution = "ours"``: the layers (and BP-Net's data) train under the execution rules they
+  are deployed with (:func:`rl.execution.training_rules`: the scenario's rules except those
+  that fire a grasp on their own, so pi_grasp decides every grasp); ``"none"``: as the paper,
+  every action carried out as decided (the shipped ``results/policy`` was trained so).
 """
 
 import dataclasses as dc
 import math
 
-from drake_mm.config import Range, first_out_of_range
+from drake_mm.config import EXECUTIONS, Range, first_out_of_range
 
 #: Seed of the fixed validation scenes of the learning curves (never an evaluation seed).
 EVAL_SEED = 12345
@@ -84,6 +88,7 @@ class TrainConfig:
     noise_scale: float = 1.0
     grasp_bias: float = -1.5
     layer2_learning_starts: int = 0
+    execution: str = "ours"
     # Torch threads and BP-Net's data processes (``train --workers``). The data are the same
     # for any count; the networks are reproducible for a fixed count only (torch's CPU kernels
     # may round differently on other thread counts: layer 3's SAC updates do).
@@ -114,6 +119,16 @@ class TrainConfig:
             raise ValueError(
                 "train: steps_per_layer (--steps-per-layer) must be three positive integers, "
                 f"got {steps!r}"
+            )
+        if self.execution not in EXECUTIONS:
+            raise ValueError(
+                f"train: execution (--execution) must be one of {', '.join(EXECUTIONS)}, got "
+                f"{self.execution!r}"
+            )
+        if self.execution != "none" and self.method in ("hrl", "cl"):
+            raise ValueError(
+                f"train: --execution {self.execution} is for the layered methods; "
+                f"{self.method} trains as the paper's baseline (--execution none)"
             )
         if self.arm_joints not in (3, 6):
             raise ValueError(

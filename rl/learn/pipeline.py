@@ -22,6 +22,7 @@ from drake_mm.config import Scenario
 from rl.bpnet import BpNet, collect_pairs, collect_pairs_parallel, fit_seconds
 from rl.envs import PreGraspEnv
 from rl.errors import CheckpointError
+from rl.execution import SupervisedEnv, supervised, training_rules
 from rl.layers import ArmLayerEnv, BaseLayerEnv, GraspLayerEnv, check_policy_spaces, frozen
 from rl.learn.config import TrainConfig
 from rl.learn.runfiles import check_extend, check_resume, write_manifest, write_run_curve
@@ -42,9 +43,19 @@ def grasp_averse(model, bias: float) -> None:
         model.actor.mu.bias.fill_(bias)
 
 
+def execution_env(
+    scenario: Scenario, noise_scale: float, execution: str, arm_joints: int = 6
+) -> PreGraspEnv | SupervisedEnv:
+    """The environment a run's layers act in: under the rules of ``execution``
+    (:func:`rl.execution.training_rules`)."""
+    env = PreGraspEnv(scenario, noise_scale=noise_scale, arm_joints=arm_joints)
+    return supervised(env, training_rules(execution, scenario))
+
+
 def make_layer_env(layer: int, scenario: Scenario, cfg: TrainConfig, lower: dict):
-    """The environment layer ``layer`` trains in, on the frozen layers (and BP-Net) below."""
-    env = PreGraspEnv(scenario, noise_scale=cfg.noise_scale, arm_joints=cfg.arm_joints)
+    """The environment layer ``layer`` trains in, on the frozen layers (and BP-Net) below,
+    under the run's execution rules."""
+    env = execution_env(scenario, cfg.noise_scale, cfg.execution, cfg.arm_joints)
     if layer == 1:
         return BaseLayerEnv(env)
     if layer == 2:
@@ -113,12 +124,16 @@ class FrozenLayers:
     noise_scale: float
     folders: tuple[str, str]
     hashes: tuple[str, str]
+    execution: str = "none"
 
     @classmethod
-    def of(cls, scenario: Scenario, noise_scale: float, folders, policies) -> "FrozenLayers":
+    def of(
+        cls, scenario: Scenario, noise_scale: float, folders, policies, execution: str = "none"
+    ) -> "FrozenLayers":
         """The recipe for layers 1-2 in ``folders``, as the caller holds them (``policies``)."""
         (f1, f2), (p1, p2) = folders, policies
-        return cls(scenario, noise_scale, (str(f1), str(f2)), (params_hash(p1), params_hash(p2)))
+        hashes = (params_hash(p1), params_hash(p2))
+        return cls(scenario, noise_scale, (str(f1), str(f2)), hashes, execution)
 
     def build(self) -> tuple:
         policies = []
@@ -130,7 +145,7 @@ class FrozenLayers:
                     f"{params_hash(policy)[:12]}, expected {expected[:12]})"
                 )
             policies.append(frozen(policy))
-        return PreGraspEnv(self.scenario, noise_scale=self.noise_scale), *policies
+        return execution_env(self.scenario, self.noise_scale, self.execution), *policies
 
 
 def train_bpnet(
@@ -170,13 +185,17 @@ def train_bpnet(
         files = [out / f"layer{k}" / "policy.json" for k in (1, 2)]
         if cfg.workers > 1 and all(f.exists() for f in files):
             source = FrozenLayers.of(
-                scenario, cfg.noise_scale, [out / "layer1", out / "layer2"], [lower[1], lower[2]]
+                scenario,
+                cfg.noise_scale,
+                [out / "layer1", out / "layer2"],
+                [lower[1], lower[2]],
+                cfg.execution,
             )
             X, Y, stats = collect_pairs_parallel(
                 source, cfg.bpnet_samples, cfg.seed + 1000, cfg.workers, progress, check=check
             )
         else:
-            env = PreGraspEnv(scenario, noise_scale=cfg.noise_scale)
+            env = execution_env(scenario, cfg.noise_scale, cfg.execution)
             pi_base, pi_grasp = frozen(lower[1]), frozen(lower[2])
             X, Y, stats = collect_pairs(
                 env, pi_base, pi_grasp, cfg.bpnet_samples, cfg.seed + 1000, progress, check=check
