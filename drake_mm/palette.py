@@ -55,6 +55,7 @@ METHOD_STYLES: dict[str, Style] = {
     "ours-3j": Style(OKABE_ITO["sky"], "o", "--"),
     "ours-nocheck": Style("#003D5F", "v", ":"),
     "ours-eager": Style("#5B8DB8", "P", "-."),
+    "ours-noshaping": Style("#332288", "s", ":"),  # Fig. 6: without the arm-shaping reward
     "hrl": Style(OKABE_ITO["green"], "s", "-"),
     "cl": Style(OKABE_ITO["purple"], "D", "-"),
     # The planners: one family colour each, the servo variant darker and dashed.

@@ -18,11 +18,15 @@ import numpy as np
 
 from drake_mm.config import Scenario
 from drake_mm.kinematics import Kinematics
+from drake_mm.palette import OKABE_ITO, figure_styles
 from drake_mm.scenes import sample_scenes
 from drake_mm.se2 import planar_to_matrix
 from drake_mm.timing import grasp_time
 from rl.envs import PreGraspEnv
 from rl.policy import LayeredPolicy
+
+#: The method whose palette style each Fig. 6 policy is drawn in.
+FIG6_METHODS = {"with r_arm^s": "ours", "without r_arm^s": "ours-noshaping"}
 
 BACK = 5  # steps before T_M drawn (the paper's T_M - 5)
 
@@ -124,7 +128,11 @@ def plot(results: dict[str, dict], path: Path) -> Path:
     rows = list(results)
     fig = plt.figure(figsize=(3.0 * (BACK + 1), 3.0 * len(rows) + 3.2))
     gs = fig.add_gridspec(len(rows) + 1, BACK + 1, height_ratios=[1] * len(rows) + [1.05])
-    colours = {"target": "#d62728", "tucked": "#7f7f7f", "pose": "#1f77b4"}
+    colours = {
+        "target": OKABE_ITO["vermillion"],
+        "tucked": OKABE_ITO["grey"],
+        "pose": OKABE_ITO["blue"],
+    }
     for r, label in enumerate(rows):
         data = results[label]["data"]
         for c in range(BACK + 1):
@@ -159,11 +167,13 @@ def plot(results: dict[str, dict], path: Path) -> Path:
     fig.legend(handles=handles, loc="upper center", ncol=3, fontsize=10, frameon=False)
     ax_d = fig.add_subplot(gs[len(rows), : (BACK + 1) // 2])
     ax_t = fig.add_subplot(gs[len(rows), (BACK + 1) // 2 :])
+    styles = figure_styles(FIG6_METHODS.get(label, label) for label in rows)
     for label in rows:
         s = results[label]["summary"]
         xs = [-x for x in s["x"]]
-        ax_d.plot(xs, s["tcp_to_target_m"], "o-", label=label)
-        ax_t.plot(xs, s["grasp_time_s"], "o-", label=label)
+        st = styles[FIG6_METHODS.get(label, label)]
+        for ax, key in ((ax_d, "tcp_to_target_m"), (ax_t, "grasp_time_s")):
+            ax.plot(xs, s[key], st.linestyle, marker=st.marker, color=st.colour, label=label)
     ax_d.set_xlabel("arm stopped at T_M − x (steps)")
     ax_d.set_ylabel("mean TCP distance to target (m)")
     ax_t.set_xlabel("arm stopped at T_M − x (steps)")

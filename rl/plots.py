@@ -4,6 +4,8 @@ with the layer boundaries as in the paper's Fig. 5)."""
 import csv
 from pathlib import Path
 
+from drake_mm.palette import OKABE_ITO
+
 
 def plot_curves(run: str | Path, out: str | Path | None = None) -> Path:
     """Writes ``curves.png`` of a training output folder and returns its path."""
@@ -25,7 +27,7 @@ def plot_curves(run: str | Path, out: str | Path | None = None) -> Path:
             print(f"{run / 'train.json'}: unreadable ({e}); plotting its curves as layers of ours")
     fig, (ax_s, ax_r, ax_m) = plt.subplots(3, 1, figsize=(8, 8.5), sharex=True)
     offset = 0
-    colours = {1: "tab:blue", 2: "tab:orange", 3: "tab:green"}
+    colours = {1: OKABE_ITO["blue"], 2: OKABE_ITO["orange"], 3: OKABE_ITO["green"]}  # layers
     names = {1: "L1 π_base", 2: "L2 π_grasp", 3: "L3 π_arm"}
     if method == "cl":
         names = {k: f"CL stage {k}: {a}" for k, a in STAGE_ACTIONS.items()}

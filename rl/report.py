@@ -32,6 +32,7 @@ import numpy as np
 
 from drake_mm.config import Scenario
 from drake_mm.errors import DrakeMmError
+from drake_mm.palette import figure_styles
 
 # Paper Table I: navigation mean, std; manipulation mean, std; total; success (%).
 PAPER_TABLE = {
@@ -45,6 +46,23 @@ PAPER_TABLE = {
 PAPER_ROW_OF = {"ours-3j": "ours", "ours-nocheck": "ours", "ours-eager": "ours"}
 NOISE_SCALES = (0.0, 0.5, 1.0, 2.0, 4.0)
 BASELINES = ("pbp", "mdi", "mni", "mnmm")
+#: The planners executed with the execution rules that apply to a plan (the hybrid's tools).
+SERVO_BASELINES = ("pbp-servo", "mni-servo", "mnmm-servo")
+#: The attribution study: rule sets added one after the other, for ``ours`` and for MNMM
+#: (``mnmm-servo`` takes the rules of a set that apply to a planner).
+OURS_RULE_STEPS: tuple[tuple[str, ...], ...] = (
+    (),
+    ("grasp_check",),
+    ("grasp_check", "stall_grasp", "eager_grasp"),
+    ("grasp_check", "stall_grasp", "eager_grasp", "final_servo"),
+    ("grasp_check", "stall_grasp", "eager_grasp", "final_servo", "base_lookahead"),
+)
+MNMM_RULE_STEPS: tuple[tuple[str, ...], ...] = (
+    (),
+    ("grasp_check",),
+    ("final_servo",),
+    ("grasp_check", "final_servo"),
+)
 #: The methods of the paper's Fig. 7 besides PBP (its "all the other methods"): the planners
 #: and Ours (here both arm layers). HRL, CL and the ``ours-nocheck`` / ``ours-eager``
 #: ablations are not in it.
@@ -69,14 +87,22 @@ def _get(numbers: dict, *keys):
     return d
 
 
-def _faster_than_baselines(n: dict):
-    ours = _get(n, "table", "ours", "total")
-    others = {m: _get(n, "table", m, "total") for m in BASELINES}
-    others = {m: v for m, v in others.items() if v is not None}
-    if ours is None or not others:
-        return None, "not measured"
-    best = min(others, key=lambda m: others[m])
-    return ours < others[best], f"ours {ours:.2f} s vs best baseline {best} {others[best]:.2f} s"
+def _faster_than(method: str, baselines: tuple[str, ...]):
+    """Verdict: ``method``'s mean total time is below that of every baseline measured."""
+
+    def verdict(n: dict):
+        ours = _get(n, "table", method, "total")
+        others = {m: _get(n, "table", m, "total") for m in baselines}
+        others = {m: v for m, v in others.items() if v is not None}
+        if ours is None or not others:
+            return None, "not measured"
+        best = min(others, key=lambda m: others[m])
+        ratio = ours / others[best]
+        return ours < others[best], (
+            f"{method} {ours:.2f} s vs best baseline {best} {others[best]:.2f} s ({ratio:.3f} x)"
+        )
+
+    return verdict
 
 
 def _zero_success(method: str):
@@ -176,8 +202,15 @@ def _mnmm_20_percent_with_noise(n: dict):
 CLAIMS = (
     Claim(
         "VI-A",
-        "our method outperforms the baselines in terms of time performance",
-        _faster_than_baselines,
+        "our method outperforms the baselines in terms of time performance [the learned "
+        "policy executed as the paper does, ours-nocheck, vs PBP, MDI, MNI, MNMM]",
+        _faster_than("ours-nocheck", BASELINES),
+    ),
+    Claim(
+        "VI-A",
+        "our method outperforms the baselines in terms of time performance [the hybrid, ours: "
+        "policy and execution rules, vs the baselines and the baselines with the same rules]",
+        _faster_than("ours", BASELINES + SERVO_BASELINES),
     ),
     Claim(
         "VI-B",
@@ -539,18 +572,8 @@ FIG7_QUOTE = (
     "estimate, MNMM outperforms our method [...]. However, in the presence of uncertainty in "
     "the object pose estimate, it only achieves around 20% success rate.”"
 )
-COLOURS = (
-    "#0072B2",
-    "#E69F00",
-    "#009E73",
-    "#D55E00",
-    "#CC79A7",
-    "#56B4E9",
-    "#000000",
-    "#999999",
-    "#F0E442",
-)  # Okabe-Ito, yellow last (hard to see on white)
-MARKERS = "osD^v<>Px"
+#: Fig. 7's two bars: the noise settings (the methods are the x axis), in two greys.
+NOISE_COLOURS = ("#BFBFBF", "#404040")
 
 
 def _plot_fig7(fig7: dict, methods: list[str], path: Path) -> None:
@@ -568,8 +591,8 @@ def _plot_fig7(fig7: dict, methods: list[str], path: Path) -> None:
             rows[m]["total"] if m in rows and rows[m]["total"] is not None else np.nan
             for m in methods
         ]
-        ax_s.bar(x + (k - 0.5) * 0.38, s, 0.38, label=label, color=COLOURS[k])
-        ax_t.bar(x + (k - 0.5) * 0.38, t, 0.38, label=label, color=COLOURS[k])
+        ax_s.bar(x + (k - 0.5) * 0.38, s, 0.38, label=label, color=NOISE_COLOURS[k])
+        ax_t.bar(x + (k - 0.5) * 0.38, t, 0.38, label=label, color=NOISE_COLOURS[k])
         for i, v in enumerate(s):  # a zero-height bar is invisible: say 0
             if v == 0:
                 ax_s.text(x[i] + (k - 0.5) * 0.38, 1, "0", ha="center", va="bottom", fontsize=7)
@@ -598,14 +621,15 @@ def _plot_noise(noise: dict, methods: list[str], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(2, 2, figsize=(11, 7.5), sharex=True)
+    styles = figure_styles(methods)  # each method's style, as on every page and figure
     for col, mode in enumerate(("replan", "noreplan")):
-        for i, m in enumerate(methods):
+        for m in methods:
             rows = [noise.get(f"{s:g}_{mode}", {}).get(m) for s in NOISE_SCALES]
             succ = [100 * r["success"] if r else np.nan for r in rows]
             tot = [r["total"] if r and r["total"] is not None else np.nan for r in rows]
-            c, mk = COLOURS[i % len(COLOURS)], MARKERS[i % len(MARKERS)]
-            axes[0, col].plot(NOISE_SCALES, succ, "-", marker=mk, color=c, label=m)
-            axes[1, col].plot(NOISE_SCALES, tot, "-", marker=mk, color=c, label=m)
+            st = styles[m]
+            for ax, ys in ((axes[0, col], succ), (axes[1, col], tot)):
+                ax.plot(NOISE_SCALES, ys, st.linestyle, marker=st.marker, color=st.colour, label=m)
         title = "with re-planning" if mode == "replan" else "without re-planning"
         axes[0, col].set_title(title)
         axes[1, col].set_xlabel("noise scale (x the paper's 1 % of the distance)")

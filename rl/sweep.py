@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from drake_mm.palette import figure_styles
 from rl.hrl_cl import STAGE_ACTIONS, stage_budgets, stage_names
 from rl.learn.runfiles import write_run_curve
 
@@ -305,12 +306,6 @@ def aggregate(out: Path, methods: list[str], seeds: list[int]) -> list[dict]:
     return rows
 
 
-COLOURS = {"ours": "#0072B2", "ours-3j": "#56B4E9", "hrl": "#D55E00", "cl": "#009E73"}
-#: Line style and marker per method, so that curves lying on each other (HRL's and CL's
-#: success at 0) stay apart by eye.
-STYLES = {"ours": ("-", "o"), "ours-3j": ("-", "s"), "hrl": ("--", "^"), "cl": (":", "D")}
-
-
 def plot_fig5(
     out: Path, rows: list[dict], methods: list[str], steps_per_layer: list[int] | None
 ) -> Path:
@@ -322,6 +317,9 @@ def plot_fig5(
     import matplotlib.pyplot as plt
 
     fig, (ax_s, ax_r) = plt.subplots(2, 1, figsize=(9, 7.5), sharex=True)
+    # Colour, marker and line style per method (drake_mm.palette: the same on every page and
+    # figure), so that curves lying on each other (HRL's and CL's success at 0) stay apart.
+    styles = figure_styles(methods)
     for m in methods:
         rs = [r for r in rows if r["method"] == m]
         if not rs:
@@ -334,16 +332,16 @@ def plot_fig5(
             for ax, key in ((ax_s, "success"), (ax_r, "return")):
                 lo = [r[f"{key}_min"] for r in seg]
                 hi = [r[f"{key}_max"] for r in seg]
-                ax.fill_between(x, lo, hi, color=COLOURS.get(m, "grey"), alpha=0.2, lw=0)
-                ls, marker = STYLES.get(m, ("-", "."))
+                st = styles[m]
+                ax.fill_between(x, lo, hi, color=st.colour, alpha=0.2, lw=0)
                 ax.plot(
                     x,
                     [r[f"{key}_mean"] for r in seg],
-                    ls=ls,
-                    marker=marker,
+                    ls=st.linestyle,
+                    marker=st.marker,
                     ms=3.5,
                     lw=1.6,
-                    color=COLOURS.get(m),
+                    color=st.colour,
                     label=label,
                 )
             label = None
