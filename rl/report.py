@@ -499,6 +499,10 @@ def report(
                 progress,
             )
             numbers["noise"][key] = {m: _row(s, m) for m in methods}
+    # What each execution rule adds, for ours and for MNMM.
+    numbers["attribution"] = _attribution(
+        methods, study_episodes, seed, workers, scenario, out / "attribution", progress
+    )
     # Fig. 5.
     if learning is not None and learning.is_dir():
         numbers["learning"] = learned
@@ -546,6 +550,47 @@ def report(
     tmp.write_text(text)
     tmp.replace(path)
     return path
+
+
+def _attribution(methods, episodes, seed, workers, scenario, out, progress) -> dict:
+    """Every rule set of :data:`OURS_RULE_STEPS` (for ``ours``) and :data:`MNMM_RULE_STEPS`
+    (for ``mnmm-servo``) as the scenario's ``execution.rules``, on the same paired scenes: the
+    success rate, the mean total time, and the paired change of total time against no rule
+    (over the scenes both succeed on)."""
+    runs: dict[tuple[str, ...], list[str]] = {}
+    for method, steps in (("ours", OURS_RULE_STEPS), ("mnmm-servo", MNMM_RULE_STEPS)):
+        if method in methods:
+            for rules in steps:
+                runs.setdefault(rules, []).append(method)
+    rows: dict[tuple[str, tuple[str, ...]], dict[int, dict]] = {}
+    for rules, ms in runs.items():
+        variant = dc.replace(scenario, execution=dc.replace(scenario.execution, rules=list(rules)))
+        folder = out / ("+".join(rules) or "none")
+        _evaluate(ms, episodes, seed, "paper", True, workers, variant, folder, progress)
+        with open(folder / "episodes.csv", newline="") as f:
+            for r in csv.DictReader(f):
+                rows.setdefault((r["method"], rules), {})[int(r["scene"])] = r
+    result: dict[str, list[dict]] = {}
+    for method, steps in (("ours", OURS_RULE_STEPS), ("mnmm-servo", MNMM_RULE_STEPS)):
+        if method not in methods:
+            continue
+        base = rows[(method, ())]
+        result[method] = []
+        for rules in steps:
+            mine = rows[(method, rules)]
+            ok = [float(r["total_time"]) for r in mine.values() if r["success"] == "1"]
+            both = [k for k in mine if mine[k]["success"] == "1" and base[k]["success"] == "1"]
+            deltas = [float(mine[k]["total_time"]) - float(base[k]["total_time"]) for k in both]
+            result[method].append(
+                {
+                    "rules": list(rules),
+                    "success": len(ok) / len(mine),
+                    "total": float(np.mean(ok)) if ok else None,
+                    "paired_delta": float(np.mean(deltas)) if deltas else None,
+                    "paired_scenes": len(both),
+                }
+            )
+    return result
 
 
 def _fig5(learning: Path, out: Path) -> None:
@@ -653,6 +698,31 @@ def _fmt(v, digits=2, pct=False) -> str:
     return f"{100 * v:.{digits}f}" if pct else f"{v:.{digits}f}"
 
 
+def _attribution_markdown(attribution: dict, episodes: int) -> list[str]:
+    if not attribution:
+        return []
+    lines = [
+        f"## What each execution rule adds ({episodes} paired scenes, paper noise)",
+        "",
+        "The scenario's `execution.rules` set to each row's rules (`drake-mm evaluate "
+        '--scenario-text "{execution: {rules: [...]}}"`): `ours` with the shipped policy, MNMM '
+        "as `mnmm-servo` (the rules that apply to a plan). Δ: the mean change of total time "
+        "against no rule on the scenes both succeed on (negative: faster). A policy trained "
+        "with `--execution ours` keeps the rules it trained with.",
+        "",
+        "| method | rules | success (%) | total (s) | Δ total vs no rule (s) |",
+        "|---|---|---|---|---|",
+    ]
+    for method, rows in attribution.items():
+        for r in rows:
+            rules = ", ".join(r["rules"]) or "none"
+            lines.append(
+                f"| {method} | {rules} | {_fmt(r['success'], 1, True)} | {_fmt(r['total'])} | "
+                f"{_fmt(r['paired_delta'])} |"
+            )
+    return [*lines, ""]
+
+
 def _markdown(
     numbers, claims, methods, skipped, bound, episodes, study_episodes, seed, command, quick, out
 ) -> str:
@@ -752,6 +822,9 @@ def _markdown(
         "Noise scale s multiplies the paper's noise (1 % of the object distance); "
         "`evaluate --noise s` runs one point.",
         "",
+    ]
+    lines += _attribution_markdown(numbers.get("attribution") or {}, study_episodes)
+    lines += [
         "## What holds and what does not",
         "",
         "Generated from the numbers above (`numbers.json`); a claim is *held* when the measured "

@@ -7,7 +7,7 @@ import json
 import re
 
 from drake_mm.cli import main
-from rl.report import CLAIMS, judge
+from rl.report import CLAIMS, MNMM_RULE_STEPS, OURS_RULE_STEPS, judge
 
 
 def test_quick_report_has_every_section_figure_and_claim(tmp_path):
@@ -15,26 +15,35 @@ def test_quick_report_has_every_section_figure_and_claim(tmp_path):
     assert main(["report", "--quick", "--quiet", "--out", str(out)]) == 0
     text = (out / "report.md").read_text()
     for heading in ("## Table I", "## Fig. 5", "## Fig. 6", "## Fig. 7", "## Noise study",
+                    "## What each execution rule adds",
                     "## What holds and what does not"):  # fmt: skip
         assert heading in text
     pngs = re.findall(r"!\[[^]]*\]\(([^)]+\.png)\)", text)
     assert {"fig5.png", "fig6/fig6.png", "fig7.png", "noise_study.png"} <= set(pngs)
     for png in pngs:
         assert (out / png).stat().st_size > 10_000, png
-    for folder in ("table1", "fig7_none", "fig7_paper", "noise_0_replan", "noise_4_noreplan"):
+    for folder in ("table1", "fig7_none", "fig7_paper", "noise_0_replan", "noise_4_noreplan",
+                   "attribution/none", "attribution/grasp_check+final_servo"):  # fmt: skip
         assert (out / folder / "summary.json").exists() and (out / folder / "episodes.csv").exists()
     claims = json.loads((out / "numbers.json").read_text())["claims"]
     assert len(claims) == len(CLAIMS)
     for c in CLAIMS:
         assert c.quote in text
     assert "| BOUND |" in text and "33.95" in text  # the paper's PBP total beside ours
+    # Attribution: every rule step of both methods, the step without rules changing nothing.
+    attribution = json.loads((out / "numbers.json").read_text())["numbers"]["attribution"]
+    assert [r["rules"] for r in attribution["ours"]] == [list(s) for s in OURS_RULE_STEPS]
+    assert [r["rules"] for r in attribution["mnmm-servo"]] == [list(s) for s in MNMM_RULE_STEPS]
+    for rows in attribution.values():
+        assert rows[0]["paired_delta"] in (0.0, None)
 
 
 def _numbers() -> dict:
     row = {"success": 1.0, "total": 20.0}
     return {
         "table": {m: dict(row, total=t) for m, t in
-                  (("ours", 20.0), ("pbp", 30.0), ("mdi", 29.0), ("mni", 31.0), ("mnmm", 25.0))},
+                  (("ours", 20.0), ("ours-nocheck", 24.0), ("pbp", 30.0), ("mdi", 29.0),
+                   ("mni", 31.0), ("mnmm", 25.0), ("mnmm-servo", 24.5), ("pbp-servo", 29.0))},
         "fig7": {"none": {"pbp": dict(row), "ours": dict(row, total=22.0),
                           "mnmm": dict(row, total=21.0)},
                  "paper": {"pbp": dict(row), "ours": dict(row), "mnmm": dict(row, success=0.2)}},
@@ -51,7 +60,8 @@ def test_every_verdict_follows_its_numbers():
     verdicts = {c["quote"]: c["verdict"] for c in judge(base)}
     assert set(verdicts.values()) == {"held"}, verdicts
     flips = [
-        (("table", "ours", "total"), 26.0),
+        (("table", "ours", "total"), 24.8),  # below MNMM, not below MNMM with the rules
+        (("table", "ours-nocheck", "total"), 26.0),
         (("learning", "hrl", "max_success"), 0.1),
         (("learning", "cl", "stage1_final_success_mean"), 0.5),
         (("learning", "ours", "final_success_mean"), 0.0),
