@@ -17,7 +17,6 @@ import tempfile
 from collections.abc import Sequence
 from importlib.metadata import entry_points
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -569,7 +568,7 @@ def cmd_show(args) -> int:
 
 def cmd_compare_episode(args) -> int:
     from drake_mm.evaluation import check_methods, noise_scale
-    from drake_mm.methods import MethodContext, get_method
+    from drake_mm.methods import MethodContext, Recordable, ShowsIrm, get_method
     from drake_mm.recording import Extras, record_episodes
     from drake_mm.scenes import sample_scenes
     from drake_mm.station import make_station
@@ -587,15 +586,19 @@ def cmd_compare_episode(args) -> int:
     for name in methods:
         spec = get_method(name)
         mc = MethodContext(
-            scenario, scale, not args.no_replan, policies.get(name), {}, args.trust_pickle
+            scenario=scenario,
+            noise_scale=scale,
+            replan=not args.no_replan,
+            policy=policies.get(name),
+            trust_pickle=args.trust_pickle,
         )
         if spec.check is not None:
             spec.check(mc)
-        runner: Any = spec.build(mc)
-        if not hasattr(runner, "trace"):
+        runner = spec.build(mc)
+        if not isinstance(runner, Recordable):
             raise CliError(f"drake-mm compare-episode: method {name!r} cannot be recorded")
         traces.append(runner.trace(scene, args.seed))
-        if irm is None and hasattr(runner, "irm_slice"):
+        if irm is None and isinstance(runner, ShowsIrm):
             irm = runner.irm_slice(scene.object_pose)
     for tr in traces:
         print(tr.summary())
@@ -615,11 +618,19 @@ def cmd_compare_episode(args) -> int:
 
 
 def _policy_flags(values: list[str]) -> dict[str, str]:
-    """``--policy [NAME=]DIR`` flags as {method: folder}; a bare DIR is for ``ours``."""
+    """``--policy [NAME=]DIR`` flags as {method: folder}; a bare DIR is for the method whose
+    spec claims it (``bare_policy``: ``ours``)."""
+    from drake_mm.methods import bare_policy_method
+
     out: dict[str, str] = {}
     for v in values:
         name, sep, folder = v.partition("=")
-        name, folder = (name.strip().lower(), folder) if sep else ("ours", v)
+        if not sep:
+            owner = bare_policy_method()
+            if owner is None:
+                raise CliError(f"drake-mm: --policy {v!r}: name its method (--policy NAME=DIR)")
+            name, folder = owner, v
+        name = name.strip().lower()
         if not folder:
             raise CliError(f"drake-mm evaluate: --policy {v!r} names no folder")
         if name in out:
@@ -654,18 +665,11 @@ def cmd_evaluate(args) -> int:
             raise CliError(f"drake-mm evaluate: --methods {args.methods!r}: {e}") from None
     else:  # every registered method that can run here (a learned one needs its policy)
         from drake_mm.evaluation import noise_scale
-        from drake_mm.methods import MethodContext
+        from drake_mm.methods import available_methods
 
-        methods = []
-        for name, spec in registered_methods().items():
-            try:
-                if spec.check is not None:
-                    mc = MethodContext(scenario, noise_scale(args.noise), True, None)
-                    spec.check(mc)
-            except DrakeMmError as e:
-                print(f"drake-mm evaluate: leaving out {name}: {e}", file=sys.stderr)
-                continue
-            methods.append(name)
+        methods, skipped = available_methods(scenario, noise_scale(args.noise))
+        for name, why in skipped.items():
+            print(f"drake-mm evaluate: leaving out {name}: {why}", file=sys.stderr)
     cfg = EvaluationConfig(
         methods=methods,
         episodes=args.episodes,

@@ -116,12 +116,18 @@ class _Runner:
         specs: Sequence[MethodSpec],
         policies: dict[str, str],
         trust_pickle: bool = False,
+        cache: dict | None = None,
     ):
-        cache: dict = {}
+        cache = {} if cache is None else cache
         self.methods = {}
         for spec in specs:
             mc = MethodContext(
-                scenario, scale, replan, policies.get(spec.name), cache, trust_pickle
+                scenario=scenario,
+                noise_scale=scale,
+                replan=replan,
+                policy=policies.get(spec.name),
+                cache=cache,
+                trust_pickle=trust_pickle,
             )
             self.methods[spec.name] = spec.build(mc)
 
@@ -136,9 +142,9 @@ class _Runner:
 _RUNNER: _Runner | None = None
 
 
-def _init(scenario, scale, replan, specs, policies, trust_pickle=False) -> None:
+def _init(scenario, scale, replan, specs, policies, trust_pickle=False, cache=None) -> None:
     global _RUNNER
-    _RUNNER = _Runner(scenario, scale, replan, specs, policies, trust_pickle)
+    _RUNNER = _Runner(scenario, scale, replan, specs, policies, trust_pickle, cache)
 
 
 def _work(item: tuple[str, Scene]) -> dict:
@@ -407,11 +413,21 @@ def evaluate(
             raise ValueError(f"method {name!r} takes no policy folder")
     if out is not None:
         out = check_out_dir(out)
-    # Fail early (a missing policy, ...) and build shared caches (the IRM) in this process.
+    # Fail early (a missing policy, ...) and build shared caches (the IRM) in this process; the
+    # policies the checks load are the ones this process's methods then run (loaded once).
+    cache: dict = {}
     for spec in specs:
         if spec.check is not None:
             policy = cfg.policies.get(spec.name)
-            spec.check(MethodContext(scenario, scale, cfg.replan, policy, {}, cfg.trust_pickle))
+            mc = MethodContext(
+                scenario=scenario,
+                noise_scale=scale,
+                replan=cfg.replan,
+                policy=policy,
+                cache=cache,
+                trust_pickle=cfg.trust_pickle,
+            )
+            spec.check(mc)
     scenes = sample_scenes(scenario.sampler, cfg.episodes, cfg.seed)
     bound_spec = get_bound()
     bounds = None
@@ -447,7 +463,7 @@ def evaluate(
                 rows.append(row)
                 count(row)
         elif (workers := cap_workers(cfg.workers, items=len(items))) == 1:
-            _init(*init)
+            _init(*init, cache=cache)
             results = map(_work, items)
             for row in results:
                 rows.append(row)

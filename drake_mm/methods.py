@@ -17,10 +17,16 @@ a learned ``policy``, an execution ``rule`` that fired it, a ``planner``; option
 import dataclasses as dc
 from collections.abc import Callable
 from importlib.metadata import entry_points
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 from drake_mm.config import Scenario
+from drake_mm.errors import DrakeMmError
 from drake_mm.scenes import Scene
+
+if TYPE_CHECKING:  # recordings import the methods' traces only when they record
+    import numpy as np
+
+    from drake_mm.recording import EpisodeTrace
 
 METHOD_GROUP = "drake_mm.methods"
 BOUND_GROUP = "drake_mm.bounds"
@@ -56,7 +62,26 @@ class Method(Protocol):
         ...
 
 
-@dc.dataclass
+@runtime_checkable
+class Recordable(Protocol):
+    """A method whose episode can be recorded (``show-policy``, ``show-plan``,
+    ``compare-episode``)."""
+
+    def trace(self, scene: Scene, seed: int | None = None) -> "EpisodeTrace":
+        """The episode on ``scene`` as a trace (its row is the one ``run`` returns)."""
+        ...
+
+
+@runtime_checkable
+class ShowsIrm(Protocol):
+    """A method that plans on the inverse reachability map and can show its slice."""
+
+    def irm_slice(self, object_pose) -> "tuple[np.ndarray, np.ndarray]":
+        """The map's base positions and |IK| for an object pose (what the recordings draw)."""
+        ...
+
+
+@dc.dataclass(kw_only=True)
 class MethodContext:
     """What a method is built from.
 
@@ -96,6 +121,8 @@ class MethodSpec:
         check: Optional ``MethodContext -> None`` run once before any episode, raising a clear
             error (e.g. a missing policy) so that a run fails before it starts.
         takes_policy: Whether ``--policy NAME=DIR`` applies to this method.
+        bare_policy: Whether a bare ``--policy DIR`` (no ``NAME=``) is this method's (one
+            registered method at most, ``ours``).
         rank: Position in listings and in the default method list (then by name).
     """
 
@@ -104,6 +131,7 @@ class MethodSpec:
     build: Callable[[MethodContext], Method]
     check: Callable[[MethodContext], None] | None = None
     takes_policy: bool = False
+    bare_policy: bool = False
     rank: int = 100
 
 
@@ -183,6 +211,34 @@ def get_method(name: str) -> MethodSpec:
             f"unknown method {name!r}; registered: {', '.join(methods) or 'none'}"
         )
     return methods[key]
+
+
+def bare_policy_method() -> str | None:
+    """The method a bare ``--policy DIR`` belongs to (its spec says ``bare_policy``), or None.
+
+    Raises:
+        ValueError: more than one registered method claims it.
+    """
+    owners = [n for n, s in registered_methods().items() if s.bare_policy]
+    if len(owners) > 1:
+        raise ValueError(f"several methods claim a bare --policy: {', '.join(owners)}")
+    return owners[0] if owners else None
+
+
+def available_methods(
+    scenario: Scenario, noise_scale: float = 1.0
+) -> tuple[list[str], dict[str, str]]:
+    """The registered methods whose check passes here (a learned one needs its policy), in
+    listing order, and for each other one the one-line reason its check gave."""
+    ok, skipped = [], {}
+    for name, spec in registered_methods().items():
+        try:
+            if spec.check is not None:
+                spec.check(MethodContext(scenario=scenario, noise_scale=noise_scale))
+            ok.append(name)
+        except DrakeMmError as e:  # a method that cannot run here is left out, saying why
+            skipped[name] = " ".join(str(e).split())
+    return ok, skipped
 
 
 def get_bound() -> BoundSpec | None:

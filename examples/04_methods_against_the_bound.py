@@ -17,7 +17,12 @@ class GroundTruthOurs:
 
     def __init__(self, mc: MethodContext):
         self.inner = PolicyMethod(
-            MethodContext(mc.scenario, 0.0, mc.replan, mc.policy), DEFAULT_POLICY, 6, "ours-gt"
+            MethodContext(
+                scenario=mc.scenario, noise_scale=0.0, replan=mc.replan, policy=mc.policy
+            ),
+            DEFAULT_POLICY,
+            6,
+            "ours-gt",
         )
 
     def run(self, scene: Scene) -> dict:

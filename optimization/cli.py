@@ -66,7 +66,9 @@ def cmd_show_plan(args) -> int:
         raise CliError(f"unknown method {args.method!r}; known: {', '.join(PLANNERS)}")
     check_recording_outputs(args)
     scenario = _scenario(args)
-    mc = MethodContext(scenario, noise_scale(args.noise), not args.no_replan, None)
+    mc = MethodContext(
+        scenario=scenario, noise_scale=noise_scale(args.noise), replan=not args.no_replan
+    )
     spec = get_method(method)
     if spec.check is not None:
         spec.check(mc)

@@ -283,7 +283,12 @@ def cmd_show_policy(args) -> int:
         raise CliError(f"show-policy: {args.method!r} is not a learned method; use show-plan")
     check_recording_outputs(args)
     scenario = _scenario(args)
-    mc = MethodContext(scenario, noise_scale(args.noise), True, args.policy, {}, args.trust_pickle)
+    mc = MethodContext(
+        scenario=scenario,
+        noise_scale=noise_scale(args.noise),
+        policy=args.policy,
+        trust_pickle=args.trust_pickle,
+    )
     if spec.check is not None:
         spec.check(mc)
     runner: Any = spec.build(mc)  # a registry method with trace() (and irm_slice())

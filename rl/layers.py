@@ -24,8 +24,11 @@ from gymnasium import spaces
 
 from rl.envs import PreGraspEnv, arm_joint_indices, pose_from_obs
 from rl.errors import CheckpointError
+from rl.execution import SupervisedEnv
 
 Policy = Callable[[np.ndarray], np.ndarray]
+#: What a layer acts in: the environment, bare or under execution rules.
+ActingEnv = PreGraspEnv | SupervisedEnv
 
 
 def frozen(model) -> Policy:
@@ -146,7 +149,7 @@ class _Layer(gym.Env):
     metadata = {"render_modes": []}  # noqa: RUF012 (gymnasium's convention)
     terms: tuple[str, ...] = ()
 
-    def __init__(self, env: PreGraspEnv) -> None:
+    def __init__(self, env: ActingEnv) -> None:
         super().__init__()
         self.env = env
         self.n_arm = len(env.arm_joints)
@@ -178,7 +181,7 @@ class BaseLayerEnv(_Layer):
 
     terms = ("approach", "collision", "ik", "time")
 
-    def __init__(self, env: PreGraspEnv):
+    def __init__(self, env: ActingEnv):
         super().__init__(env)
         self.observation_space = spaces.Box(env.obs_low[:4], env.obs_high[:4], dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
@@ -204,7 +207,7 @@ class GraspLayerEnv(_Layer):
 
     terms: tuple[str, ...] = ("grasp_ik", "no_grasp")
 
-    def __init__(self, env: PreGraspEnv, pi_base: Policy, wait_penalty: bool = False):
+    def __init__(self, env: ActingEnv, pi_base: Policy, wait_penalty: bool = False):
         super().__init__(env)
         if wait_penalty:
             self.terms = (*self.terms, "wait")
@@ -233,7 +236,7 @@ class ArmLayerEnv(_Layer):
 
     terms = ("arm_grasp", "arm_collision", "arm_shaped")
 
-    def __init__(self, env: PreGraspEnv, pi_base: Policy, pi_grasp: Policy, bpnet=None):
+    def __init__(self, env: ActingEnv, pi_base: Policy, pi_grasp: Policy, bpnet=None):
         super().__init__(env)
         self.pi_base, self.pi_grasp, self.bpnet = pi_base, pi_grasp, bpnet
         lo, hi = env.obs_low, env.obs_high

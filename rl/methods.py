@@ -74,7 +74,11 @@ def load_checked(mc: MethodContext, default: Path, arm_joints: int, name: str):
     from rl.errors import CheckpointError
     from rl.policy import LayeredPolicy
 
-    policy = LayeredPolicy(mc.policy or default, trust_pickle=mc.trust_pickle)
+    folder = Path(mc.policy or default)
+    policy = mc.shared(
+        f"rl.policy:{folder.resolve()}:{mc.trust_pickle}",
+        lambda: LayeredPolicy(folder, trust_pickle=mc.trust_pickle),
+    )
     if policy.arm_joints != arm_joints:
         raise CheckpointError(
             f"policy {policy.folder} moves {policy.arm_joints} arm joints; method {name!r} "
@@ -113,7 +117,10 @@ def load_single(mc: MethodContext, method: str):
             f"no {method} policy at {folder}; train one (`drake-mm train --method {method} "
             f"--out DIR`) and pass --policy {method}=DIR"
         )
-    return SinglePolicy(folder, method, trust_pickle=mc.trust_pickle)
+    return mc.shared(
+        f"rl.single:{method}:{folder.resolve()}:{mc.trust_pickle}",
+        lambda: SinglePolicy(folder, method, trust_pickle=mc.trust_pickle),
+    )
 
 
 def build_hrl(mc: MethodContext) -> SingleMethod:
@@ -171,6 +178,7 @@ OURS = MethodSpec(
     build_ours,
     check_ours,
     takes_policy=True,
+    bare_policy=True,
     rank=0,
 )
 OURS_NOCHECK = MethodSpec(

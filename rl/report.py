@@ -281,21 +281,6 @@ def judge(numbers: dict) -> list[dict]:
 
 
 # -- running -------------------------------------------------------------------------------
-def available_methods(scenario: Scenario) -> tuple[list[str], dict[str, str]]:
-    """Registered methods whose check passes (their policy exists), and why the others fail."""
-    from drake_mm.methods import MethodContext, registered_methods
-
-    ok, skipped = [], {}
-    for name, spec in registered_methods().items():
-        try:
-            if spec.check is not None:
-                spec.check(MethodContext(scenario, 1.0, True, None))
-            ok.append(name)
-        except Exception as e:  # any failed check: the method is left out, saying why
-            skipped[name] = " ".join(str(e).split())
-    return ok, skipped
-
-
 def _row(summary: dict, method: str) -> dict:
     s = summary["methods"][method]
     return {
@@ -459,6 +444,8 @@ def report(
     learning = Path(learning) if learning is not None else None
     if learning is not None and learning.is_dir():  # read first: a malformed file fails now
         learned = learning_numbers(learning)
+    from drake_mm.methods import available_methods
+
     methods, skipped = available_methods(scenario)
     out.mkdir(parents=True, exist_ok=True)
     numbers: dict = {"table": {}, "fig7": {}, "noise": {}}

@@ -23,7 +23,7 @@ def _page_config(page: str) -> dict:
 
 def _trace(method: str):
     sc = Scenario()
-    runner = get_method(method).build(MethodContext(sc, 1.0, True, None))
+    runner = get_method(method).build(MethodContext(scenario=sc))
     return runner.trace(sample_scenes(sc.sampler, 1, 1)[0], 1)
 
 

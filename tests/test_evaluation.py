@@ -249,3 +249,47 @@ def test_check_out_dir_tries_writing_instead_of_asking_os_access(tmp_path):
     (tmp_path / "file").write_text("x")
     with pytest.raises(NotADirectoryError, match="is not a folder"):
         check_out_dir(tmp_path / "file" / "out")
+
+
+def test_the_method_contract_is_declared_not_guessed(tmp_path, monkeypatch):
+    """Recordable / ShowsIrm are protocols the methods satisfy (no hasattr), a bare --policy
+    belongs to the method whose spec claims it, one available_methods(), and an evaluation
+    loads each policy folder once in its process (the check's load is the run's)."""
+    from drake_mm.methods import (
+        Recordable,
+        ShowsIrm,
+        available_methods,
+        bare_policy_method,
+        get_method,
+        registered_methods,
+    )
+    from rl import policy as policy_module
+
+    sc = Scenario()
+    ours = get_method("ours").build(MethodContext(scenario=sc))
+    mnmm = get_method("mnmm").build(MethodContext(scenario=sc))
+    assert isinstance(ours, Recordable) and not isinstance(ours, ShowsIrm)
+    assert isinstance(mnmm, Recordable) and isinstance(mnmm, ShowsIrm)
+    assert not isinstance(_StandStill(MethodContext(scenario=sc)), Recordable)
+    assert bare_policy_method() == "ours"
+    assert [n for n, s in registered_methods().items() if s.bare_policy] == ["ours"]
+    ok, skipped = available_methods(sc)
+    assert {"ours", "mnmm", "mnmm-servo"} <= set(ok) and set(ok) | set(skipped) == set(
+        registered_methods()
+    )
+    with pytest.raises(TypeError):
+        MethodContext(sc)  # keywords only: a positional context cannot be misread
+
+    loads = []
+    real = policy_module.LayeredPolicy.__init__
+
+    def counting(self, folder, *a, **k):
+        loads.append(str(folder))
+        real(self, folder, *a, **k)
+
+    monkeypatch.setattr(policy_module.LayeredPolicy, "__init__", counting)
+    rc = main(
+        ["evaluate", "--methods", "ours,ours-nocheck,ours-eager", "--episodes", "1",
+         "--workers", "1", "--quiet", "--out", str(tmp_path / "e")]
+    )  # fmt: skip
+    assert rc == 0 and len(loads) == 1, loads

@@ -329,7 +329,7 @@ def test_ours_nocheck_carries_out_every_grasp_decision_as_made():
     from rl.methods import build_ours_nocheck
 
     scenario = Scenario()
-    method = build_ours_nocheck(MethodContext(scenario))
+    method = build_ours_nocheck(MethodContext(scenario=scenario))
     assert isinstance(method.env, PreGraspEnv)  # no rules: the bare environment
     decided: list[int] = []
     act = method.policy.act

@@ -100,7 +100,7 @@ def policy_trace():
     from drake_mm.scenes import sample_scenes
 
     sc = Scenario()
-    runner = get_method("ours").build(MethodContext(sc, 1.0, True, None))
+    runner = get_method("ours").build(MethodContext(scenario=sc))
     scene = sample_scenes(sc.sampler, 2, 1)[1]
     return runner.trace(scene, 1)
 
@@ -202,7 +202,7 @@ def test_compare_page_runs_one_timeline_to_a_held_end(tmp_path):
     sc = Scenario()
     scene = sample_scenes(sc.sampler, 1, 1)[0]
     traces = {
-        m: get_method(m).build(MethodContext(sc, 1.0, True, None)).trace(scene, 1)
+        m: get_method(m).build(MethodContext(scenario=sc)).trace(scene, 1)
         for m in ("ours", "mnmm")
     }
     longest = max(t.nav_time + t.manip_time for t in traces.values())
@@ -238,7 +238,7 @@ def test_replans_are_on_the_clock_when_the_base_reached_the_previous_goal():
     sc = Scenario()
     tr = (
         get_method("mnmm")
-        .build(MethodContext(sc, 1.0, True, None))
+        .build(MethodContext(scenario=sc))
         .trace(sample_scenes(sc.sampler, 1, 1)[0], 1)
     )
     assert len(tr.plans) >= 2 and len(tr.plan_times) == len(tr.plans)

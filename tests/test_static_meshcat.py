@@ -49,7 +49,7 @@ def traces():
     sc = Scenario()
     scene = sample_scenes(sc.sampler, 4, 3)[3]
     return [
-        get_method(m).build(MethodContext(sc, 1.0, True, None)).trace(scene, 3)
+        get_method(m).build(MethodContext(scenario=sc)).trace(scene, 3)
         for m in ("pbp", "mdi")
     ]
 
