@@ -18,6 +18,7 @@ from collections.abc import Iterator
 from typing import Any, TextIO
 
 from drake_mm.errors import DrakeMmError
+from drake_mm.extras import install_hint
 
 ENGINES = ("local", "ray")
 #: The first Ray release that turns token authentication on by default for local clusters.
@@ -188,7 +189,7 @@ def start_ray(
     try:
         import ray
     except ImportError:
-        raise RayError(f"Ray is not installed (pip install '{RAY_REQUIREMENT}')") from None
+        raise RayError(f"Ray is not installed: {install_hint('ray')}") from None
     if ray.is_initialized():
         return ray
     # (Workers set one torch thread each themselves: a runtime_env would cost a setup agent.)

@@ -194,17 +194,6 @@ def _analytic_ik_chunk(X: np.ndarray, dh: DhParameters) -> tuple[np.ndarray, np.
     return q, valid
 
 
-def _inv(T: np.ndarray) -> np.ndarray:
-    """Inverse of rigid transforms, shape (..., 4, 4)."""
-    R = T[..., :3, :3]
-    Rt = np.swapaxes(R, -1, -2)
-    out = np.zeros_like(T)
-    out[..., :3, :3] = Rt
-    out[..., :3, 3] = -(Rt @ T[..., :3, 3:4])[..., 0]
-    out[..., 3, 3] = 1.0
-    return out
-
-
 def ur_manipulability(q: np.ndarray, dh: DhParameters = UR5E) -> np.ndarray:
     """Yoshikawa manipulability of a UR arm in closed form, batch (..., 6) -> (...).
 

@@ -213,11 +213,6 @@ def plan_path(station: Station, start: np.ndarray, goal: np.ndarray) -> Path:
     return best
 
 
-def navigation_time(station: Station, start: np.ndarray, goal: np.ndarray) -> float:
-    """Closed-form navigation time estimate (s) from ``start`` to ``goal`` (+inf if blocked)."""
-    return plan_path(station, start, goal).time
-
-
 def execute_path(pose: np.ndarray, commands: list[np.ndarray], dt: float) -> np.ndarray:
     """Pose after applying step commands with exact unicycle integration (no collisions)."""
     p = np.asarray(pose, float)

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from drake_mm.extras import require
 from rl.errors import CheckpointError
 
 SPEC_FORMAT = "drake-mm-onnx-policy/1"
@@ -135,8 +136,11 @@ def export_onnx(folder: str | Path, out: str | Path, scenario) -> list[Path]:
 
     Raises:
         CheckpointError: the folder's layers are missing or damaged.
+        MissingExtraError: ``onnx`` (the extra ``drake-mm[onnx]``) is not installed.
     """
     from rl.policy_io import load_layer_policy
+
+    require("onnx", "onnx", "export-policy --onnx")  # torch's exporter writes through it
 
     folder, out = Path(folder), Path(out)
     if out.exists() and not out.is_dir():
@@ -155,10 +159,14 @@ def export_onnx(folder: str | Path, out: str | Path, scenario) -> list[Path]:
 
 class OnnxLayeredPolicy:
     """The composite policy run by onnxruntime from an exported folder (the glue of
-    ``composite.json``); ``act`` equals :meth:`rl.policy.LayeredPolicy.act`."""
+    ``composite.json``); ``act`` equals :meth:`rl.policy.LayeredPolicy.act`.
+
+    Raises:
+        MissingExtraError: ``onnxruntime`` (the extra ``drake-mm[onnx]``) is not installed.
+    """
 
     def __init__(self, folder: str | Path):
-        import onnxruntime as ort
+        ort = require("onnxruntime", "onnx", "OnnxLayeredPolicy")
 
         folder = Path(folder)
         opts = ort.SessionOptions()
