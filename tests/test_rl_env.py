@@ -265,3 +265,36 @@ def test_step_info_dict_is_dataclasses_asdict():
     info["terms"]["approach"] = 1e9  # the returned containers are the caller's own
     info["categories"].append("x")
     assert env.last_info.terms["approach"] != 1e9 and "x" not in env.last_info.categories
+
+
+def test_registered_layer_envs_are_the_ones_training_builds():
+    """gym.make of each layer with a policy folder builds what ``drake-mm train`` builds with
+    its default configuration (one factory): the same rules, wait penalty, BP-Net reward."""
+    from rl.bpnet import BpNet
+    from rl.learn.config import TrainConfig
+    from rl.learn.pipeline import make_layer_env as training_env
+    from rl.policy import DEFAULT_POLICY
+    from rl.policy_io import load_layer_policy
+
+    cfg = TrainConfig()
+    lower = {k: load_layer_policy(DEFAULT_POLICY / f"layer{k}") for k in (1, 2)}
+    lower["bpnet"] = BpNet.load(DEFAULT_POLICY / "bpnet")
+    for layer, env_id in LAYER_ENV_IDS.items():
+        made = gym.make(env_id, policy=str(DEFAULT_POLICY)).unwrapped
+        trained = training_env(layer, Scenario(), cfg, lower)
+        assert type(made) is type(trained)
+        assert made.terms == trained.terms  # layer 2: wait penalty as in training
+        assert made.env.rules == trained.env.rules
+        assert (getattr(made, "bpnet", None) is None) == (getattr(trained, "bpnet", None) is None)
+        # The same episode: same observations and rewards under the same actions.
+        a, b = [], []
+        for env, out in ((made, a), (trained, b)):
+            obs, _ = env.reset(seed=5)
+            for _ in range(4):
+                obs, r, term, trunc, _ = env.step(np.zeros(env.action_space.shape))
+                out.append(np.r_[obs, r])
+                if term or trunc:
+                    break
+        np.testing.assert_array_equal(np.concatenate(a), np.concatenate(b))
+    with pytest.raises(ValueError, match="needs its frozen lower-layer policies"):
+        gym.make(LAYER_ENV_IDS[2])

@@ -22,14 +22,16 @@ from drake_mm.config import Scenario
 from rl.bpnet import BpNet, collect_pairs, collect_pairs_parallel, fit_seconds
 from rl.envs import PreGraspEnv
 from rl.errors import CheckpointError
-from rl.execution import SupervisedEnv, supervised, training_rules
-from rl.layers import ArmLayerEnv, BaseLayerEnv, GraspLayerEnv, check_policy_spaces, frozen
+from rl.execution import SupervisedEnv
+from rl.layers import check_policy_spaces, frozen
 from rl.learn.config import TrainConfig
 from rl.learn.runfiles import check_extend, check_resume, write_manifest, write_run_curve
 from rl.learn.stage import StageSpec, train_stage
 from rl.learn.stop import STOP, TrainingInterrupted
 from rl.plots import plot_curves
 from rl.policy_io import load_layer_policy, params_hash, save_policy
+from rl.registration import make_env
+from rl.registration import make_layer_env as registered_layer_env
 
 
 def grasp_averse(model, bias: float) -> None:
@@ -46,22 +48,25 @@ def grasp_averse(model, bias: float) -> None:
 def execution_env(
     scenario: Scenario, noise_scale: float, execution: str, arm_joints: int = 6
 ) -> PreGraspEnv | SupervisedEnv:
-    """The environment a run's layers act in: under the rules of ``execution``
-    (:func:`rl.execution.training_rules`)."""
-    env = PreGraspEnv(scenario, noise_scale=noise_scale, arm_joints=arm_joints)
-    return supervised(env, training_rules(execution, scenario))
+    """The environment a run's layers act in: under the rules of ``execution``."""
+    return make_env(scenario, noise_scale, arm_joints, execution)
 
 
 def make_layer_env(layer: int, scenario: Scenario, cfg: TrainConfig, lower: dict):
     """The environment layer ``layer`` trains in, on the frozen layers (and BP-Net) below,
-    under the run's execution rules."""
-    env = execution_env(scenario, cfg.noise_scale, cfg.execution, cfg.arm_joints)
-    if layer == 1:
-        return BaseLayerEnv(env)
-    if layer == 2:
-        return GraspLayerEnv(env, frozen(lower[1]), wait_penalty=cfg.layer2_wait_penalty)
-    bpnet = lower.get("bpnet") if cfg.shaping else None
-    return ArmLayerEnv(env, frozen(lower[1]), frozen(lower[2]), bpnet)
+    under the run's execution rules (the registered environments' factory)."""
+    return registered_layer_env(
+        layer,
+        frozen(lower[1]) if layer >= 2 else None,
+        frozen(lower[2]) if layer >= 3 else None,
+        lower.get("bpnet") if layer == 3 else None,
+        scenario=scenario,
+        noise_scale=cfg.noise_scale,
+        arm_joints=cfg.arm_joints,
+        execution=cfg.execution,
+        wait_penalty=cfg.layer2_wait_penalty,
+        shaping=cfg.shaping,
+    )
 
 
 def bpnet_seconds(cfg: TrainConfig, step_seconds: float) -> float:
