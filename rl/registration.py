@@ -88,6 +88,7 @@ def make_layer_env(
         raise ValueError(f"layer {layer} needs its frozen lower-layer policies (or policy=DIR)")
     if layer == 2:
         return GraspLayerEnv(env, pi_base, wait_penalty=wait_penalty)
+    assert pi_grasp is not None  # checked above, for layer 3
     return ArmLayerEnv(env, pi_base, pi_grasp, bpnet if shaping else None)
 
 
