@@ -1,5 +1,7 @@
-"""Every recording in a real browser (headless Chromium, offline): no console errors, and the
-robot is on screen and moves between three animation times."""
+"""Every recording in a real browser (headless Chromium, offline): no console errors, the
+robot on screen and moving between three animation times; and the story told right, read
+back in the browser: one timeline that every robot ends together on, held; materials in the
+legend's colours; the robot large at its grasp; no absolute path in the page."""
 
 import json
 import re
@@ -11,7 +13,7 @@ import pytest
 from drake_mm.cli import main
 from drake_mm.config import Scenario
 from drake_mm.methods import MethodContext, get_method
-from drake_mm.recording import project
+from drake_mm.recording import camera_at, project
 from drake_mm.scenes import sample_scenes
 
 pytestmark = pytest.mark.browser
@@ -27,15 +29,17 @@ def _trace(method: str):
     return runner.trace(sample_scenes(sc.sampler, 1, 1)[0], 1)
 
 
-def _robot_box(cfg, base, size=0.6, height=1.3):
-    """Pixel box (x0, y0, x1, y1) around the robot standing at a planar base pose."""
+def _robot_box(cfg, base, t, size=0.6, height=1.3):
+    """Pixel box (x0, y0, x1, y1) around the robot standing at a planar base pose, seen by
+    the page's camera at time ``t``."""
     pts = [
         [base[0] + dx, base[1] + dy, z]
         for dx in (-size, size)
         for dy in (-size, size)
         for z in (0.0, height)
     ]
-    px = project(cfg["eye"], cfg["target"], np.array(pts), browser.WIDTH, browser.HEIGHT)
+    eye, target = camera_at(cfg["camera"], t)
+    px = project(eye, target, np.array(pts), browser.WIDTH, browser.HEIGHT)
     return px[:, 0].min(), px[:, 1].min(), px[:, 0].max(), px[:, 1].max()
 
 
@@ -73,8 +77,9 @@ def test_recording_plays_in_a_real_browser(name, tmp_path):
         steps = len(tr.base_poses) - 1
         bases = [tr.base_poses[min(int(t / tr.dt), steps)] for t in times]
     for a in range(2):
-        boxes = [_robot_box(cfg, bases[a]), _robot_box(cfg, bases[a + 1])]
-        for x0, y0, x1, y1 in boxes:  # on screen
+        # The robot's box at both times, each seen by the camera of either time.
+        boxes = [_robot_box(cfg, bases[i], times[j]) for i in (a, a + 1) for j in (a, a + 1)]
+        for x0, y0, x1, y1 in (boxes[0], boxes[3]):  # on screen at its own time
             cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
             assert 0 < cx < browser.WIDTH and 0 < cy < browser.HEIGHT, (name, boxes)
         x0 = int(max(0, min(b[0] for b in boxes)))
