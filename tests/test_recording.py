@@ -202,8 +202,7 @@ def test_compare_page_runs_one_timeline_to_a_held_end(tmp_path):
     sc = Scenario()
     scene = sample_scenes(sc.sampler, 1, 1)[0]
     traces = {
-        m: get_method(m).build(MethodContext(scenario=sc)).trace(scene, 1)
-        for m in ("ours", "mnmm")
+        m: get_method(m).build(MethodContext(scenario=sc)).trace(scene, 1) for m in ("ours", "mnmm")
     }
     longest = max(t.nav_time + t.manip_time for t in traces.values())
     assert cfg["duration"] >= longest + 1.5
