@@ -13,6 +13,7 @@ Poses are planar (x, y, theta) of the base frame B in W; the table is centred at
 """
 
 import dataclasses as dc
+from collections.abc import Iterator
 
 import numpy as np
 import osqp
@@ -132,33 +133,55 @@ def _approach_options(fp: Footprint, pose: np.ndarray, R: float, min_length: flo
             yield point, s, float(L)
 
 
-def _circle_paths(D: np.ndarray, P: np.ndarray, R: float):
-    """Shortest point paths D -> P outside the circle of radius R: lists of
-    (kind, heading at start, length, curvature)."""
+def circle_path_options(
+    D: np.ndarray, P: np.ndarray, R: float
+) -> Iterator[tuple[list, np.ndarray]]:
+    """The shortest point paths from one point D (2,) to points P (N, 2) outside the circle of
+    radius R about the origin (the table's safety circle): a straight line where it clears the
+    circle, else tangent line / arc / tangent line either way round. Yields (pieces, valid
+    (N,)), a piece being (kind, heading, length, curvature) with heading and length scalars or
+    arrays (N,); the one geometry of :func:`plan_path` and of MNMM's vectorised path times."""
     seg = P - D
-    L = np.hypot(*seg)
-    if L < 1e-12:
-        return [[]]
-    t = np.clip(-(D @ seg) / L**2, 0.0, 1.0)
-    if np.hypot(*(D + t * seg)) >= R - 1e-9:
-        return [[("line", np.arctan2(seg[1], seg[0]), L, 0.0)]]
-    dD, dP = np.hypot(*D), np.hypot(*P)
-    aD, aP = np.arccos(min(1.0, R / dD)), np.arccos(min(1.0, R / dP))
-    phD, phP = np.arctan2(D[1], D[0]), np.arctan2(P[1], P[0])
-    lD, lP = np.sqrt(max(dD**2 - R**2, 0.0)), np.sqrt(max(dP**2 - R**2, 0.0))
-    paths = []
+    L = np.hypot(seg[:, 0], seg[:, 1])
+    empty = L < 1e-12
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.clip(-(D[0] * seg[:, 0] + D[1] * seg[:, 1]) / L**2, 0.0, 1.0)
+    closest = D + np.where(empty, 0.0, t)[:, None] * seg
+    straight = np.hypot(closest[:, 0], closest[:, 1]) >= R - 1e-9
+    yield [], empty
+    yield [("line", np.arctan2(seg[:, 1], seg[:, 0]), L, 0.0)], ~empty & straight
+    around = ~empty & ~straight
+    if not around.any():
+        return
+    dD, dP = np.hypot(*D), np.hypot(P[:, 0], P[:, 1])
+    aD, aP = np.arccos(min(1.0, R / dD)), np.arccos(np.minimum(1.0, R / dP))
+    phD, phP = np.arctan2(D[1], D[0]), np.arctan2(P[:, 1], P[:, 0])
+    lD, lP = np.sqrt(max(dD**2 - R**2, 0.0)), np.sqrt(np.maximum(dP**2 - R**2, 0.0))
     for sense in (1.0, -1.0):  # counter-clockwise, clockwise
         b_in, b_out = phD + sense * aD, phP - sense * aP
         sweep = np.mod(sense * (b_out - b_in), 2 * np.pi)
         T_in = R * np.array([np.cos(b_in), np.sin(b_in)])
-        T_out = R * np.array([np.cos(b_out), np.sin(b_out)])
+        T_out = R * np.column_stack([np.cos(b_out), np.sin(b_out)])
         h1 = np.arctan2(*(T_in - D)[::-1])
         h2 = b_in + sense * np.pi / 2
-        h3 = np.arctan2(*(P - T_out)[::-1])
-        paths.append(
-            [("line", h1, lD, 0.0), ("arc", h2, R * sweep, sense / R), ("line", h3, lP, 0.0)]
-        )
+        h3 = np.arctan2(P[:, 1] - T_out[:, 1], P[:, 0] - T_out[:, 0])
+        arc = ("arc", h2, R * sweep, sense / R)
+        yield [("line", h1, lD, 0.0), arc, ("line", h3, lP, 0.0)], around
+
+
+def _circle_paths(D: np.ndarray, P: np.ndarray, R: float):
+    """Shortest point paths D -> P outside the circle of radius R (:func:`circle_path_options`
+    for one P): lists of (kind, heading at start, length, curvature)."""
+    paths = []
+    for pieces, valid in circle_path_options(D, np.asarray(P, float)[None], R):
+        if valid[0]:
+            paths.append([(k, _first(h), _first(n), c) for k, h, n, c in pieces])
     return paths
+
+
+def _first(x) -> float:
+    """A scalar, or the one entry of an array (1,), as a float."""
+    return float(np.asarray(x).reshape(-1)[0])
 
 
 def plan_path(station: Station, start: np.ndarray, goal: np.ndarray) -> Path:

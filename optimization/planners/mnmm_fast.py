@@ -39,7 +39,7 @@ from drake_mm.noise import PoseNoiseModel
 from drake_mm.se2 import compose, planar_to_matrix, relative, wrap_angle
 from drake_mm.station import Station
 from drake_mm.ur_kinematics import analytic_ik, ur_manipulability
-from optimization.navigation import Footprint
+from optimization.navigation import Footprint, circle_path_options
 from optimization.planners.base import PlanningContext
 
 # -- navigation time, vectorised over goals ---------------------------------------------------
@@ -68,38 +68,6 @@ def _approaches(
         stretch, offset = cast(float, L), cast(float, -s * L / 2)
         ok = fp.clearance(poses, extra_length=stretch, offset=offset) >= 0.0
         yield p - s * L[:, None] * h, s, L, ok & ~itself
-
-
-def _circle_options(D: np.ndarray, P: np.ndarray, R: float) -> Iterator[tuple[list, np.ndarray]]:
-    """``optimization.navigation._circle_paths`` from one point D (2,) to points P (N, 2):
-    yields (pieces, valid (N,)), a piece being (kind, heading, length, curvature) with heading
-    and length scalars or arrays (N,)."""
-    seg = P - D
-    L = np.hypot(seg[:, 0], seg[:, 1])
-    empty = L < 1e-12
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = np.clip(-(D[0] * seg[:, 0] + D[1] * seg[:, 1]) / L**2, 0.0, 1.0)
-    closest = D + np.where(empty, 0.0, t)[:, None] * seg
-    straight = np.hypot(closest[:, 0], closest[:, 1]) >= R - 1e-9
-    yield [], empty
-    yield [("line", np.arctan2(seg[:, 1], seg[:, 0]), L, 0.0)], ~empty & straight
-    around = ~empty & ~straight
-    if not around.any():
-        return
-    dD, dP = np.hypot(*D), np.hypot(P[:, 0], P[:, 1])
-    aD, aP = np.arccos(min(1.0, R / dD)), np.arccos(np.minimum(1.0, R / dP))
-    phD, phP = np.arctan2(D[1], D[0]), np.arctan2(P[:, 1], P[:, 0])
-    lD, lP = np.sqrt(max(dD**2 - R**2, 0.0)), np.sqrt(np.maximum(dP**2 - R**2, 0.0))
-    for sense in (1.0, -1.0):  # counter-clockwise, clockwise
-        b_in, b_out = phD + sense * aD, phP - sense * aP
-        sweep = np.mod(sense * (b_out - b_in), 2 * np.pi)
-        T_in = R * np.array([np.cos(b_in), np.sin(b_in)])
-        T_out = R * np.column_stack([np.cos(b_out), np.sin(b_out)])
-        h1 = np.arctan2(*(T_in - D)[::-1])
-        h2 = b_in + sense * np.pi / 2
-        h3 = np.arctan2(P[:, 1] - T_out[:, 1], P[:, 0] - T_out[:, 0])
-        arc = ("arc", h2, R * sweep, sense / R)
-        yield [("line", h1, lD, 0.0), arc, ("line", h3, lP, 0.0)], around
 
 
 def path_times(station: Station, start: np.ndarray, goals: np.ndarray) -> np.ndarray:
@@ -131,7 +99,7 @@ def path_times(station: Station, start: np.ndarray, goals: np.ndarray) -> np.nda
             if not ok_a.any():
                 continue
             T_app = np.where(L_a > 0, L_a / v, 0.0)
-            for pieces, ok_p in _circle_options(D, P, R):
+            for pieces, ok_p in circle_path_options(D, P, R):
                 ok = ok_a & ok_p
                 if not ok.any():
                     continue
