@@ -32,6 +32,19 @@ class Contact:
         return f"{self.category} ({self.body_a} vs {self.body_b})"
 
 
+def classify_contacts(station: Station, query: QueryObject) -> list[Contact]:
+    """Every penetrating pair of a SceneGraph query of ``station``'s scene, classified
+    (sorted, each pair once): the categories of the stepped scene and of the simulator."""
+    out = []
+    for pair in query.ComputePointPairPenetration():
+        ga, gb = station.geometry_group[pair.id_A], station.geometry_group[pair.id_B]
+        ba, bb = station.geometry_body[pair.id_A], station.geometry_body[pair.id_B]
+        if ba > bb:
+            ba, bb = bb, ba
+        out.append(Contact(_CATEGORY[frozenset([ga, gb])], ba, bb))
+    return sorted(set(out), key=lambda c: (c.category, c.body_a, c.body_b))
+
+
 class CollisionChecker:
     """Owns a diagram context of a :class:`Station` and answers collision queries on it.
 
@@ -63,15 +76,7 @@ class CollisionChecker:
 
     def contacts(self) -> list[Contact]:
         """Every penetrating pair at the current positions, classified."""
-        st = self.station
-        out = []
-        for pair in self.query().ComputePointPairPenetration():
-            ga, gb = st.geometry_group[pair.id_A], st.geometry_group[pair.id_B]
-            ba, bb = st.geometry_body[pair.id_A], st.geometry_body[pair.id_B]
-            if ba > bb:
-                ba, bb = bb, ba
-            out.append(Contact(_CATEGORY[frozenset([ga, gb])], ba, bb))
-        return sorted(set(out), key=lambda c: (c.category, c.body_a, c.body_b))
+        return classify_contacts(self.station, self.query())
 
     def minimum_distance(self, max_distance: float = 1.0) -> float:
         """Smallest signed distance over all unfiltered pairs (m), capped at ``max_distance``."""

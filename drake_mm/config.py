@@ -48,10 +48,18 @@ def _default_grasps() -> list[GraspConfig]:
 
 @dc.dataclass
 class BaseConfig:
-    """Differential-drive command limits (paper, Section VI-A)."""
+    """Differential-drive command limits (paper, Section VI-A).
+
+    ``accel_max`` (m/s^2) and ``alpha_max`` (rad/s^2) bound how fast the simulated base
+    (:mod:`drake_mm.sim`) reaches a commanded (v, omega); the paper states none, the defaults
+    are those of a MiR-class base carrying an arm (0.5 m/s^2, 1 rad/s^2). The stepped scene
+    changes velocities instantly and ignores both.
+    """
 
     v_max: float = 0.1
     omega_max: float = 0.25
+    accel_max: float = 0.5
+    alpha_max: float = 1.0
 
 
 @dc.dataclass
@@ -95,6 +103,23 @@ class ControlConfig:
     dt: float = 1.5
     horizon: int = 25
     collision_substeps: int = 3
+
+
+@dc.dataclass
+class SimConfig:
+    """The closed-loop simulation in Drake's Simulator (:mod:`drake_mm.sim`).
+
+    Attributes:
+        time_step: Time step of the discrete MultibodyPlant (s).
+        tracking_bandwidth: Natural frequency (rad/s) of the critically damped
+            inverse-dynamics tracking of the base and arm reference (kp = w^2, kd = 2 w).
+        contact_period: Period of the contact check of the episode (s); 0 checks at every
+            plant step.
+    """
+
+    time_step: float = 0.01
+    tracking_bandwidth: float = 20.0
+    contact_period: float = 0.0
 
 
 @dc.dataclass
@@ -303,6 +328,7 @@ class Scenario:
     planners: PlannerConfig = dc.field(default_factory=PlannerConfig)
     rewards: RewardConfig = dc.field(default_factory=RewardConfig)
     execution: ExecutionConfig = dc.field(default_factory=ExecutionConfig)
+    sim: SimConfig = dc.field(default_factory=SimConfig)
 
 
 #: Values of ``planners.mnmm_solver``.
@@ -395,6 +421,8 @@ _TWO_PI = 2 * math.pi
 RANGES: dict[str, Range] = {
     "base.v_max": Range(0.01, 10.0),
     "base.omega_max": Range(0.01, 10.0),
+    "base.accel_max": Range(0.01, 100.0),
+    "base.alpha_max": Range(0.01, 100.0),
     "arm.velocity_max": Range(0.01, 10.0),
     "arm.acceleration_max": Range(0.01, 100.0),
     "arm.tucked": Range(-_TWO_PI, _TWO_PI),
@@ -441,6 +469,10 @@ RANGES: dict[str, Range] = {
     "execution.servo_fractions": _positive(1.0),
     # Each grid size is a count of commands tried per step (their product, up to 441).
     "execution.lookahead_grid": Range(1, 21),
+    # A plant step below 0.5 ms makes one simulated episode minutes long.
+    "sim.time_step": Range(5e-4, 0.05),
+    "sim.tracking_bandwidth": _positive(200.0),
+    "sim.contact_period": Range(0.0, 1.0),
 }
 
 

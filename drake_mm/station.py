@@ -155,6 +155,8 @@ def make_station(
     *,
     illustrate_frames: bool = True,
     prefix: str = "visualizer",
+    time_step: float = 0.0,
+    builder: DiagramBuilder | None = None,
 ) -> Station:
     """Builds the plant, scene graph and (optionally) Meshcat visualizer of the scene.
 
@@ -167,12 +169,17 @@ def make_station(
         illustrate_frames: Draw grasp, TCP and arm-base triads when ``meshcat`` is given.
         prefix: Meshcat path of the visualizer below ``/drake`` (several stations can share
             one Meshcat under different prefixes).
+        time_step: The plant's time step (s); 0 (default) is a continuous plant.
+        builder: Add the plant and scene graph to this builder and leave building it to the
+            caller (who then sets ``Station.diagram``; :mod:`drake_mm.sim` adds its
+            controllers so); default a builder of its own, built here.
 
     Returns:
         The finalized :class:`Station`.
     """
-    builder = DiagramBuilder()
-    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
+    own_builder = builder is None
+    builder = DiagramBuilder() if builder is None else builder
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=time_step)
     parser = Parser(plant)
     add_package(parser)
     directives_url = scenario.directives
@@ -234,7 +241,6 @@ def make_station(
             meshcat,
             MeshcatVisualizerParams(role=Role.kIllustration, prefix=prefix),
         )
-    diagram = builder.Build()
 
     # Collision filters and geometry bookkeeping.
     inspector = scene_graph.model_inspector()
@@ -272,7 +278,7 @@ def make_station(
     ostart = object_joint.position_start()
     return Station(
         scenario=scenario,
-        diagram=diagram,
+        diagram=builder.Build() if own_builder else None,  # type: ignore[arg-type]
         plant=plant,
         scene_graph=scene_graph,
         meshcat=meshcat,

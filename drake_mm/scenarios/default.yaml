@@ -20,6 +20,8 @@ default:
   base:
     v_max: 0.1        # m/s (paper, Section VI-A)
     omega_max: 0.25   # rad/s
+    accel_max: 0.5    # m/s^2, simulator only (drake_mm/sim; MiR-class base)
+    alpha_max: 1.0    # rad/s^2, simulator only
   arm:
     velocity_max: 0.5       # rad/s (paper)
     acceleration_max: 0.25  # rad/s^2 (paper)
@@ -87,6 +89,11 @@ default:
     stall_distance: 0.01        # m in one control step: the base has stopped
     servo_fractions: [1.0, 0.75, 0.5, 0.25]
     lookahead_grid: [3, 5]      # (a_v, a_omega) values the base lookahead tries
+  # The closed-loop simulation in Drake's Simulator (drake_mm/sim, drake-mm simulate).
+  sim:
+    time_step: 0.01             # s, discrete MultibodyPlant
+    tracking_bandwidth: 20.0    # rad/s, inverse-dynamics tracking (kp = w^2, kd = 2 w)
+    contact_period: 0.0         # s between contact checks; 0: every plant step
 # A named variant: ground-truth observations (Fig. 7 of the paper).
 ground_truth:
   noise:
