@@ -617,6 +617,60 @@ def cmd_compare_episode(args) -> int:
     return 0
 
 
+def cmd_simulate(args) -> int:
+    """One scene of one method closed loop in Drake's Simulator (:mod:`drake_mm.sim`)."""
+    from drake_mm.evaluation import check_backend, check_methods, noise_scale
+    from drake_mm.methods import MethodContext, get_method
+    from drake_mm.scenes import sample_scenes
+    from drake_mm.sim.episode import SimulatedMethod, record_episode
+    from drake_mm.viz import start_meshcat
+
+    if args.html:
+        check_output("--html", args.html)
+    elif args.host:
+        _check_host(args.host)
+    scenario = _scenario(args)
+    (name,) = check_methods([args.method])
+    check_backend("simulator", [name])
+    policies = _policy_flags(args.policy)
+    if set(policies) - {name}:
+        raise CliError(f"drake-mm simulate: --policy given for a method other than {name!r}")
+    mc = MethodContext(
+        scenario=scenario,
+        noise_scale=noise_scale(args.noise),
+        replan=not args.no_replan,
+        policy=policies.get(name),
+        trust_pickle=args.trust_pickle,
+    )
+    spec = get_method(name)
+    if spec.check is not None:
+        spec.check(mc)
+    scene = sample_scenes(scenario.sampler, args.scene + 1, args.seed)[args.scene]
+    meshcat = None if args.no_meshcat else start_meshcat(args.port, host=args.host)
+    method = SimulatedMethod(name, mc, meshcat=meshcat)
+    row = method.run(scene) if meshcat is None else record_episode(method, scene, args.html)
+    print(json.dumps(row) if args.json else _simulate_summary(row))
+    if args.html:
+        print(f"wrote Meshcat recording {args.html} (open it in a browser; no server needed)")
+    elif meshcat is not None and not args.no_wait:
+        print(f"Meshcat at {meshcat.web_url()} - press Enter (or Ctrl-C) to quit")
+        try:
+            input()
+        except (EOFError, KeyboardInterrupt):
+            pass
+    return 0
+
+
+def _simulate_summary(row: dict) -> str:
+    outcome = "success" if row["success"] else f"failure ({row['failure']})"
+    return (
+        f"{row['method']} on scene {row['scene']} in the simulator: {outcome}; navigation "
+        f"{row['nav_time']:.2f} s, manipulation {row['manip_time']:.2f} s, total "
+        f"{row['total_time']:.2f} s; tracking error base {row['track_base_max'] * 1000:.1f} mm, "
+        f"arm {row['track_arm_max']:.4f} rad; {row['realtime_factor']:.1f}x real time"
+    )
+
+
 def _policy_flags(values: list[str]) -> dict[str, str]:
     """``--policy [NAME=]DIR`` flags as {method: folder}; a bare DIR is for the method whose
     spec claims it (``bare_policy``: ``ours``)."""
@@ -682,6 +736,7 @@ def cmd_evaluate(args) -> int:
         engine=args.engine,
         address=args.address,
         allow_unauthenticated_ray=args.allow_unauthenticated_ray,
+        backend=args.backend,
     )
     summary = evaluate(cfg, scenario, args.out, progress=not args.quiet)
     from drake_mm.evaluation import table_markdown
@@ -768,11 +823,44 @@ def build_parser() -> argparse.ArgumentParser:
         "instead of starting a local one",
     )
     add_ray_auth_flag(ev)
+    ev.add_argument(
+        "--backend",
+        default="stepped",
+        choices=["stepped", "simulator"],
+        help="stepped (default: the stepped scene) or simulator (each method as a controller "
+        "in Drake's Simulator; the rows gain the tracking errors)",
+    )
     ev.add_argument("--out", help="output folder (required unless --list-methods)")
     ev.add_argument("--quiet", action="store_true", help="no progress bars")
     _add_policy_flags(ev)
     _add_scenario_flags(ev)
     ev.set_defaults(func=cmd_evaluate)
+
+    simulate = sub.add_parser(
+        "simulate",
+        help="one scene of one method closed loop in Drake's Simulator (dynamics, limits, "
+        "noisy sensor, contacts), drawn in Meshcat",
+    )
+    simulate.add_argument("--method", required=True, help="a registered method with a controller")
+    simulate.add_argument("--seed", type=seed_int, default=0)
+    simulate.add_argument(
+        "--scene", type=_scene_index, default=0, help="scene index in the seed's list"
+    )
+    simulate.add_argument("--noise", type=noise_flag, default="paper", help=NOISE_HELP)
+    simulate.add_argument("--no-replan", action="store_true", help="switch re-planning off")
+    simulate.add_argument(
+        "--html", help="write the episode as a self-contained Meshcat recording here"
+    )
+    simulate.add_argument("--port", type=_port, help="Meshcat port (default: first free from 7000)")
+    simulate.add_argument(
+        "--host", type=_host, default="localhost", help="address Meshcat listens on"
+    )
+    simulate.add_argument("--no-meshcat", action="store_true", help="simulate without drawing")
+    simulate.add_argument("--no-wait", action="store_true", help="exit without waiting for Enter")
+    simulate.add_argument("--json", action="store_true", help="print the episode row as JSON")
+    _add_policy_flags(simulate)
+    _add_scenario_flags(simulate)
+    simulate.set_defaults(func=cmd_simulate)
 
     cmp = sub.add_parser(
         "compare-episode",

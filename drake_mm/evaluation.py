@@ -58,6 +58,9 @@ class EvaluationConfig:
             the same rows: each episode depends on its method and scene only.
         allow_unauthenticated_ray: Start a local Ray cluster even when ``RAY_AUTH_MODE`` turns
             its token authentication off.
+        backend: ``stepped`` (the stepped scene) or ``simulator`` (each method as a controller
+            in Drake's Simulator, :mod:`drake_mm.sim`; the rows gain
+            :data:`drake_mm.sim.episode.SIM_FIELDS`, the tracking errors).
     """
 
     methods: list[str]
@@ -71,6 +74,23 @@ class EvaluationConfig:
     engine: str = "local"
     address: str | None = None
     allow_unauthenticated_ray: bool = False
+    backend: str = "stepped"
+
+
+#: Values of ``EvaluationConfig.backend`` (``drake-mm evaluate --backend``).
+BACKENDS = ("stepped", "simulator")
+
+
+def check_backend(backend: str, methods: Sequence[str]) -> None:
+    """Raises ValueError for an unknown backend, or a method the simulator has no controller
+    for (naming those it has)."""
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown backend {backend!r}; use {' or '.join(BACKENDS)}")
+    if backend == "simulator":
+        from drake_mm.sim.controllers import get_controller
+
+        for m in methods:
+            get_controller(m)
 
 
 def known_methods() -> list[str]:
@@ -117,9 +137,15 @@ class _Runner:
         policies: dict[str, str],
         trust_pickle: bool = False,
         cache: dict | None = None,
+        backend: str = "stepped",
     ):
         cache = {} if cache is None else cache
         self.methods = {}
+        self.fields = ROW_FIELDS
+        if backend == "simulator":
+            from drake_mm.sim.episode import SIM_FIELDS
+
+            self.fields = ROW_FIELDS + SIM_FIELDS
         for spec in specs:
             mc = MethodContext(
                 scenario=scenario,
@@ -129,22 +155,29 @@ class _Runner:
                 cache=cache,
                 trust_pickle=trust_pickle,
             )
-            self.methods[spec.name] = spec.build(mc)
+            if backend == "simulator":
+                from drake_mm.sim.episode import SimulatedMethod
+
+                self.methods[spec.name] = SimulatedMethod(spec.name, mc)
+            else:
+                self.methods[spec.name] = spec.build(mc)
 
     def run(self, method: str, scene: Scene) -> dict:
         row = {**ROW_DEFAULTS, **self.methods[method].run(scene)}
-        missing = [k for k in ROW_FIELDS if k not in row]
+        missing = [k for k in self.fields if k not in row]
         if missing:
             raise RuntimeError(f"method {method!r} returned a row without {missing}")
-        return {k: row[k] for k in ROW_FIELDS}
+        return {k: row[k] for k in self.fields}
 
 
 _RUNNER: _Runner | None = None
 
 
-def _init(scenario, scale, replan, specs, policies, trust_pickle=False, cache=None) -> None:
+def _init(
+    scenario, scale, replan, specs, policies, trust_pickle=False, backend="stepped", cache=None
+) -> None:
     global _RUNNER
-    _RUNNER = _Runner(scenario, scale, replan, specs, policies, trust_pickle, cache)
+    _RUNNER = _Runner(scenario, scale, replan, specs, policies, trust_pickle, cache, backend)
 
 
 def _work(item: tuple[str, Scene]) -> dict:
@@ -250,6 +283,24 @@ def summarise(rows: list[dict], methods: list[str]) -> dict:
         if rs and "bound_total_time" in rs[0]:
             ratios = [r["total_time"] / r["bound_total_time"] for r in ok]
             out[m]["ratio_to_bound"] = _stats(ratios)
+    return out
+
+
+def tracking_summary(rows: list[dict], methods: list[str]) -> dict:
+    """Per method, the mean and largest per-episode tracking errors of a simulator run (base
+    in m, arm in rad) and the mean real-time factor."""
+    out = {}
+    for m in methods:
+        rs = [r for r in rows if r["method"] == m]
+        base = [r["track_base_max"] for r in rs]
+        arm = [r["track_arm_max"] for r in rs]
+        out[m] = {
+            "track_base_mean": float(np.mean(base)),
+            "track_base_max": float(np.max(base)),
+            "track_arm_mean": float(np.mean(arm)),
+            "track_arm_max": float(np.max(arm)),
+            "realtime_factor_mean": float(np.nanmean([r["realtime_factor"] for r in rs])),
+        }
     return out
 
 
@@ -399,6 +450,7 @@ def evaluate(
     from drake_mm.distributed import cap_workers, check_engine
 
     check_engine(cfg.engine)
+    check_backend(cfg.backend, methods)
     if cfg.address and cfg.engine != "ray":
         raise ValueError("--address joins a Ray cluster; add --engine ray")
     if cfg.engine == "ray" and not cfg.address:
@@ -456,7 +508,7 @@ def evaluate(
             log.update()
 
     rows: list[dict] = []
-    init = (scenario, scale, cfg.replan, specs, dict(cfg.policies), cfg.trust_pickle)
+    init = (scenario, scale, cfg.replan, specs, dict(cfg.policies), cfg.trust_pickle, cfg.backend)
     try:
         if cfg.engine == "ray":
             for row in _ray_rows(cfg, init, items):
@@ -497,8 +549,11 @@ def evaluate(
             "arm_velocity_max": scenario.arm.velocity_limits().tolist(),
             "arm_acceleration_max": scenario.arm.acceleration_limits().tolist(),
             "policies": dict(cfg.policies),
+            "backend": cfg.backend,
         },
     }
+    if cfg.backend == "simulator":
+        summary["tracking"] = tracking_summary(rows, methods)
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         _write_atomic(out / "summary.json", json.dumps(summary, indent=2) + "\n")

@@ -22,7 +22,7 @@ tracks the commanded (v, omega) within |v|, |omega|, ``base.accel_max`` and
 import dataclasses as dc
 
 import numpy as np
-from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams, Role
+from pydrake.geometry import Meshcat, MeshcatVisualizer
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.controllers import InverseDynamics
 from pydrake.systems.framework import Context, Diagram, DiagramBuilder, EventStatus
@@ -65,6 +65,13 @@ class Simulation:
     monitor: ContactMonitor
     controller: ControlStep
     visualizer: MeshcatVisualizer | None = None
+
+    @property
+    def visualizer_meshcat(self) -> Meshcat:
+        """The Meshcat the simulation draws in (``station.meshcat``)."""
+        if self.station.meshcat is None:
+            raise ValueError("the simulation was built without a Meshcat")
+        return self.station.meshcat
 
     @property
     def context(self) -> Context:
@@ -138,14 +145,7 @@ def build_simulation(
     builder.ExportOutput(controller.GetOutputPort("command"), "command")
     builder.ExportOutput(sensor.GetOutputPort("estimate"), "estimate")
     builder.ExportOutput(state, "plant_state")
-    visualizer = None
-    if isinstance(meshcat, Meshcat):
-        visualizer = MeshcatVisualizer.AddToBuilder(
-            builder,
-            station.scene_graph,
-            meshcat,
-            MeshcatVisualizerParams(role=Role.kIllustration, prefix="sim"),
-        )
+    visualizer = station.visualizer  # make_station drew the plant in ``meshcat``
     diagram = builder.Build()
     station.diagram = diagram
     simulator = Simulator(diagram)

@@ -7,7 +7,9 @@ grasp motion (bringing the base and arm to rest within their acceleration limits
 time model's rest-to-rest path); ``total_time`` is their sum, the simulated time of the episode.
 """
 
+import os
 import time
+from pathlib import Path
 
 from pydrake.geometry import Meshcat
 
@@ -126,5 +128,35 @@ __all__ = [
     "SimulatedMethod",
     "episode_row",
     "episode_time_limit",
+    "record_episode",
     "run_episode",
 ]
+
+
+def record_episode(method: "SimulatedMethod", scene: Scene, html: str | None) -> dict:
+    """One episode drawn in the method's Meshcat: a recording (Meshcat's own
+    ``StartRecording`` / ``PublishRecording``) written as a self-contained page to ``html``,
+    or, without ``html``, played live at real time. Returns the row.
+
+    Raises:
+        ValueError: the simulation was built without a Meshcat.
+    """
+    sim = method.sim
+    if sim.visualizer is None:
+        raise ValueError("the simulation has no Meshcat (build the method with meshcat=...)")
+    meshcat = sim.visualizer_meshcat
+    if html:
+        sim.visualizer.StartRecording(set_transforms_while_recording=False)
+    else:
+        sim.simulator.set_target_realtime_rate(1.0)
+    row = method.run(scene)
+    if html:
+        sim.visualizer.StopRecording()
+        sim.visualizer.PublishRecording()
+        path = Path(html)
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(meshcat.StaticHtml())
+        os.replace(tmp, path)
+    else:
+        sim.simulator.set_target_realtime_rate(0.0)
+    return row
