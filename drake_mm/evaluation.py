@@ -5,7 +5,8 @@ scene with the same time model, limits, collisions and noise. Writes ``summary.j
 ``episodes.csv`` and ``table.md`` to the output folder (atomically).
 
 Everything written is a function of the arguments, except ``plan_compute_s`` (wall-clock
-planning time), which is reported as measured.
+planning time) and, with ``--backend simulator``, ``realtime_factor``, which are reported as
+measured.
 """
 
 import csv
@@ -20,6 +21,7 @@ import tempfile
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -140,8 +142,8 @@ class _Runner:
         backend: str = "stepped",
     ):
         cache = {} if cache is None else cache
-        self.methods = {}
-        self.fields = ROW_FIELDS
+        self.methods: dict[str, Any] = {}
+        self.fields: tuple[str, ...] = ROW_FIELDS
         if backend == "simulator":
             from drake_mm.sim.episode import SIM_FIELDS
 

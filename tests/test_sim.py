@@ -1,0 +1,163 @@
+"""The closed-loop simulation (drake_mm.sim) against independent references: the hand-computed
+acceleration-limited transient of open-loop commands, the stepped scene's collision categories,
+the noise model's draws and statistics, and the evaluation's row schema."""
+
+import csv
+
+import numpy as np
+import pytest
+
+from drake_mm.config import load_scenario
+from drake_mm.noise import PoseNoiseModel
+from drake_mm.scenes import Scene
+from drake_mm.se2 import relative
+from drake_mm.sim.controllers import OpenLoop, get_controller
+from drake_mm.sim.diagram import build_simulation, reset_episode
+from drake_mm.sim.episode import run_episode
+from drake_mm.station import make_station
+from drake_mm.stepped import SteppedScene, integrate_unicycle
+
+START = Scene(0, (-3.0, 0.0, 0.0), (0.0, 0.0, 0.3), 7)
+
+
+def _simulate(commands, until: float, scenario=None, scene=START):
+    """The plant's base pose and arm angles at ``until`` under open-loop commands (noise 0)."""
+    sc = scenario or load_scenario()
+    sim = build_simulation(sc, OpenLoop.of(commands), noise_scale=0.0)
+    reset_episode(sim, scene)
+    sim.simulator.AdvanceTo(until)
+    q = sim.station.plant.GetPositions(sim.sub_context(sim.station.plant))
+    return sim, q[sim.station.base_q], q[sim.station.arm_q]
+
+
+def _ramp_distance(v: float, a: float, t: float) -> float:
+    """Hand computation: distance after t s of a ramp at a up to v from rest."""
+    t_ramp = v / a
+    return 0.5 * a * t**2 if t <= t_ramp else v * t - v * v / (2 * a)
+
+
+def test_straight_drive_lags_the_stepped_unicycle_by_the_acceleration_transient():
+    sc = load_scenario()
+    v, T = 0.1, 3.0
+    h = sc.sim.time_step
+    t0 = 2 * h  # the controller acts one plant step after the sample, the reference one more
+    _, base, _ = _simulate([[v, 0.0] + [0.0] * 6] * 3, T, sc)
+    stepped = integrate_unicycle(np.array(START.base_pose), v, 0.0, T)
+    expected = START.base_pose[0] + _ramp_distance(v, sc.base.accel_max, T - t0)
+    assert base[0] == pytest.approx(expected, abs=2e-3)
+    assert abs(base[1]) < 1e-4 and abs(base[2]) < 1e-4
+    # The stepped model is ahead by the transient v^2 / (2 a) (+ the start delay).
+    lag = stepped[0] - base[0]
+    assert lag == pytest.approx(v * v / (2 * sc.base.accel_max) + v * t0, abs=2e-3)
+
+
+def test_turn_and_arm_follow_their_acceleration_limits():
+    sc = load_scenario(scenario_text="{base: {alpha_max: 0.5}}")
+    omega, qdot, T = 0.25, 0.4, 3.0
+    h = sc.sim.time_step
+    t0 = 2 * h
+    _, base, q = _simulate([[0.0, omega, qdot, 0, 0, 0, 0, -qdot]] * 3, T, sc)
+    expected_yaw = START.base_pose[2] + _ramp_distance(omega, 0.5, T - t0)
+    assert base[2] == pytest.approx(expected_yaw, abs=5e-3)
+    assert np.hypot(base[0] - START.base_pose[0], base[1]) < 1e-3  # turning in place
+    a = sc.arm.acceleration_limits()
+    tucked = np.asarray(sc.arm.tucked)
+    tol = 1.5 * qdot * h + 1e-3  # the reference moves in plant steps: within one step's motion
+    assert q[0] - tucked[0] == pytest.approx(_ramp_distance(qdot, a[0], T - t0), abs=tol)
+    assert tucked[5] - q[5] == pytest.approx(_ramp_distance(qdot, a[5], T - t0), abs=tol)
+    # The stepped scene's arm is ahead by the transient qdot^2 / (2 a) (+ the start delay).
+    assert tucked[0] + qdot * T - q[0] == pytest.approx(qdot**2 / (2 * a[0]) + qdot * t0, abs=tol)
+    assert np.allclose(q[1:5], tucked[1:5], atol=1e-3)
+
+
+def test_a_drive_into_the_table_is_a_base_table_collision_in_both():
+    sc = load_scenario()
+    scene = Scene(0, (-1.2, 0.0, 0.0), (0.0, 0.0, 0.0), 3)
+    commands = [[0.1, 0.0] + [0.0] * 6] * 6
+    stepped = SteppedScene(make_station(sc), PoseNoiseModel(0.0, 0.0))
+    stepped.reset(scene)
+    cats: set[str] = set()
+    for c in commands:
+        r = stepped.step(c[0], c[1], np.array(c[2:]))
+        if r.collided:
+            cats = r.categories()
+            break
+    sim = build_simulation(sc, OpenLoop.of(commands), noise_scale=0.0)
+    row = run_episode(sim, scene, "open-loop")
+    assert cats == {"base-table"}
+    assert row["failure"] == "collision: base-table" and not row["success"]
+    # The simulator checks every plant step: it sees the contact no later than the stepped
+    # scene's substeps (the base front reaches the table edge after 0.325 m, ~3.3 s).
+    gap = 1.2 - 0.45 - sim.station.table_radius
+    assert stepped.time >= row["nav_time"] > gap / 0.1
+
+
+def test_the_sensor_draws_the_noise_model_with_the_scenes_seed():
+    sc = load_scenario(scenario_text="{control: {dt: 0.1}}")
+    n = 150
+    sim = build_simulation(sc, OpenLoop.of([[0.0] * 8] * n))
+    reset_episode(sim, START)
+    samples = []
+    for k in range(n):
+        sim.simulator.AdvanceTo(k * sc.control.dt + 0.5 * sc.sim.time_step)
+        samples.append(sim.diagram.GetOutputPort("estimate").Eval(sim.context).copy())
+    got = np.array(samples)
+    noise = PoseNoiseModel.from_config(sc.noise)
+    truth = relative(np.array(START.base_pose), np.array(START.object_pose))
+    rng = START.rng()
+    want = np.array([noise.observe(truth, rng) for _ in range(n)])
+    assert np.allclose(got, want, atol=1e-9)  # same seed, same draws, in order
+    s_xy, s_yaw = noise.sigmas(np.hypot(truth[0], truth[1]))
+    err = got - truth
+    assert np.std(err[:, 0]) == pytest.approx(s_xy, rel=0.25)
+    assert np.std(err[:, 2]) == pytest.approx(s_yaw, rel=0.25)
+    assert abs(np.mean(err[:, 1])) < 4 * s_xy / np.sqrt(n)
+
+
+def test_same_scene_same_episode_and_tracking_errors_are_small():
+    sc = load_scenario()
+    commands = [[0.1, 0.1, 0.2, 0.0, 0.0, 0.0, 0.0, -0.2]] * 2
+    rows = []
+    for _ in range(2):
+        sim = build_simulation(sc, OpenLoop.of(commands))
+        rows.append(run_episode(sim, START, "open-loop"))
+    a, b = ({k: v for k, v in r.items() if k != "realtime_factor"} for r in rows)
+    assert a.keys() == b.keys()
+    assert all(a[k] == b[k] or (a[k] != a[k] and b[k] != b[k]) for k in a)  # NaN == NaN
+    assert a["track_base_max"] < 5e-3 and a["track_arm_max"] < 0.02
+    assert a["failure"].startswith("open loop")
+
+
+def test_bad_input_is_one_line():
+    with pytest.raises(ValueError, match="finite"):
+        OpenLoop.of([[np.nan] * 8])
+    with pytest.raises(ValueError, match="no simulator controller"):
+        get_controller("no-such-method")
+    sim = build_simulation(load_scenario(), OpenLoop.of([]))
+    with pytest.raises(ValueError, match="off the table"):
+        reset_episode(sim, Scene(0, (-3.0, 0.0, 0.0), (0.5, 0.0, 0.0), 1))
+
+
+def test_evaluate_backend_simulator_writes_the_shared_schema(tmp_path):
+    from drake_mm.evaluation import EvaluationConfig, evaluate
+    from drake_mm.methods import ROW_FIELDS
+    from drake_mm.sim.episode import SIM_FIELDS
+
+    sc = load_scenario()
+    cfg = EvaluationConfig(methods=["ours"], episodes=1, seed=0, backend="simulator")
+    summary = evaluate(cfg, sc, tmp_path, progress=False)
+    with open(tmp_path / "episodes.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 1
+    assert set(ROW_FIELDS) | set(SIM_FIELDS) <= set(rows[0])
+    assert summary["config"]["backend"] == "simulator"
+    assert "ours" in summary["tracking"]
+    assert (tmp_path / "table.md").exists()
+
+
+def test_evaluate_refuses_an_unknown_backend(tmp_path):
+    from drake_mm.evaluation import EvaluationConfig, evaluate
+
+    cfg = EvaluationConfig(methods=["ours"], episodes=1, seed=0, backend="physx")
+    with pytest.raises(ValueError, match="unknown backend"):
+        evaluate(cfg, load_scenario(), tmp_path, progress=False)
