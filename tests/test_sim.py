@@ -161,3 +161,14 @@ def test_evaluate_refuses_an_unknown_backend(tmp_path):
     cfg = EvaluationConfig(methods=["ours"], episodes=1, seed=0, backend="physx")
     with pytest.raises(ValueError, match="unknown backend"):
         evaluate(cfg, load_scenario(), tmp_path, progress=False)
+
+
+def test_simulate_cli_names_the_problem_in_one_line(capsys):
+    from drake_mm.cli import main
+
+    assert main(["simulate", "--method", "no-such-method", "--no-meshcat"]) == 2
+    assert main(["simulate", "--method", "mnmm", "--no-meshcat"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2
+    assert "unknown method 'no-such-method'" in err[0]
+    assert "'mnmm' has no simulator controller" in err[1]
