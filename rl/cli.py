@@ -39,9 +39,7 @@ def train_config(args):
             raise CliError("train: --method ours-3j moves 3 arm joints; drop --arm-joints 6")
         arm_joints = 3
     arm_joints = 6 if arm_joints is None else arm_joints
-    execution = getattr(args, "execution", None)
-    if execution is None:  # the learning baselines train as the paper's
-        execution = "none" if method in ("hrl", "cl") else "ours"
+    execution = getattr(args, "execution", None) or ""  # "": the method's default
     cfg = TrainConfig(
         seed=args.seed,
         arm_joints=arm_joints,

@@ -435,5 +435,6 @@ def test_training_executions_and_the_rules_a_policy_is_deployed_with(tmp_path):
     with pytest.raises(ValueError, match=r"execution \(--execution\) must be one of ours, none"):
         TrainConfig(execution="all").validate()
     with pytest.raises(ValueError, match="hrl trains as the paper's baseline"):
-        TrainConfig(method="hrl").validate()
-    TrainConfig(method="hrl", execution="none").validate()
+        TrainConfig(method="hrl", execution="ours").validate()
+    assert TrainConfig(method="hrl").validate().execution == "none"  # the baselines' default
+    assert TrainConfig().execution == "ours"

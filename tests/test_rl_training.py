@@ -58,7 +58,10 @@ def test_bpnet_checkpoint_roundtrip_and_corruption(tmp_path):
 
 
 def _small_cfg(**kw):
+    """A tiny run, executed as the paper (``--execution none``): the training mechanics; the
+    execution rules in training have their own test."""
     base = {
+        "execution": "none",
         "steps_per_layer": [3000, 400, 400],
         "eval_every": 1000,
         "eval_episodes": 12,
@@ -260,10 +263,21 @@ def test_compact_bpnet_predicts_like_the_full_one(tmp_path):
     assert (tmp_path / "compact" / "bpnet_compact.pt").stat().st_size < 6e6
 
 
-def test_selected_model_is_the_best_validated_checkpoint(tmp_path):
+@pytest.mark.parametrize("execution", ["none", "ours"])
+def test_selected_model_is_the_best_validated_checkpoint(tmp_path, execution):
+    """Training keeps the best validated checkpoint, and validation runs in the training's own
+    environment: re-validating under the run's execution rules reproduces the recorded row."""
+    from rl.learn.pipeline import make_layer_env
     from rl.learn.validation import selection_key
 
-    cfg = _small_cfg(steps_per_layer=[1500, 1, 1], eval_every=500, learning_rate=1e-3)
+    steps = 1500 if execution == "none" else 600  # the rules cost IK sets every step
+    cfg = _small_cfg(
+        steps_per_layer=[steps, 1, 1],
+        eval_every=steps // 3,
+        learning_rate=1e-3,
+        execution=execution,
+        **({} if execution == "none" else {"eval_episodes": 6, "learning_starts": 200}),
+    )
     rec = train_layer(1, tmp_path, Scenario(), cfg, {}, resume=False, progress=False)
     rows = [r for r in read_curve(tmp_path / "layer1" / "curve.csv")]
     best = max(rows, key=lambda r: selection_key(1, r))  # first of equals, as training keeps
@@ -272,9 +286,10 @@ def test_selected_model_is_the_best_validated_checkpoint(tmp_path):
     chosen = load_layer(tmp_path / "layer1" / "model.zip")
     assert params_hash(chosen) == params_hash(load_layer(tmp_path / "layer1" / "best_model.zip"))
     last = load_layer(tmp_path / "layer1" / "final.zip")
-    assert last.num_timesteps == 1500
+    assert last.num_timesteps == steps
     # Re-validating the chosen model reproduces its recorded row (deterministic actions).
-    env = BaseLayerEnv(PreGraspEnv(Scenario()))
+    env = make_layer_env(1, Scenario(), cfg, {})
+    assert type(env.env).__name__ == ("PreGraspEnv" if execution == "none" else "SupervisedEnv")
     again = evaluate_layer(env, frozen(chosen), eval_scenes(Scenario(), cfg.eval_episodes), 1)
     assert again["success"] == best["success"]
     assert again["return"] == pytest.approx(best["return"])

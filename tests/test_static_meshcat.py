@@ -48,10 +48,7 @@ def traces():
 
     sc = Scenario()
     scene = sample_scenes(sc.sampler, 4, 3)[3]
-    return [
-        get_method(m).build(MethodContext(scenario=sc)).trace(scene, 3)
-        for m in ("pbp", "mdi")
-    ]
+    return [get_method(m).build(MethodContext(scenario=sc)).trace(scene, 3) for m in ("pbp", "mdi")]
 
 
 def test_page_equals_drakes_static_html_of_the_same_recording(traces):

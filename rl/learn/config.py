@@ -11,10 +11,11 @@ Beyond the paper (the shipped six-joint ``ours``; each a ``TrainConfig`` field):
   validation scenes (seed :data:`EVAL_SEED`, never an evaluation seed) instead of the last one.
 * ``arm_learning_rate = 3e-4`` for layer 3 (layers 1-2 keep the paper's 1e-4).
 * ``shaping = False`` trains pi_arm without the BP-Net reward (Fig. 6 of the paper).
-* ``execution = "ours"``: the layers (and BP-Net's data) train under the execution rules they
-  are deployed with (:func:`rl.execution.training_rules`: the scenario's rules except those
-  that fire a grasp on their own, so pi_grasp decides every grasp); ``"none"``: as the paper,
-  every action carried out as decided (the shipped ``results/policy`` was trained so).
+* ``execution = "ours"`` (the layered methods' default): the layers (and BP-Net's data) train
+  under the execution rules they are deployed with (:func:`rl.execution.training_rules`: the
+  scenario's rules except those that fire a grasp on their own, so pi_grasp decides every
+  grasp); ``"none"``: as the paper, every action carried out as decided (the shipped
+  ``results/policy`` was trained so, and the learning baselines HRL and CL always train so).
 """
 
 import dataclasses as dc
@@ -88,11 +89,15 @@ class TrainConfig:
     noise_scale: float = 1.0
     grasp_bias: float = -1.5
     layer2_learning_starts: int = 0
-    execution: str = "ours"
+    execution: str = ""  # "": the method's default (ours for the layered methods, none for hrl, cl)
     # Torch threads and BP-Net's data processes (``train --workers``). The data are the same
     # for any count; the networks are reproducible for a fixed count only (torch's CPU kernels
     # may round differently on other thread counts: layer 3's SAC updates do).
     workers: int = 1
+
+    def __post_init__(self) -> None:
+        if not self.execution:
+            self.execution = "none" if self.method in ("hrl", "cl") else "ours"
 
     def validate(self) -> "TrainConfig":
         """Checks every value before any work (``train`` calls it first); returns self.
