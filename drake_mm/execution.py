@@ -138,6 +138,7 @@ class Supervisor:
         self._stalled = False
         self._shifts_cache: tuple | None = None
         self._ik_memo: dict[tuple, np.ndarray] = {}
+        self._nonempty_memo: dict[tuple, bool] = {}
 
     # -- state ------------------------------------------------------------------------------
     def reset(self, estimate_B: np.ndarray) -> None:
@@ -152,6 +153,7 @@ class Supervisor:
         if moved is not None:
             self._stalled = bool(np.hypot(moved[0], moved[1]) < self.config.stall_distance)
         self._ik_memo.clear()  # answers of the previous step
+        self._nonempty_memo.clear()
 
     # -- the queries the rules are made of ---------------------------------------------------
     def ik_solutions(self, base_pose, object_pose) -> np.ndarray:
@@ -194,7 +196,24 @@ class Supervisor:
         """Whether the IK set at a base pose (default: here) is non-empty for the object
         estimate and for each of its shifts (:meth:`estimate_and_shifts`)."""
         base = self.scene.base_pose if base_pose is None else np.asarray(base_pose, float)
-        return all(len(self.ik_solutions(base, o)) > 0 for o in self.estimate_and_shifts(sigmas))
+        return all(self.ik_nonempty(base, o) for o in self.estimate_and_shifts(sigmas))
+
+    def ik_nonempty(self, base_pose, object_pose) -> bool:
+        """Whether the IK set at a base pose for an object pose is non-empty (what the check
+        needs: the solver stops at the first collision-free branch; answers remembered)."""
+        base = np.asarray(base_pose, float)
+        obj = np.asarray(object_pose, float)
+        key = (*base, *obj)
+        sols = self._ik_memo.get(key)
+        if sols is not None:
+            return len(sols) > 0
+        hit = self._nonempty_memo.get(key)
+        if hit is None:
+            hit = bool(np.hypot(*(base[:2] - obj[:2])) <= REACH) and self.solver.any_solution(
+                base, obj
+            )
+            self._nonempty_memo[key] = hit
+        return hit
 
     def servo_velocity(self, sols: np.ndarray) -> np.ndarray:
         """Joint velocities (6,) of the full one-step servo from the current arm toward the

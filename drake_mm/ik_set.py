@@ -186,6 +186,21 @@ class IkSetSolver:
             )
         return IkSet(base_pose, object_pose, self.X_WA(base_pose), grasps)
 
+    def any_solution(self, base_pose, object_pose=(0.0, 0.0, 0.0)) -> bool:
+        """Whether the IK set of a base pose is non-empty (``compute(...).count > 0``),
+        stopping at the first branch within the joint limits that is collision free."""
+        X_AF, _ = self.flange_targets(np.asarray(base_pose, float), object_pose)
+        q_all, valid = analytic_ik(X_AF)
+        st = self.station
+        self._set_scene(base_pose, object_pose)
+        for g in range(len(st.grasp_names)):
+            for q in _dedupe(q_all[g][valid[g]], 1e-9):
+                if np.all((q >= st.arm_lower) & (q <= st.arm_upper)):
+                    self.checker.set_arm(q)
+                    if not self.checker.in_collision():
+                        return True
+        return False
+
     def reachable(self, base_poses, object_pose=(0.0, 0.0, 0.0)) -> np.ndarray:
         """For each of N base poses (N, 3), whether any grasp has an analytic IK branch within
         the joint limits: a necessary condition for a non-empty IK set (collisions are not

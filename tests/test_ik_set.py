@@ -223,3 +223,23 @@ def test_reachable_is_necessary_for_a_non_empty_set_and_batched_like_one_by_one(
     np.testing.assert_array_equal(batch, exact)
     single = np.array([solver.reachable(b[None], obj)[0] for b in base])
     np.testing.assert_array_equal(batch, single)
+
+
+def test_any_solution_is_whether_the_full_ik_set_is_non_empty():
+    """The execution rules' shortcut (stop at the first collision-free branch) answers what the
+    full IK set answers, on base poses all around the table (in and out of reach)."""
+    from drake_mm.config import Scenario
+    from drake_mm.ik_set import IkSetSolver
+    from drake_mm.station import make_station
+
+    solver = IkSetSolver(make_station(Scenario()))
+    rng = np.random.default_rng(7)
+    answers = set()
+    ranges = ((0.6, 1.5), (-np.pi, np.pi), (-1.0, 1.0), (-np.pi, np.pi))
+    for r, b, e, yaw in zip(*(rng.uniform(lo, hi, 60) for lo, hi in ranges)):
+        base = (r * np.cos(b), r * np.sin(b), b + np.pi + e)
+        obj = (0.05 * np.cos(yaw), -0.05 * np.sin(yaw), yaw)
+        full = solver.compute(base, obj, reasons=False).count > 0
+        assert solver.any_solution(base, obj) == full, (base, obj)
+        answers.add(full)
+    assert answers == {True, False}
