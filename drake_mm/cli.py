@@ -303,13 +303,13 @@ def add_recording_flags(p: argparse.ArgumentParser) -> None:
 
 def open_meshcat(args):
     """The Meshcat of a recording command. With ``--html`` no server at all: the scene is
-    kept in memory and written to the page (:class:`~drake_mm.static_meshcat.StaticMeshcat`).
+    kept in memory and written to the page (:class:`~drake_mm.viz.static_meshcat.StaticMeshcat`).
     Otherwise a live Meshcat on localhost unless ``--host`` says otherwise (then a warning:
     anyone who reaches that address can watch and drive the page)."""
-    from drake_mm.viz import start_meshcat
+    from drake_mm.viz.server import start_meshcat
 
     if getattr(args, "html", None):
-        from drake_mm.static_meshcat import StaticMeshcat
+        from drake_mm.viz.static_meshcat import StaticMeshcat
 
         return StaticMeshcat()
 
@@ -392,7 +392,7 @@ def finish_recording(
     keeps the live Meshcat up with the same camera until Enter (unless ``--no-wait``)."""
     from pathlib import Path
 
-    from drake_mm.recording import plot_top_view, write_recording_html
+    from drake_mm.viz.recording import plot_top_view, write_recording_html
 
     png = args.png or (str(Path(args.html).with_suffix(".png")) if args.html else None)
     if args.html:
@@ -462,8 +462,10 @@ def cmd_fk(args) -> int:
 
 def cmd_show(args) -> int:
     from drake_mm.ik_set import IkSetSolver
-    from drake_mm.palette import method_style
-    from drake_mm.recording import (
+    from drake_mm.station import make_station
+    from drake_mm.timing import joint_motion_time, motion_progress
+    from drake_mm.viz.palette import method_style
+    from drake_mm.viz.recording import (
         EpisodeTrace,
         LegendEntry,
         Recording,
@@ -473,8 +475,6 @@ def cmd_show(args) -> int:
         scene_entries,
         story_camera,
     )
-    from drake_mm.station import make_station
-    from drake_mm.timing import joint_motion_time, motion_progress
 
     if not 0 <= args.seconds_per_solution <= MAX_HOLD:
         raise CliError(
@@ -569,9 +569,9 @@ def cmd_show(args) -> int:
 def cmd_compare_episode(args) -> int:
     from drake_mm.evaluation import check_methods, noise_scale
     from drake_mm.methods import MethodContext, Recordable, ShowsIrm, get_method
-    from drake_mm.recording import Extras, record_episodes
     from drake_mm.scenes import sample_scenes
     from drake_mm.station import make_station
+    from drake_mm.viz.recording import Extras, record_episodes
 
     check_recording_outputs(args)
     scenario = _scenario(args)
@@ -623,7 +623,7 @@ def cmd_simulate(args) -> int:
     from drake_mm.methods import MethodContext, get_method
     from drake_mm.scenes import sample_scenes
     from drake_mm.sim.episode import SimulatedMethod, record_episode
-    from drake_mm.viz import start_meshcat
+    from drake_mm.viz.server import start_meshcat
 
     if args.html:
         check_output("--html", args.html)
@@ -882,7 +882,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from drake_mm.viz import MeshcatPortError
+    from drake_mm.viz.server import MeshcatPortError
 
     try:
         args = build_parser().parse_args(argv)

@@ -26,7 +26,7 @@ from drake_mm.scenes import Scene
 if TYPE_CHECKING:  # recordings import the methods' traces only when they record
     import numpy as np
 
-    from drake_mm.recording import EpisodeTrace
+    from drake_mm.viz.recording import EpisodeTrace
 
 METHOD_GROUP = "drake_mm.methods"
 BOUND_GROUP = "drake_mm.bounds"

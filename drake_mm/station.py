@@ -164,8 +164,8 @@ def make_station(
         scenario: The scenario (model directives and grasps are read from it).
         meshcat: If given, grasp frames are drawn as triads and the geometry is drawn in it:
             a live Meshcat gets a MeshcatVisualizer; a
-            :class:`~drake_mm.static_meshcat.StaticMeshcat` (no server) is drawn by
-            :meth:`~drake_mm.static_meshcat.StaticMeshcat.publish_station`.
+            :class:`~drake_mm.viz.static_meshcat.StaticMeshcat` (no server) is drawn by
+            :meth:`~drake_mm.viz.static_meshcat.StaticMeshcat.publish_station`.
         illustrate_frames: Draw grasp, TCP and arm-base triads when ``meshcat`` is given.
         prefix: Meshcat path of the visualizer below ``/drake`` (several stations can share
             one Meshcat under different prefixes).

@@ -5,11 +5,11 @@ Run: ``.venv/bin/python examples/03_execute_with_replanning.py``
 """
 
 from drake_mm.config import load_scenario
-from drake_mm.recording import Extras, plot_top_view, record_episodes, write_recording_html
 from drake_mm.scenes import sample_scenes
 from drake_mm.station import make_station
 from drake_mm.stepped import SteppedScene
-from drake_mm.viz import start_meshcat
+from drake_mm.viz.recording import Extras, plot_top_view, record_episodes, write_recording_html
+from drake_mm.viz.server import start_meshcat
 from optimization.executor import Executor
 from optimization.irm import load_or_build_irm
 from optimization.planners import PLANNERS, PlanningContext, make_planner

@@ -57,8 +57,8 @@ def cmd_irm(args) -> int:
 def cmd_show_plan(args) -> int:
     from drake_mm.evaluation import noise_scale
     from drake_mm.methods import MethodContext, get_method
-    from drake_mm.recording import Extras, record_episodes
     from drake_mm.scenes import sample_scenes
+    from drake_mm.viz.recording import Extras, record_episodes
     from optimization.planners import PLANNERS
 
     method = args.method.lower()

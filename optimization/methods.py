@@ -67,7 +67,7 @@ class PlannerMethod:
         return self.executor.run(self.planner, scene, self.name).row()
 
     def trace(self, scene: Scene, seed: int | None = None):
-        """The episode as a :class:`~drake_mm.recording.EpisodeTrace` (for recordings)."""
+        """The episode as a :class:`~drake_mm.viz.recording.EpisodeTrace` (for recordings)."""
         from optimization.show import trace_episode
 
         p = self.planning

@@ -1,11 +1,11 @@
 """Recordings of planning episodes: the executed episode as an
-:class:`~drake_mm.recording.EpisodeTrace` (path, arm, plans, grasp target) and the IRM slice
+:class:`~drake_mm.viz.recording.EpisodeTrace` (path, arm, plans, grasp target) and the IRM slice
 for the first object estimate."""
 
 import numpy as np
 
-from drake_mm.recording import EpisodeTrace
 from drake_mm.timing import grasp_time
+from drake_mm.viz.recording import EpisodeTrace
 from optimization.executor import Episode, Executor
 from optimization.planners import PlanningContext
 

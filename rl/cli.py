@@ -157,7 +157,7 @@ def cmd_train(args) -> int:
 
 def cmd_sweep(args) -> int:
     from drake_mm.distributed import check_engine
-    from rl.sweep import SWEEP_METHODS, parse_seeds, sweep
+    from rl.repro.sweep import SWEEP_METHODS, parse_seeds, sweep
 
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     unknown = [m for m in methods if m not in SWEEP_METHODS]
@@ -230,7 +230,7 @@ def cmd_report(args) -> int:
 
     import torch
 
-    from rl.report import report
+    from rl.repro.report import report
 
     torch.set_num_threads(1)
     for flag in ("episodes", "study_episodes", "fig6_episodes", "workers"):
@@ -246,7 +246,7 @@ def cmd_report(args) -> int:
         raise CliError(f"report: --learning {learning} is not a folder")
     check_output("--out", args.out, folder=True)
     if learning.is_dir():
-        from rl.report import learning_numbers
+        from rl.repro.report import learning_numbers
 
         learning_numbers(learning)  # a malformed curve or done.json: an error before any run
     command = "drake-mm " + " ".join(shlex.quote(a) for a in sys.argv[1:])
@@ -272,8 +272,8 @@ def cmd_show_policy(args) -> int:
 
     from drake_mm.evaluation import noise_scale
     from drake_mm.methods import MethodContext, get_method
-    from drake_mm.recording import Extras, LegendEntry, record_episodes
     from drake_mm.scenes import sample_scenes
+    from drake_mm.viz.recording import Extras, LegendEntry, record_episodes
 
     torch.set_num_threads(1)
     spec = get_method(args.method)
@@ -324,8 +324,8 @@ def cmd_show_policy(args) -> int:
 def cmd_fig6(args) -> int:
     import torch
 
-    from rl.fig6 import fig6
     from rl.policy import RESULTS
+    from rl.repro.fig6 import fig6
 
     torch.set_num_threads(1)
     check_output("--out", args.out, folder=True)

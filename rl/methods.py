@@ -51,7 +51,7 @@ class PolicyMethod:
         return run_policy_episode(self.env, self.policy, scene, method=self.name)
 
     def trace(self, scene: Scene, seed: int | None = None):
-        """The episode as a :class:`~drake_mm.recording.EpisodeTrace` (for recordings)."""
+        """The episode as a :class:`~drake_mm.viz.recording.EpisodeTrace` (for recordings)."""
         from rl.show import policy_trace
 
         bpnet = self.policy.folder / "bpnet"

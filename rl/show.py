@@ -1,14 +1,14 @@
 """Recordings of the composite layered policy: one episode as an
-:class:`~drake_mm.recording.EpisodeTrace` (base path, the arm moving toward its pre-grasp
+:class:`~drake_mm.viz.recording.EpisodeTrace` (base path, the arm moving toward its pre-grasp
 configuration while driving, the grasp target) with BP-Net's predicted grasp base pose."""
 
 from pathlib import Path
 
 import numpy as np
 
-from drake_mm.recording import EpisodeTrace
 from drake_mm.scenes import Scene
 from drake_mm.timing import grasp_time
+from drake_mm.viz.recording import EpisodeTrace
 from rl.envs import PreGraspEnv
 from rl.policy import LayeredPolicy, run_policy_episode
 

@@ -13,8 +13,8 @@ import pytest
 from drake_mm.cli import main
 from drake_mm.config import Scenario
 from drake_mm.methods import MethodContext, get_method
-from drake_mm.recording import camera_at, project
 from drake_mm.scenes import sample_scenes
+from drake_mm.viz.recording import camera_at, project
 
 pytestmark = pytest.mark.browser
 
@@ -159,7 +159,7 @@ STORIES = {
 def test_recording_tells_the_story_in_a_real_browser(name, tmp_path):
     from pathlib import Path
 
-    from drake_mm.recording import PROJECT_ROOT
+    from drake_mm.viz.recording import PROJECT_ROOT
 
     argv, methods = STORIES[name]
     html = tmp_path / f"{name}.html"

@@ -306,7 +306,7 @@ def test_a_malformed_learning_folder_is_one_line_naming_the_file_before_any_run(
     name, text, needle, tmp_path, capsys, monkeypatch
 ):
     # A malformed curve.csv used to be a KeyError, and only after every evaluation had run.
-    import rl.report
+    import rl.repro.report
 
     trial = tmp_path / "learning" / "ours" / "seed0"
     for k in (1, 2, 3):
@@ -320,19 +320,21 @@ def test_a_malformed_learning_folder_is_one_line_naming_the_file_before_any_run(
     def no_run(*args, **kwargs):
         raise AssertionError("an evaluation ran before the learning folder was read")
 
-    monkeypatch.setattr(rl.report, "_evaluate", no_run)
+    monkeypatch.setattr(rl.repro.report, "_evaluate", no_run)
     out = tmp_path / "report"
     argv = ["report", "--quick", "--quiet", "--learning", str(tmp_path / "learning")]
     rc, _out, err = run(capsys, *argv, "--out", str(out))
     assert rc == 2 and len(err.strip().splitlines()) == 1, err
     assert str(trial / name) in err and needle in err, err
-    with pytest.raises(rl.report.LearningFolderError, match=re.escape(str(trial / name))):
-        rl.report.report(out, None, learning=tmp_path / "learning", quick=True, progress=False)
+    with pytest.raises(rl.repro.report.LearningFolderError, match=re.escape(str(trial / name))):
+        rl.repro.report.report(
+            out, None, learning=tmp_path / "learning", quick=True, progress=False
+        )
     assert not out.exists() or not any(out.iterdir())
 
 
 def test_a_well_formed_learning_folder_gives_its_numbers(tmp_path):
-    from rl.report import learning_numbers
+    from rl.repro.report import learning_numbers
 
     trial = tmp_path / "ours" / "seed0"
     for k in (1, 2, 3):
@@ -348,12 +350,12 @@ def test_a_well_formed_learning_folder_gives_its_numbers(tmp_path):
 
 def test_fig6_loads_both_policies_before_any_episode(tmp_path, capsys, monkeypatch):
     # The second policy used to be loaded only after the first one's episodes had run.
-    import rl.fig6
+    import rl.repro.fig6
 
     def no_episodes(*args, **kwargs):
         raise AssertionError("episodes ran before both policies were loaded")
 
-    monkeypatch.setattr(rl.fig6, "collect", no_episodes)
+    monkeypatch.setattr(rl.repro.fig6, "collect", no_episodes)
     missing = tmp_path / "missing-policy"
     argv = ["fig6", "--policy", str(missing), "--episodes", "1", "--out", str(tmp_path / "f6")]
     rc, _out, err = run(capsys, *argv)

@@ -11,8 +11,8 @@ from drake_mm.kinematics import Kinematics
 from drake_mm.scenes import sample_scenes
 from drake_mm.se2 import planar_to_matrix
 from rl.envs import PreGraspEnv
-from rl.fig6 import BACK, collect, fig6, summarise
 from rl.policy import DEFAULT_POLICY_3J, LayeredPolicy, run_policy_episode
+from rl.repro.fig6 import BACK, collect, fig6, summarise
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,7 @@ import pytest
 from drake_mm.config import Scenario
 from drake_mm.station import make_station
 from drake_mm.stepped import SteppedScene
-from drake_mm.viz import MeshcatPortError, animate_configurations, start_meshcat
+from drake_mm.viz.server import MeshcatPortError, animate_configurations, start_meshcat
 
 
 @pytest.fixture(scope="module")
@@ -55,7 +55,7 @@ def _listening_addresses(port: int) -> set[str]:
 
 
 def test_meshcat_listens_on_loopback_only():
-    from drake_mm.viz import start_meshcat
+    from drake_mm.viz.server import start_meshcat
 
     m = start_meshcat()
     addrs = _listening_addresses(m.port())
@@ -65,7 +65,7 @@ def test_meshcat_listens_on_loopback_only():
 
 @pytest.mark.parametrize("port", [80, -1, 70000])
 def test_bad_ports_are_clear_errors(port):
-    from drake_mm.viz import MeshcatPortError, start_meshcat
+    from drake_mm.viz.server import MeshcatPortError, start_meshcat
 
     with pytest.raises(MeshcatPortError, match="1024-65535"):
         start_meshcat(port)

@@ -7,7 +7,7 @@ from importlib.metadata import entry_points
 import numpy as np
 import pytest
 
-from drake_mm.palette import (
+from drake_mm.viz.palette import (
     METHOD_STYLES,
     figure_styles,
     method_style,
@@ -74,7 +74,7 @@ def _drawn(monkeypatch, draw) -> list:
 
 
 def test_noise_study_draws_each_method_in_its_palette_style(monkeypatch, tmp_path):
-    from rl.report import NOISE_SCALES, _plot_noise
+    from rl.repro.report import NOISE_SCALES, _plot_noise
 
     methods = ["ours", "ours-3j", "hrl", "cl", "pbp", "mdi", "mni", "mnmm"]
     rng = np.random.default_rng(0)
@@ -101,7 +101,7 @@ def test_noise_study_draws_each_method_in_its_palette_style(monkeypatch, tmp_pat
 @pytest.mark.parametrize("colour", [s.colour for s in METHOD_STYLES.values()])
 def test_viewer_colour_round_trips_to_the_swatch(colour):
     # three.js shows a linear colour as sRGB with the IEC 61966-2-1 curve (written out here
-    # independently of drake_mm.palette.to_linear).
+    # independently of drake_mm.viz.palette.to_linear).
     def to_srgb(c):
         return np.where(c <= 0.0031308, 12.92 * c, 1.055 * c ** (1 / 2.4) - 0.055)
 

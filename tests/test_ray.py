@@ -243,13 +243,13 @@ def test_no_more_ray_actors_or_trial_cpus_than_the_cluster_has(tmp_path):
         import sys
         from pathlib import Path
 
-        import rl.sweep
+        import rl.repro.sweep
         from drake_mm.cli import main
 
         out = Path(sys.argv[1])
         ev = ["evaluate", "--engine", "ray", "--methods", "pbp", "--episodes", "9", "--quiet"]
         rc = main([*ev, "--workers", "2", "--out", str(out / "ev")])
-        rl.sweep.trial_command = lambda trial, flags: [sys.executable, "-c", "pass"]
+        rl.repro.sweep.trial_command = lambda trial, flags: [sys.executable, "-c", "pass"]
         sw = ["sweep", "--engine", "ray", "--methods", "hrl", "--seeds", "0"]
         rc2 = main([*sw, "--cpus-per-trial", "4", "--out", str(out / "sw")])
         print("RC", rc, rc2)

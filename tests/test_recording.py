@@ -12,10 +12,10 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from drake_mm.cli import main
 from drake_mm.config import Scenario
-from drake_mm.recording import EpisodeTrace, Recording, record_episodes
 from drake_mm.station import make_station
 from drake_mm.timing import joint_motion_time, motion_progress
-from drake_mm.viz import start_meshcat
+from drake_mm.viz.recording import EpisodeTrace, Recording, record_episodes
+from drake_mm.viz.server import start_meshcat
 
 
 @pytest.fixture(scope="module")
@@ -231,8 +231,8 @@ def test_compare_page_runs_one_timeline_to_a_held_end(tmp_path):
 
 def test_replans_are_on_the_clock_when_the_base_reached_the_previous_goal():
     from drake_mm.methods import MethodContext, get_method
-    from drake_mm.recording import trace_events
     from drake_mm.scenes import sample_scenes
+    from drake_mm.viz.recording import trace_events
 
     sc = Scenario()
     tr = (
@@ -252,7 +252,7 @@ def test_replans_are_on_the_clock_when_the_base_reached_the_previous_goal():
 
 
 def test_pages_name_no_absolute_path(tmp_path):
-    from drake_mm.recording import PROJECT_ROOT, display_path, no_absolute_paths
+    from drake_mm.viz.recording import PROJECT_ROOT, display_path, no_absolute_paths
 
     html = tmp_path / "policy.html"
     assert main(["show-policy", "--seed", "1", "--html", str(html)]) == 0

@@ -7,7 +7,7 @@ import json
 import re
 
 from drake_mm.cli import main
-from rl.report import CLAIMS, MNMM_RULE_STEPS, OURS_RULE_STEPS, judge
+from rl.repro.report import CLAIMS, MNMM_RULE_STEPS, OURS_RULE_STEPS, judge
 
 
 def test_quick_report_has_every_section_figure_and_claim(tmp_path):

@@ -481,3 +481,21 @@ def test_resume_refuses_a_changed_scenario_naming_the_first_key(tmp_path, capsys
     capsys.readouterr()
     check_resume(tmp_path, cfg, None, scenario=changed)
     assert "records no scenario" in capsys.readouterr().out
+
+
+def test_a_key_added_after_the_record_counts_as_unchanged_at_its_default():
+    """A run recorded before drake-mm gained a scenario key resumes while the key keeps its
+    default; set to another value, the key is named as the difference."""
+    import yaml
+    from pydrake.common.yaml import yaml_dump_typed
+
+    from drake_mm.config import load_scenario
+    from rl.learn.runfiles import scenario_difference
+
+    recorded = yaml.safe_load(yaml_dump_typed(Scenario()))
+    del recorded["base"]["v_max"]  # as if base.v_max had come later
+    text = yaml.safe_dump(recorded)
+    assert scenario_difference(text, Scenario()) is None
+    faster = load_scenario(scenario_text="{base: {v_max: 0.3}}")
+    assert scenario_difference(text, faster) == ("base.v_max", "(absent)", 0.3)
+    assert scenario_difference(yaml_dump_typed(Scenario()), faster)[0] == "base.v_max"

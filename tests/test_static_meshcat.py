@@ -14,9 +14,9 @@ from pydrake.perception import BaseField, Fields, PointCloud
 
 from drake_mm.cli import main
 from drake_mm.config import Scenario
-from drake_mm.recording import record_episodes
-from drake_mm.static_meshcat import StaticMeshcat
-from drake_mm.viz import start_meshcat
+from drake_mm.viz.recording import record_episodes
+from drake_mm.viz.server import start_meshcat
+from drake_mm.viz.static_meshcat import StaticMeshcat
 
 _MESSAGE = re.compile(r'fetch\("data:application/octet-binary;base64,([A-Za-z0-9+/=]*)"\)')
 
@@ -101,12 +101,12 @@ def test_bad_input_is_refused_by_name(tmp_path):
 
 
 def test_html_mode_starts_no_server(tmp_path, monkeypatch, capsys):
-    import drake_mm.viz
+    import drake_mm.viz.server
 
     def refuse(*args, **kwargs):
         raise AssertionError("--html must not start a Meshcat server")
 
-    monkeypatch.setattr(drake_mm.viz, "start_meshcat", refuse)
+    monkeypatch.setattr(drake_mm.viz.server, "start_meshcat", refuse)
     out = tmp_path / "plan.html"
     assert main(["show-plan", "--method", "pbp", "--scene", "0", "--html", str(out)]) == 0
     page = out.read_text()

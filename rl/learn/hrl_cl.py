@@ -17,8 +17,8 @@ from rl.hybrid import HybridSAC, PriorQ, grasp_logit_bias
 from rl.learn.config import TrainConfig
 from rl.learn.runfiles import check_resume, write_manifest, write_run_curve
 from rl.learn.stage import StageSpec, train_stage
-from rl.plots import plot_curves
 from rl.policy_io import check_recorded
+from rl.repro.plots import plot_curves
 
 
 def to_prior(stage: int):

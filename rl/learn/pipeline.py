@@ -28,10 +28,10 @@ from rl.learn.config import TrainConfig
 from rl.learn.runfiles import check_extend, check_resume, write_manifest, write_run_curve
 from rl.learn.stage import StageSpec, train_stage
 from rl.learn.stop import STOP, TrainingInterrupted
-from rl.plots import plot_curves
 from rl.policy_io import load_layer_policy, params_hash, save_policy
 from rl.registration import make_env
 from rl.registration import make_layer_env as registered_layer_env
+from rl.repro.plots import plot_curves
 
 
 def grasp_averse(model, bias: float) -> None:

@@ -49,14 +49,19 @@ def _flat(tree, prefix: str = "") -> dict:
 
 def scenario_difference(old_text: str, scenario: Scenario) -> tuple[str, object, object] | None:
     """The first scenario key whose value differs between a run's recorded text and
-    ``scenario``: (key, old, new), or None when they describe the same world."""
+    ``scenario``: (key, old, new), or None when they describe the same world. A key the record
+    lacks (one drake-mm gained after the run was recorded) counts as unchanged while
+    ``scenario`` keeps it at its default."""
     import yaml
     from pydrake.common.yaml import yaml_dump_typed
 
     old = _flat(yaml.safe_load(old_text) or {})
     new = _flat(yaml.safe_load(yaml_dump_typed(scenario)) or {})
+    default = _flat(yaml.safe_load(yaml_dump_typed(Scenario())) or {})
     for key in sorted(set(old) | set(new)):
         if key in RESUMABLE_SCENARIO_KEYS:
+            continue
+        if key not in old and key in default and new.get(key) == default[key]:
             continue
         if old.get(key, "(absent)") != new.get(key, "(absent)"):
             return key, old.get(key, "(absent)"), new.get(key, "(absent)")

@@ -32,7 +32,7 @@ import numpy as np
 
 from drake_mm.config import Scenario
 from drake_mm.errors import DrakeMmError
-from drake_mm.palette import figure_styles
+from drake_mm.viz.palette import figure_styles
 
 # Paper Table I: navigation mean, std; manipulation mean, std; total; success (%).
 PAPER_TABLE = {
@@ -386,7 +386,7 @@ def learning_numbers(learning: Path) -> dict:
         LearningFolderError: a malformed file, named.
     """
     from rl.hrl_cl import stage_names
-    from rl.sweep import trial_done
+    from rl.repro.sweep import trial_done
 
     res: dict = {}
     for method_dir in sorted(p for p in learning.iterdir() if p.is_dir()):
@@ -499,7 +499,7 @@ def report(
 
     shaped, unshaped = RESULTS / "policy", RESULTS / "policy-noshaping"
     if shaped.is_dir() and unshaped.is_dir():
-        from rl.fig6 import fig6
+        from rl.repro.fig6 import fig6
 
         rec = fig6(
             {"without r_arm^s": unshaped, "with r_arm^s": shaped},
@@ -581,7 +581,7 @@ def _attribution(methods, episodes, seed, workers, scenario, out, progress) -> d
 
 
 def _fig5(learning: Path, out: Path) -> None:
-    from rl.sweep import aggregate, plot_fig5
+    from rl.repro.sweep import aggregate, plot_fig5
 
     methods = [p.name for p in sorted(learning.iterdir()) if p.is_dir()]
     seeds = sorted({int(t.name[4:]) for m in methods for t in _trials(learning / m)})

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from drake_mm.palette import figure_styles
+from drake_mm.viz.palette import figure_styles
 from rl.hrl_cl import STAGE_ACTIONS, stage_budgets, stage_names
 from rl.learn.runfiles import write_run_curve
 
@@ -317,7 +317,7 @@ def plot_fig5(
     import matplotlib.pyplot as plt
 
     fig, (ax_s, ax_r) = plt.subplots(2, 1, figsize=(9, 7.5), sharex=True)
-    # Colour, marker and line style per method (drake_mm.palette: the same on every page and
+    # Colour, marker and line style per method (drake_mm.viz.palette: the same on every page and
     # figure), so that curves lying on each other (HRL's and CL's success at 0) stay apart.
     styles = figure_styles(methods)
     for m in methods:

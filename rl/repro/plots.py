@@ -4,7 +4,7 @@ with the layer boundaries as in the paper's Fig. 5)."""
 import csv
 from pathlib import Path
 
-from drake_mm.palette import OKABE_ITO
+from drake_mm.viz.palette import OKABE_ITO
 
 
 def plot_curves(run: str | Path, out: str | Path | None = None) -> Path:

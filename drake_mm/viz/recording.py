@@ -25,10 +25,10 @@ from pydrake.geometry import Meshcat, MeshcatAnimation, Role
 from pydrake.math import RigidTransform
 from pydrake.multibody.tree import BodyIndex, JointIndex
 
-from drake_mm import palette
-from drake_mm.static_meshcat import StaticMeshcat, material_hex
 from drake_mm.station import Station
 from drake_mm.timing import joint_motion_time, motion_progress
+from drake_mm.viz import palette
+from drake_mm.viz.static_meshcat import StaticMeshcat, material_hex
 
 SEPARATION_TOL = 0.004  # m; the issue's limit is 5 mm
 FPS = 64  # Meshcat animation frames per second (Drake's default)
@@ -504,7 +504,7 @@ _TAIL_SCRIPT = """<script>
   var cfg = %(cfg)s;
   var THREE = MeshCat.THREE;
   function toViewer(p) { return [p[0], p[2], -p[1]]; }  // W (z up) to the viewer's y up
-  function cameraAt(t) {  // as drake_mm.recording.camera_at
+  function cameraAt(t) {  // as drake_mm.viz.recording.camera_at
     var keys = cfg.camera;
     if (t <= keys[0][0]) { return [keys[0][1], keys[0][2]]; }
     for (var i = 1; i < keys.length; i++) {

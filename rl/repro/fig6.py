@@ -18,10 +18,10 @@ import numpy as np
 
 from drake_mm.config import Scenario
 from drake_mm.kinematics import Kinematics
-from drake_mm.palette import OKABE_ITO, figure_styles
 from drake_mm.scenes import sample_scenes
 from drake_mm.se2 import planar_to_matrix
 from drake_mm.timing import grasp_time
+from drake_mm.viz.palette import OKABE_ITO, figure_styles
 from rl.envs import PreGraspEnv
 from rl.policy import LayeredPolicy
 

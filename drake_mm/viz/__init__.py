@@ -1,0 +1,1 @@
+"""Viewing: Meshcat servers and animations, self-contained recordings, top views, the palette."""
