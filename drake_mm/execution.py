@@ -230,12 +230,7 @@ class Supervisor:
     def path_collides(self, v: float, omega: float, qdot: np.ndarray, objects) -> bool:
         """Whether the step under (v, omega, qdot) from here collides at any collision substep
         with the object at any of ``objects`` (the same instants and clipping as the step)."""
-        sim, st = self.scene, self.station
-        start, q0 = sim.base_pose, sim.q_arm
-        for k in range(1, sim.substeps + 1):
-            t = sim.dt * k / sim.substeps
-            pose = integrate_unicycle(start, v, omega, t)
-            q = np.clip(q0 + qdot * t, st.arm_lower, st.arm_upper)
+        for _, pose, q in self.scene.substep_states(v, omega, qdot):
             if any(self.solver.in_collision(pose, o, q) for o in objects):
                 return True
         return False

@@ -13,6 +13,7 @@ A step applies a command (v, omega, six arm joint velocities) for ``control.dt``
 """
 
 import dataclasses as dc
+from collections.abc import Iterator
 
 import numpy as np
 
@@ -180,6 +181,19 @@ class SteppedScene:
         out = np.clip(c, -lim, lim)
         return out, bool(np.any(out != c))
 
+    def substep_states(
+        self, v: float, omega: float, qdot: np.ndarray
+    ) -> Iterator[tuple[float, np.ndarray, np.ndarray]]:
+        """(t, base pose, arm) at each collision substep of one control step from the current
+        state under (v, omega, qdot), unclamped: the instants, the exact unicycle and the joint
+        clipping that :meth:`step` checks (the execution rules check planned steps with it)."""
+        st = self.station
+        start_pose, start_q = self.base_pose, self.q_arm
+        for k in range(1, self.substeps + 1):
+            t = self.dt * k / self.substeps
+            pose = integrate_unicycle(start_pose, v, omega, t)
+            yield t, pose, np.clip(start_q + qdot * t, st.arm_lower, st.arm_upper)
+
     def step(self, v: float, omega: float, qdot_arm=None) -> StepResult:
         """Advances one control step of ``dt`` under (v, omega, qdot_arm).
 
@@ -198,15 +212,11 @@ class SteppedScene:
         if not np.all(np.isfinite(raw)):
             raise ValueError(f"command contains NaN or inf: {raw.tolist()}")
         cmd, clamped = self.clamp(raw)
-        st = self.station
         start_pose, start_q = self.base_pose, self.q_arm
         contacts: list[Contact] = []
         collision_time = None
         pose, q = start_pose, start_q
-        for k in range(1, self.substeps + 1):
-            t = self.dt * k / self.substeps
-            pose = integrate_unicycle(start_pose, cmd[0], cmd[1], t)
-            q = np.clip(start_q + cmd[2:] * t, st.arm_lower, st.arm_upper)
+        for t, pose, q in self.substep_states(cmd[0], cmd[1], cmd[2:]):
             self._write(pose, q)
             if self.checker.in_collision():
                 contacts = self.checker.contacts()
