@@ -143,7 +143,9 @@ NOTES = [
     " (the path-time test and the kill test with SIGTERM and SIGKILL) run 10 times in a row "
     "while two `python -c 'while True: pass'` processes loaded both cores of the 2-core "
     "machine: 10 of 10 runs passed (98 to 177 s each, 24 min in all; the machine was also "
-    "shared with other work). 10 runs, not the issue's 20: 20 would have taken about 50 min.",
+    "shared with other work). A second series of 10 the same day (the same command and "
+    "loaders, with a training run and an evaluation on the same cores as well): 10 of 10 "
+    "passed (43 to 53 s each). 20 of 20 in all.",
 ]
 
 
