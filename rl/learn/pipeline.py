@@ -20,9 +20,7 @@ from pathlib import Path
 
 from drake_mm.config import Scenario
 from rl.bpnet import BpNet, collect_pairs, collect_pairs_parallel, fit_seconds
-from rl.envs import PreGraspEnv
 from rl.errors import CheckpointError
-from rl.execution import SupervisedEnv
 from rl.layers import check_policy_spaces, frozen
 from rl.learn.config import TrainConfig
 from rl.learn.runfiles import check_extend, check_resume, write_manifest, write_run_curve
@@ -43,13 +41,6 @@ def grasp_averse(model, bias: float) -> None:
 
     with torch.no_grad():
         model.actor.mu.bias.fill_(bias)
-
-
-def execution_env(
-    scenario: Scenario, noise_scale: float, execution: str, arm_joints: int = 6
-) -> PreGraspEnv | SupervisedEnv:
-    """The environment a run's layers act in: under the rules of ``execution``."""
-    return make_env(scenario, noise_scale, arm_joints, execution)
 
 
 def make_layer_env(layer: int, scenario: Scenario, cfg: TrainConfig, lower: dict):
@@ -150,7 +141,7 @@ class FrozenLayers:
                     f"{params_hash(policy)[:12]}, expected {expected[:12]})"
                 )
             policies.append(frozen(policy))
-        return execution_env(self.scenario, self.noise_scale, self.execution), *policies
+        return make_env(self.scenario, self.noise_scale, execution=self.execution), *policies
 
 
 def train_bpnet(
@@ -200,7 +191,7 @@ def train_bpnet(
                 source, cfg.bpnet_samples, cfg.seed + 1000, cfg.workers, progress, check=check
             )
         else:
-            env = execution_env(scenario, cfg.noise_scale, cfg.execution)
+            env = make_env(scenario, cfg.noise_scale, execution=cfg.execution)
             pi_base, pi_grasp = frozen(lower[1]), frozen(lower[2])
             X, Y, stats = collect_pairs(
                 env, pi_base, pi_grasp, cfg.bpnet_samples, cfg.seed + 1000, progress, check=check
