@@ -46,6 +46,7 @@ def train_config(args):
         shaping=not getattr(args, "no_shaping", False),
         method="ours" if method == "ours-3j" else method,
         execution=execution,
+        layer1_reach=bool(getattr(args, "layer1_reach", False)),
     )
     if args.steps_per_layer:
         try:
@@ -457,6 +458,12 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         help="the execution the layers train (and are then evaluated) under: ours (default: "
         "the scenario's execution rules, pi_grasp deciding every grasp) or none (the paper's: "
         "every action carried out as decided; the default for hrl and cl)",
+    )
+    tr.add_argument(
+        "--layer1-reach",
+        action="store_true",
+        help="layer 1's episode ends at the first robust grasp pose, |IK| paid there once "
+        "(default: the paper's eq. (2), |IK| paid every step)",
     )
     tr.add_argument(
         "--lower-from",

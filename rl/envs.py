@@ -162,6 +162,23 @@ class PreGraspEnv(gym.Env):
             return np.zeros((0, 6))
         return self.solver.compute(base, obj, reasons=False).all_solutions()
 
+    def robust_here(self, sigmas: float) -> bool:
+        """Whether the IK set at the current base pose is non-empty for the *true* object pose
+        and for it moved by +-``sigmas`` noise standard deviations (at the true distance) along
+        x, y and yaw of the base frame: the ground-truth counterpart of the grasp check, for
+        rewards only (the robot never sees it)."""
+        sim = self.scene
+        base = sim.base_pose
+        rel = relative(base, sim.object_pose)
+        if np.hypot(rel[0], rel[1]) > REACH:
+            return False
+        s_xy, s_yaw = sim.noise.sigmas(np.hypot(rel[0], rel[1]))
+        shifts = [np.zeros(3)]
+        for axis, s in ((0, s_xy), (1, s_xy), (2, s_yaw)):
+            if s > 0 and sigmas > 0:
+                shifts += [sign * sigmas * s * np.eye(3)[axis] for sign in (-1.0, 1.0)]
+        return all(self.solver.any_solution(base, compose(base, rel + d)) for d in shifts)
+
     @property
     def estimate(self) -> np.ndarray:
         """The latest noisy object pose estimate, in the base frame (x, y, psi)."""

@@ -177,12 +177,22 @@ class _Layer(gym.Env):
 
 
 class BaseLayerEnv(_Layer):
-    """Layer 1: approaching base motion."""
+    """Layer 1: approaching base motion.
+
+    Args:
+        reach_sigmas: None: the paper's eq. (2), |IK| paid at every step of an episode that
+            runs to the horizon. A number k: the episode ends at the first base pose where the
+            true object's IK set is robustly non-empty (:meth:`rl.envs.PreGraspEnv.robust_here`
+            with ``k`` sigmas), and eq. (2)'s |IK| term is paid there only, once: the approach
+            is then worth more the sooner it reaches a pose the grasp can start from, instead
+            of collecting |IK| per step wherever the IK set is large.
+    """
 
     terms = ("approach", "collision", "ik", "time")
 
-    def __init__(self, env: ActingEnv):
+    def __init__(self, env: ActingEnv, reach_sigmas: float | None = None):
         super().__init__(env)
+        self.reach_sigmas = reach_sigmas
         self.observation_space = spaces.Box(env.obs_low[:4], env.obs_high[:4], dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
 
@@ -193,6 +203,13 @@ class BaseLayerEnv(_Layer):
         a = self._action(action, 2)
         full = np.r_[a, np.zeros(self.n_arm), -1.0]
         self._obs, _, terminated, truncated, info = self.env.step(full)
+        if self.reach_sigmas is not None:
+            reached = not terminated and self.env.robust_here(self.reach_sigmas)
+            info["reached"] = reached
+            if reached:
+                terminated, truncated = True, False
+            else:  # |IK| is paid where the approach ends only
+                info["terms"]["ik"] = 0.0
         return self._layer_obs(), self._reward(info), terminated, truncated, info
 
 

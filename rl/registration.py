@@ -60,6 +60,7 @@ def make_layer_env(
     execution: str = "ours",
     wait_penalty: bool = True,
     shaping: bool = True,
+    reach_sigmas: float | None = None,
 ):
     """The environment layer ``layer`` trains in (see :mod:`rl.layers`): the one factory of
     ``drake-mm train`` and of the registered environments.
@@ -73,6 +74,8 @@ def make_layer_env(
         execution: ``ours`` (the rules training uses) or ``none``.
         wait_penalty: Layer 2 also pays the time penalty for driving on where it could grasp.
         shaping: Layer 3 with BP-Net's reward when a BP-Net is given or found in ``policy``.
+        reach_sigmas: Layer 1 ends at the first robust base pose (:class:`BaseLayerEnv`);
+            None: the paper's eq. (2).
 
     Raises:
         ValueError: a layer without its lower layers, or an unknown layer.
@@ -83,7 +86,7 @@ def make_layer_env(
         pi_base, pi_grasp, bpnet = _lower_layers(Path(policy), layer, bpnet)
     env = make_env(scenario, noise_scale, arm_joints, execution)
     if layer == 1:
-        return BaseLayerEnv(env)
+        return BaseLayerEnv(env, reach_sigmas=reach_sigmas)
     if pi_base is None or (layer == 3 and pi_grasp is None):
         raise ValueError(f"layer {layer} needs its frozen lower-layer policies (or policy=DIR)")
     if layer == 2:

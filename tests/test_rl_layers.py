@@ -55,3 +55,58 @@ def test_frozen_equals_sb3_predict(kind):
         expected, _ = model.predict(o, deterministic=True)
         assert got.dtype == np.float64 and got.shape == policy.action_space.shape
         np.testing.assert_array_equal(got, expected.astype(float))  # bit for bit
+
+
+def _drive_to_table(env, layer_env, scene, max_steps=25):
+    """Steps layer 1 with the shipped pi_base; yields (info, robust by an independent check)."""
+    pi = frozen(_shipped(1))
+    obs, _ = layer_env.reset(options={"scene": scene})
+    for _ in range(max_steps):
+        obs, _, term, trunc, info = layer_env.step(pi(obs))
+        yield info, term, trunc
+        if term or trunc:
+            return
+
+
+def _robust_by_hand(env: PreGraspEnv, sigmas: float) -> bool:
+    """The robust-reach condition from the IK solver's full sets: the true object pose and its
+    +-k sigma shifts along the base frame's x, y and yaw (sigma at the true distance)."""
+    from drake_mm.se2 import compose, relative
+
+    base = env.scene.base_pose
+    rel = relative(base, env.scene.object_pose)
+    d = float(np.hypot(rel[0], rel[1]))
+    s_xy, s_yaw = env.scenario.noise.position_per_m * d, env.scenario.noise.yaw_per_m * d
+    axes = ((0, s_xy), (1, s_xy), (2, s_yaw))
+    poses = [rel] + [rel + g * sigmas * s * np.eye(3)[ax] for ax, s in axes for g in (-1, 1)]
+    return all(env.solver.compute(base, compose(base, p)).count > 0 for p in poses)
+
+
+def test_layer1_reach_ends_at_the_first_robust_pose_and_pays_ik_there_only():
+    from drake_mm.scenes import sample_scenes
+
+    sc = Scenario()
+    env = PreGraspEnv(sc)
+    reach = BaseLayerEnv(env, reach_sigmas=sc.execution.sigmas)
+    ended = 0
+    for scene in sample_scenes(sc.sampler, 3, 4242):
+        for info, term, _ in _drive_to_table(env, reach, scene):
+            robust = not info["collided"] and _robust_by_hand(env, sc.execution.sigmas)
+            assert info["reached"] == robust
+            assert term == (robust or info["collided"])
+            ik_paid = info["terms"]["ik"]
+            assert ik_paid == (sc.rewards.alpha3 * info["ik_count"] if robust else 0.0)
+        ended += info["reached"]
+    assert ended == 3  # the shipped pi_base reaches a robust pose in every one of them
+
+
+def test_layer1_without_reach_is_the_papers_eq2():
+    from drake_mm.scenes import sample_scenes
+
+    sc = Scenario()
+    env = PreGraspEnv(sc)
+    paper = BaseLayerEnv(env)
+    scene = sample_scenes(sc.sampler, 1, 4242)[0]
+    for info, _, _ in _drive_to_table(env, paper, scene):
+        assert "reached" not in info
+        assert info["terms"]["ik"] == sc.rewards.alpha3 * info["ik_count"]

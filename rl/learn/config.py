@@ -11,6 +11,10 @@ Beyond the paper (the shipped six-joint ``ours``; each a ``TrainConfig`` field):
   validation scenes (seed :data:`EVAL_SEED`, never an evaluation seed) instead of the last one.
 * ``arm_learning_rate = 3e-4`` for layer 3 (layers 1-2 keep the paper's 1e-4).
 * ``shaping = False`` trains pi_arm without the BP-Net reward (Fig. 6 of the paper).
+* ``layer1_reach``: layer 1's episode ends at the first base pose where the true object's IK
+  set is robustly non-empty (+-``execution.sigmas`` noise standard deviations), paying eq. (2)'s
+  |IK| term there once instead of at every step (:class:`rl.layers.BaseLayerEnv`); the paper's
+  eq. (2) when False.
 * ``execution = "ours"`` (the layered methods' default): the layers (and BP-Net's data) train
   under the execution rules they are deployed with (:func:`rl.execution.training_rules`: the
   scenario's rules except those that fire a grasp on their own, so pi_grasp decides every
@@ -71,6 +75,7 @@ class TrainConfig:
     arm_joints: int = 6
     shaping: bool = True
     layer2_wait_penalty: bool = True
+    layer1_reach: bool = False
     select_best: bool = True
     learning_rate: float = 1e-4
     arm_learning_rate: float = 3e-4

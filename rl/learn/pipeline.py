@@ -57,6 +57,7 @@ def make_layer_env(layer: int, scenario: Scenario, cfg: TrainConfig, lower: dict
         execution=cfg.execution,
         wait_penalty=cfg.layer2_wait_penalty,
         shaping=cfg.shaping,
+        reach_sigmas=scenario.execution.sigmas if cfg.layer1_reach else None,
     )
 
 
