@@ -47,6 +47,7 @@ def train_config(args):
         method="ours" if method == "ours-3j" else method,
         execution=execution,
         layer1_reach=bool(getattr(args, "layer1_reach", False)),
+        layer2_wait_robust=bool(getattr(args, "layer2_wait_robust", False)),
     )
     if args.steps_per_layer:
         try:
@@ -464,6 +465,12 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="layer 1's episode ends at the first robust grasp pose, |IK| paid there once "
         "(default: the paper's eq. (2), |IK| paid every step)",
+    )
+    tr.add_argument(
+        "--layer2-wait-robust",
+        action="store_true",
+        help="layer 2's wait penalty from the first robust grasp pose on (default: from the "
+        "second step inside the IK set)",
     )
     tr.add_argument(
         "--lower-from",

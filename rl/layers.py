@@ -220,14 +220,27 @@ class GraspLayerEnv(_Layer):
         wait_penalty: Also pay eq. (2)'s time penalty tau_time for every step driven on from a
             base pose where the grasp would have succeeded (the shipped ``ours``); the paper's
             eq. (4) alone when False.
+        wait_sigmas: With ``wait_penalty``, what "would have succeeded" means. None: the IK
+            set of the true object was non-empty there and at the pose one step before (the
+            environment's ``wait`` term; a base that reaches the IK set in one stride is not
+            charged for its first step there). A number k: the pose the step started from was
+            robust by k sigmas (:meth:`rl.envs.PreGraspEnv.robust_here`, what layer 1's
+            ``reach_sigmas`` ends at), charged from that first step on.
     """
 
     terms: tuple[str, ...] = ("grasp_ik", "no_grasp")
 
-    def __init__(self, env: ActingEnv, pi_base: Policy, wait_penalty: bool = False):
+    def __init__(
+        self,
+        env: ActingEnv,
+        pi_base: Policy,
+        wait_penalty: bool = False,
+        wait_sigmas: float | None = None,
+    ):
         super().__init__(env)
         if wait_penalty:
             self.terms = (*self.terms, "wait")
+        self.wait_sigmas = wait_sigmas
         self.pi_base = pi_base
         lo, hi = env.obs_low[:4], env.obs_high[:4]
         self.observation_space = spaces.Box(
@@ -243,7 +256,11 @@ class GraspLayerEnv(_Layer):
     def step(self, action):
         g = float(self._action(action, 1)[0])
         full = np.r_[self._a_base, np.zeros(self.n_arm), g]
+        could = self.wait_sigmas is not None and self.env.robust_here(self.wait_sigmas)
         self._obs, _, terminated, truncated, info = self.env.step(full)
+        if self.wait_sigmas is not None:  # replaces the environment's wait term
+            drove_on = could and not info["grasped"]
+            info["terms"]["wait"] = -self.env.rw.tau_time if drove_on else 0.0
         return self._layer_obs(), self._reward(info), terminated, truncated, info
 
 

@@ -61,6 +61,7 @@ def make_layer_env(
     wait_penalty: bool = True,
     shaping: bool = True,
     reach_sigmas: float | None = None,
+    wait_sigmas: float | None = None,
 ):
     """The environment layer ``layer`` trains in (see :mod:`rl.layers`): the one factory of
     ``drake-mm train`` and of the registered environments.
@@ -76,6 +77,8 @@ def make_layer_env(
         shaping: Layer 3 with BP-Net's reward when a BP-Net is given or found in ``policy``.
         reach_sigmas: Layer 1 ends at the first robust base pose (:class:`BaseLayerEnv`);
             None: the paper's eq. (2).
+        wait_sigmas: Layer 2's wait penalty from the first robust base pose on
+            (:class:`GraspLayerEnv`); None: the environment's wait term.
 
     Raises:
         ValueError: a layer without its lower layers, or an unknown layer.
@@ -90,7 +93,7 @@ def make_layer_env(
     if pi_base is None or (layer == 3 and pi_grasp is None):
         raise ValueError(f"layer {layer} needs its frozen lower-layer policies (or policy=DIR)")
     if layer == 2:
-        return GraspLayerEnv(env, pi_base, wait_penalty=wait_penalty)
+        return GraspLayerEnv(env, pi_base, wait_penalty=wait_penalty, wait_sigmas=wait_sigmas)
     assert pi_grasp is not None  # checked above, for layer 3
     return ArmLayerEnv(env, pi_base, pi_grasp, bpnet if shaping else None)
 

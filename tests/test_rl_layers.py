@@ -110,3 +110,24 @@ def test_layer1_without_reach_is_the_papers_eq2():
     for info, _, _ in _drive_to_table(env, paper, scene):
         assert "reached" not in info
         assert info["terms"]["ik"] == sc.rewards.alpha3 * info["ik_count"]
+
+
+def test_layer2_robust_wait_charges_every_step_driven_on_from_a_robust_pose():
+    from drake_mm.scenes import sample_scenes
+    from rl.layers import GraspLayerEnv
+
+    sc = Scenario()
+    env = PreGraspEnv(sc)
+    k = sc.execution.sigmas
+    layer = GraspLayerEnv(env, frozen(_shipped(1)), wait_penalty=True, wait_sigmas=k)
+    charged = 0
+    for scene in sample_scenes(sc.sampler, 2, 4242):
+        layer.reset(options={"scene": scene})
+        for _ in range(sc.control.horizon):
+            robust_before = _robust_by_hand(env, k)
+            _, _, term, trunc, info = layer.step(np.array([-1.0]))  # never grasp
+            assert info["terms"]["wait"] == (-sc.rewards.tau_time if robust_before else 0.0)
+            charged += robust_before
+            if term or trunc:
+                break
+    assert charged > 0  # the shipped pi_base drives through robust poses in these scenes

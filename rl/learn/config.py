@@ -15,6 +15,9 @@ Beyond the paper (the shipped six-joint ``ours``; each a ``TrainConfig`` field):
   set is robustly non-empty (+-``execution.sigmas`` noise standard deviations), paying eq. (2)'s
   |IK| term there once instead of at every step (:class:`rl.layers.BaseLayerEnv`); the paper's
   eq. (2) when False.
+* ``layer2_wait_robust``: layer 2's wait penalty is charged from the first base pose robust by
+  ``execution.sigmas`` (where ``layer1_reach`` ends) instead of from the second step inside the
+  IK set (:class:`rl.layers.GraspLayerEnv`).
 * ``execution = "ours"`` (the layered methods' default): the layers (and BP-Net's data) train
   under the execution rules they are deployed with (:func:`rl.execution.training_rules`: the
   scenario's rules except those that fire a grasp on their own, so pi_grasp decides every
@@ -76,6 +79,7 @@ class TrainConfig:
     shaping: bool = True
     layer2_wait_penalty: bool = True
     layer1_reach: bool = False
+    layer2_wait_robust: bool = False
     select_best: bool = True
     learning_rate: float = 1e-4
     arm_learning_rate: float = 3e-4

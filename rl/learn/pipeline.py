@@ -58,6 +58,7 @@ def make_layer_env(layer: int, scenario: Scenario, cfg: TrainConfig, lower: dict
         wait_penalty=cfg.layer2_wait_penalty,
         shaping=cfg.shaping,
         reach_sigmas=scenario.execution.sigmas if cfg.layer1_reach else None,
+        wait_sigmas=scenario.execution.sigmas if cfg.layer2_wait_robust else None,
     )
 
 
