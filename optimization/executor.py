@@ -81,6 +81,35 @@ class Episode:
         }
 
 
+def braking_cap(
+    delta: np.ndarray, qdot: np.ndarray, v0: np.ndarray, accel: np.ndarray, dt: float
+) -> float:
+    """The largest factor in [0, 1] by which the joint velocities ``qdot`` (6,) can be
+    scaled so that every joint, moving at ``v0`` (6,) and ramping toward its scaled command
+    within its acceleration limit ``accel`` (6,) for one step of ``dt`` s, then braking to
+    rest at that limit, stops short of ``delta`` (6,), the distance to the waypoint (rad)."""
+    direction = np.sign(delta)
+    u0, goal = direction * v0, np.abs(delta)
+
+    def travel(u1: np.ndarray) -> np.ndarray:  # along delta, over the step and the braking
+        ue = u0 + np.clip(u1 - u0, -accel * dt, accel * dt)
+        t_ramp = np.abs(ue - u0) / accel
+        return (u0 + ue) / 2 * t_ramp + ue * (dt - t_ramp) + np.sign(ue) * ue**2 / (2 * accel)
+
+    u_cmd = direction * qdot  # >= 0: the synchronised command points along delta
+    moving = u_cmd > 0
+    if not np.any(moving) or np.all(travel(u_cmd)[moving] <= goal[moving]):
+        return 1.0
+    lo, hi = 0.0, 1.0  # travel grows with the factor: bisect for the largest that fits
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        if np.all(travel(mid * u_cmd)[moving] <= goal[moving]):
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
 class Executor:
     """Executes planners in a stepped scene.
 
@@ -110,23 +139,43 @@ class Executor:
         self.rules = rules.for_planner()
         self.supervisor = Supervisor(ctx.station, scene, ctx.solver, self.rules)
 
-    def _arm_command(self, q: np.ndarray, waypoints: list[np.ndarray]) -> np.ndarray:
-        """Synchronised joint velocities toward the first unreached waypoint (drops reached
-        ones from the list)."""
-        while waypoints and np.abs(waypoints[0] - q).max() <= 1e-9:
+    def arm_command(
+        self,
+        q: np.ndarray,
+        waypoints: list[np.ndarray],
+        reached: float | np.ndarray = 1e-9,
+        accel: np.ndarray | None = None,
+        velocity: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Synchronised joint velocities toward the first unreached waypoint (drops the
+        waypoints within ``reached`` rad of ``q``, per joint, from the list).
+
+        With ``accel`` (rad/s^2, (6,)): an arm that reaches a commanded velocity only within
+        its acceleration limits, moving at ``velocity`` (rad/s, (6,); default at rest), as in
+        the simulator. The velocities are then scaled down together (the joint path stays
+        straight) until every joint, ramping to its command within the step and braking
+        after it, still stops at the waypoint (:func:`braking_cap`). Without (the stepped
+        scene: velocities change instantly) nothing is scaled.
+        """
+        while waypoints and np.all(np.abs(waypoints[0] - q) <= reached):
             waypoints.pop(0)
         if not waypoints:
             return np.zeros(6)
         target = waypoints[0]
         vmax = self.ctx.station.scenario.arm.velocity_limits()
+        dt = self.scene.dt
         # Straight line in joint space, synchronised so that all joints arrive together.
         delta = target - q
-        steps_needed = np.ceil((np.abs(delta) / vmax).max() / self.scene.dt - 1e-9)
+        steps_needed = np.ceil((np.abs(delta) / vmax).max() / dt - 1e-9)
         if steps_needed <= 0:
             return np.zeros(6)
-        return delta / (steps_needed * self.scene.dt)
+        qdot = delta / (steps_needed * dt)
+        if accel is not None:
+            v0 = np.zeros(6) if velocity is None else np.asarray(velocity, float)
+            qdot = qdot * braking_cap(delta, qdot, v0, np.asarray(accel, float), dt)
+        return qdot
 
-    def _pregrasp_motion(self, q: np.ndarray, q_pregrasp: np.ndarray) -> list[np.ndarray]:
+    def pregrasp_motion(self, q: np.ndarray, q_pregrasp: np.ndarray) -> list[np.ndarray]:
         """Waypoints to the pre-grasp configuration: straight to its nearest 2 pi-equivalent
         when that segment is free of self/base collisions (an elbow turned the other way round
         folds the forearm into the upper arm), else to the wrapped configuration as planned."""
@@ -136,7 +185,39 @@ class Executor:
             return [near]
         return plan_arm_motion(st, q, np.asarray(q_pregrasp, float), self._checker)
 
-    def _grasp_here(self, obs: np.ndarray, estimate: np.ndarray) -> bool:
+    def path_commands(self, plan: Plan) -> list[np.ndarray]:
+        """The (v, omega) of each control step of a plan's path (before the safety filter)."""
+        sc = self.ctx.station.scenario
+        return list(plan.path.commands(sc.base.v_max, sc.base.omega_max, self.scene.dt))
+
+    def path_step(
+        self,
+        cmd: np.ndarray,
+        last: bool,
+        obs: np.ndarray,
+        waypoints: list[np.ndarray],
+        reached: float | np.ndarray = 1e-9,
+        accel: np.ndarray | None = None,
+        velocity: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray, bool]:
+        """One step of a planned path from the scene's current state: the base command
+        ``cmd`` (v, omega) through the safety filter, the arm toward its pre-grasp
+        ``waypoints`` (consumed as reached), and on the ``last`` step, under ``final_servo``,
+        the supervisor's servo toward the grasp for the latest estimate ``obs`` (base frame;
+        the pre-grasp motion is then given up). ``reached``, ``accel`` and
+        ``velocity``: as :meth:`arm_command`. Returns (u (2,), qdot (6,), servoed)."""
+        sim = self.scene
+        u, _ = self.filter.filter(sim.base_pose, cmd)
+        qdot = self.arm_command(sim.q_arm, waypoints, reached, accel, velocity)
+        if self.rules.final_servo and last:
+            self.supervisor.observe(obs)  # the latest estimate
+            servo = self.supervisor.servo_command(u[0], u[1])
+            if servo is not None:
+                waypoints.clear()  # the arm heads for the grasp itself
+                return u, servo[0], True
+        return u, qdot, False
+
+    def grasp_here(self, obs: np.ndarray, estimate: np.ndarray) -> bool:
         """The arrival check: commit the grasp here (True) or re-plan. Without rules: the IK
         set for the fresh estimate is non-empty; with ``grasp_check``: also for its shifts."""
         if self.rules.grasp_check:
@@ -163,23 +244,15 @@ class Executor:
             plans.append(plan)
             compute += plan.compute_s
             waypoints = (
-                [] if plan.q_pregrasp is None else self._pregrasp_motion(sim.q_arm, plan.q_pregrasp)
+                [] if plan.q_pregrasp is None else self.pregrasp_motion(sim.q_arm, plan.q_pregrasp)
             )
-            commands = list(
-                plan.path.commands(st.scenario.base.v_max, st.scenario.base.omega_max, sim.dt)
-            )
+            commands = self.path_commands(plan)
             for k, cmd in enumerate(commands):
                 if sim.steps >= self.max_steps:
                     failure = "step budget exhausted"
                     break
-                u, _ = self.filter.filter(sim.base_pose, cmd)
-                qdot = self._arm_command(sim.q_arm, waypoints)
-                if self.rules.final_servo and k == len(commands) - 1:
-                    self.supervisor.observe(obs)  # the latest estimate
-                    servo = self.supervisor.servo_command(u[0], u[1])
-                    if servo is not None:
-                        qdot, servo_steps = servo[0], servo_steps + 1
-                        waypoints.clear()  # the arm heads for the grasp itself
+                u, qdot, servoed = self.path_step(cmd, k == len(commands) - 1, obs, waypoints)
+                servo_steps += servoed
                 r = sim.step(u[0], u[1], qdot)
                 obs = r.observation
                 poses.append(r.base_pose.copy())
@@ -191,7 +264,7 @@ class Executor:
                 break
             # Finish the pre-grasp arm motion if the base arrived first.
             while waypoints and sim.steps < self.max_steps:
-                qdot = self._arm_command(sim.q_arm, waypoints)
+                qdot = self.arm_command(sim.q_arm, waypoints)
                 if not waypoints:
                     break
                 r = sim.step(0.0, 0.0, qdot)
@@ -205,7 +278,7 @@ class Executor:
                 break
             obs = sim.observe()
             estimate = compose(sim.base_pose, obs)
-            if self._grasp_here(obs, estimate):
+            if self.grasp_here(obs, estimate):
                 break
             if replans >= self.max_replans:
                 if self.rules.grasp_check:  # never grasps where the check fails

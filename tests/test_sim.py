@@ -10,7 +10,7 @@ import pytest
 from drake_mm.config import load_scenario
 from drake_mm.noise import PoseNoiseModel
 from drake_mm.scenes import Scene
-from drake_mm.se2 import relative
+from drake_mm.se2 import relative, wrap_angle
 from drake_mm.sim.controllers import OpenLoop, get_controller
 from drake_mm.sim.diagram import build_simulation, reset_episode
 from drake_mm.sim.episode import run_episode
@@ -165,10 +165,98 @@ def test_evaluate_refuses_an_unknown_backend(tmp_path):
 
 def test_simulate_cli_names_the_problem_in_one_line(capsys):
     from drake_mm.cli import main
+    from drake_mm.methods import MethodSpec, get_method, register_method, unregister_method
 
-    assert main(["simulate", "--method", "no-such-method", "--no-meshcat"]) == 2
-    assert main(["simulate", "--method", "mnmm", "--no-meshcat"]) == 2
+    # A registered method without a controller (every shipped method has one).
+    register_method(MethodSpec("pbp-uncontrolled", "PBP, no controller", get_method("pbp").build))
+    try:
+        assert main(["simulate", "--method", "no-such-method", "--no-meshcat"]) == 2
+        assert main(["simulate", "--method", "pbp-uncontrolled", "--no-meshcat"]) == 2
+    finally:
+        unregister_method("pbp-uncontrolled")
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 2
     assert "unknown method 'no-such-method'" in err[0]
-    assert "'mnmm' has no simulator controller" in err[1]
+    assert "'pbp-uncontrolled' has no simulator controller" in err[1]
+
+
+# -- the planners as controllers (optimization/sim_control.py) --------------------------------
+
+
+def _planner_pair(name: str, scene: Scene, sc, noise_scale: float = 0.0):
+    """The stepped executor's episode and the simulated row of planner method ``name``."""
+    from drake_mm.methods import MethodContext, get_method
+    from drake_mm.sim.episode import SimulatedMethod
+
+    mc = MethodContext(scenario=sc, noise_scale=noise_scale, replan=True, cache={})
+    stepped = get_method(name).build(mc)
+    episode = stepped.executor.run(stepped.planner, scene, name)
+    return episode, SimulatedMethod(name, mc).run(scene)
+
+
+@pytest.mark.parametrize(("name", "index"), [("mnmm", 2), ("pbp", 0), ("mdi", 1)])
+def test_a_planner_in_the_simulator_stops_where_the_stepped_executor_does(name, index):
+    from drake_mm.scenes import sample_scenes
+
+    # An idealised tracker (accelerations 10x the defaults), no noise: the same plan, the same
+    # steps and the same arrival decision as the stepped executor.
+    sc = load_scenario(scenario_text="{base: {accel_max: 5.0, alpha_max: 10.0}}")
+    scene = sample_scenes(sc.sampler, index + 1, 0)[index]
+    episode, row = _planner_pair(name, scene, sc)
+    assert episode.success and not row["failure"].startswith("collision: base")
+    assert (row["steps"], row["replans"]) == (episode.steps, episode.replans)
+    assert row["nav_time"] == pytest.approx(episode.nav_time, abs=1e-9)
+    # Hand computation of the acceleration transient. Each path segment starts and ends at
+    # rest; ramping between its step speeds (0 -> v -> v' -> 0) at a instead of switching
+    # instantly moves its end by |v' (v' - v)| / a <= v^2 / (4 a) (a turn likewise, by
+    # omega^2 / (4 alpha)); a heading error e carried over a drive of length L moves the end
+    # sideways by L e. The simulated base tracks its reference within 2 mm.
+    path = episode.plans[0].path
+    turns = [s for s in path.segments if s.kind == "turn"]
+    drives = [s for s in path.segments if s.kind != "turn"]
+    tol_theta = len(turns) * sc.base.omega_max**2 / (4 * sc.base.alpha_max)
+    length = sum(abs(s.amount) for s in drives)
+    tol_xy = len(drives) * sc.base.v_max**2 / (4 * sc.base.accel_max) + length * tol_theta
+    final = episode.final_base_pose
+    assert np.hypot(row["final_x"] - final[0], row["final_y"] - final[1]) <= tol_xy + 2e-3
+    assert abs(wrap_angle(row["final_theta"] - final[2])) <= tol_theta + 1e-3
+
+
+def test_planner_rows_in_the_simulator_have_the_shared_schema(tmp_path):
+    from drake_mm.evaluation import EvaluationConfig, evaluate
+    from drake_mm.methods import ROW_FIELDS
+    from drake_mm.sim.episode import SIM_FIELDS
+
+    cfg = EvaluationConfig(methods=["mnmm", "pbp-servo"], episodes=1, seed=0, backend="simulator")
+    summary = evaluate(cfg, load_scenario(), tmp_path, progress=False)
+    with open(tmp_path / "episodes.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [r["method"] for r in rows] == ["mnmm", "pbp-servo"]
+    for r in rows:
+        assert set(ROW_FIELDS) | set(SIM_FIELDS) <= set(r)
+        assert float(r["plan_compute_s"]) > 0  # it planned
+        assert int(r["steps"]) > 0 and float(r["sim_time"]) >= float(r["nav_time"]) > 0
+        assert r["grasp_by"] in ("planner", "")
+    assert set(summary["tracking"]) == {"mnmm", "pbp-servo"}
+
+
+def test_the_stopping_pose_is_where_the_reference_comes_to_rest():
+    from drake_mm.sim.systems import stopping_pose
+
+    sc = load_scenario()
+    h, v, omega = sc.sim.time_step, 0.1, 0.2
+    sim = build_simulation(sc, OpenLoop.of([[v, omega] + [0.0] * 6], grasp_at_end=False))
+    reset_episode(sim, START)
+    t_decide = sc.control.dt + h  # the second control step decides the stop
+    sim.simulator.AdvanceTo(t_decide)
+    ctx = sim.sub_context(sim.station.plant)
+    at_decision = sim.station.plant.GetPositions(ctx)[sim.station.base_q].copy()
+    sim.simulator.AdvanceTo(t_decide + 2.0)
+    rest = sim.station.plant.GetPositions(ctx)[sim.station.base_q]
+    limits = np.array([sc.base.accel_max, sc.base.alpha_max])
+    predicted = stopping_pose(at_decision, np.array([v, omega]), limits, h)
+    assert np.hypot(*(predicted[:2] - rest[:2])) < 2e-3
+    assert abs(wrap_angle(predicted[2] - rest[2])) < 2e-3
+    # Braking from v at a travels v^2 / (2 a) beyond the decision (plus the held step).
+    travelled = np.hypot(*(predicted[:2] - at_decision[:2]))
+    assert travelled == pytest.approx(v * h + v * v / (2 * sc.base.accel_max), rel=0.1)

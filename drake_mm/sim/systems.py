@@ -51,6 +51,35 @@ def _toward(value: np.ndarray, target: np.ndarray, step: np.ndarray) -> np.ndarr
     return value + np.clip(target - value, -step, step)
 
 
+def _base_step(pose: np.ndarray, v: float, omega: float, h: float) -> np.ndarray:
+    """The reference base pose after one plant step ``h`` at (v, omega): the unicycle's exact
+    arc, the heading kept unwrapped (the planar joint's angle)."""
+    nxt = integrate_unicycle(pose, v, omega, h)
+    nxt[2] = pose[2] + float(wrap_angle(nxt[2] - pose[2]))
+    return nxt
+
+
+def stopping_pose(
+    pose: np.ndarray, twist: np.ndarray, accel_limits: np.ndarray, h: float, held_steps: int = 1
+) -> np.ndarray:
+    """Where the :class:`MotionReference` comes to rest after a stop decided at ``pose``
+    (x, y, theta in W) while moving at ``twist`` (v, omega): ``held_steps`` plant steps more
+    under the held twist (the reference sees a new command one plant step after the control
+    step decides it), then (v, omega) brought to zero by at most ``accel_limits * h`` (m/s^2,
+    rad/s^2; (2,)) per plant step of ``h`` s, as the reference's stopping mode does. Returns
+    (x, y, theta) with theta wrapped."""
+    pose = np.asarray(pose, float).copy()
+    vel = np.asarray(twist, float).copy()
+    for _ in range(held_steps):
+        pose = _base_step(pose, vel[0], vel[1], h)
+    step = np.asarray(accel_limits, float) * h
+    while np.any(vel):
+        vel = _toward(vel, np.zeros(2), step)
+        pose = _base_step(pose, vel[0], vel[1], h)
+    pose[2] = float(wrap_angle(pose[2]))
+    return pose
+
+
 class MotionReference(LeafSystem):
     """The motion the robot's controllers track: the commanded base twist and arm joint
     velocities within the velocity *and* acceleration limits, and the grasp motion along the
@@ -147,9 +176,7 @@ class MotionReference(LeafSystem):
             old_base, old_arm = np.array([x[V], x[W]]), x[QDOT].copy()
             base_vel = _toward(old_base, base_target, self._a_lim * h)
             arm_vel = _toward(old_arm, arm_target, self._qddot_lim * h)
-            pose = x[POSE]
-            nxt = integrate_unicycle(pose, base_vel[0], base_vel[1], h)
-            nxt[2] = pose[2] + float(wrap_angle(nxt[2] - pose[2]))  # the joint's angle: unwrapped
+            nxt = _base_step(x[POSE], base_vel[0], base_vel[1], h)
             q = x[Q] + arm_vel * h
             st = self._station
             at_limit = (q < st.arm_lower) | (q > st.arm_upper)
@@ -162,6 +189,7 @@ class MotionReference(LeafSystem):
             if mode == STOPPING and at_rest:
                 mode = self._start_grasp(x, base_meas, t) if x[INTENT] == GRASP else DONE
         elif mode == GRASPING:
+            x[ACC_V] = x[ACC_W] = 0.0  # at rest: no braking left over from stopping
             s = motion_progress(
                 x[Q_FROM], x[Q_TO], t + h - x[T_PATH], self._qdot_lim, self._qddot_lim
             )
