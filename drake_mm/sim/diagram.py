@@ -34,6 +34,8 @@ from drake_mm.scenes import Scene
 from drake_mm.sim.systems import (
     DONE,
     MODE,
+    ActionDecider,
+    ActionStep,
     ContactMonitor,
     ControlStep,
     Decider,
@@ -84,10 +86,11 @@ class Simulation:
 
 def build_simulation(
     scenario: Scenario,
-    decider: Decider,
+    decider: Decider | ActionDecider,
     *,
     noise_scale: float = 1.0,
     meshcat: Meshcat | None = None,
+    action_port: bool = False,
 ) -> Simulation:
     """Builds the simulation Diagram with ``decider`` as the controller (swap the method by
     passing another decider; see :mod:`drake_mm.sim.controllers`).
@@ -97,6 +100,9 @@ def build_simulation(
         decider: The method's decision rule, run every control step (``control.dt``).
         noise_scale: Multiplies the scenario's pose noise (0 = ground truth).
         meshcat: If given, a MeshcatVisualizer draws the plant (illustration geometry).
+        action_port: The decider is an :class:`~drake_mm.sim.systems.ActionDecider`: the
+            controller is an :class:`~drake_mm.sim.systems.ActionStep` and the Diagram
+            exports its ``action`` input and ``observation`` output (a gym environment's).
 
     Returns:
         The :class:`Simulation`; start an episode with :func:`reset_episode`.
@@ -116,8 +122,10 @@ def build_simulation(
     sensor = builder.AddNamedSystem("sensor", PoseSensor(station, noise, scenario.control.dt))
     period = scenario.sim.contact_period or h
     monitor = builder.AddNamedSystem("monitor", ContactMonitor(station, period))
+    step = ActionStep if action_port else ControlStep
     controller = builder.AddNamedSystem(
-        "controller", ControlStep(decider, station, scenario.control.dt)
+        "controller",
+        step(decider, station, scenario.control.dt),  # type: ignore[arg-type]
     )
     law = builder.AddNamedSystem(
         "tracking_law", TrackingLaw(station, scenario.sim.tracking_bandwidth)
@@ -145,6 +153,9 @@ def build_simulation(
     builder.ExportOutput(controller.GetOutputPort("command"), "command")
     builder.ExportOutput(sensor.GetOutputPort("estimate"), "estimate")
     builder.ExportOutput(state, "plant_state")
+    if action_port:
+        builder.ExportInput(controller.GetInputPort("action"), "action")
+        builder.ExportOutput(controller.GetOutputPort("observation"), "observation")
     visualizer = station.visualizer  # make_station drew the plant in ``meshcat``
     diagram = builder.Build()
     station.diagram = diagram

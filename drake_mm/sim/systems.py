@@ -381,19 +381,71 @@ class ControlStep(LeafSystem):
     def memory(self, context: Context) -> StepMemory:
         return context.get_abstract_state(self._memory).get_value()
 
-    def _update(self, context: Context, state: State) -> None:
-        memory: StepMemory = state.get_mutable_abstract_state(self._memory).get_value()
-        if memory.decided_at is not None:
-            return  # the episode's last decision is taken
+    def _measured(self, context: Context) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The estimate (3,), the base pose (3,, theta wrapped) and the arm (6,) now."""
         estimate = self.get_input_port(0).Eval(context)
         q = self.get_input_port(1).Eval(context)
         base = q[self._base_q].copy()
         base[2] = float(wrap_angle(base[2]))
-        memory.method, command = self.decider.decide(
-            memory.method, estimate.copy(), base, q[self._arm_q].copy()
-        )
+        return estimate.copy(), base, q[self._arm_q].copy()
+
+    def _decide(self, context: Context, memory: Any) -> tuple[Any, Command | None]:
+        return self.decider.decide(memory, *self._measured(context))
+
+    def _update(self, context: Context, state: State) -> None:
+        memory: StepMemory = state.get_mutable_abstract_state(self._memory).get_value()
+        if memory.decided_at is not None:
+            return  # the episode's last decision is taken
+        memory.method, command = self._decide(context, memory.method)
         if command is None or command.grasp:
             memory.decided_at = context.get_time() - self._h
         else:
             memory.steps += 1
         state.get_mutable_discrete_state(self._xd).SetFromVector(command_vector(command))
+
+
+class ActionDecider(Protocol):
+    """A decision rule that turns an action from outside the Diagram (a learner's, through
+    :class:`ActionStep`'s ``action`` port) into a command, and the measured state into the
+    learner's observation."""
+
+    action_size: int
+    observation_size: int
+
+    def initial_memory(self) -> Any: ...
+
+    def decide(
+        self,
+        memory: Any,
+        action: np.ndarray,
+        estimate_B: np.ndarray,
+        base_pose: np.ndarray,
+        q_arm: np.ndarray,
+    ) -> tuple[Any, Command | None]:
+        """As :meth:`Decider.decide`, with the action held on the ``action`` port."""
+        ...
+
+    def observe(self, estimate_B: np.ndarray, base_pose: np.ndarray, q_arm: np.ndarray):
+        """The observation (``observation_size``,) of the estimate and the measured state."""
+        ...
+
+    def outcome(self, memory: Any) -> dict: ...
+
+
+class ActionStep(ControlStep):
+    """A :class:`ControlStep` whose decider acts on an ``action`` input port (size
+    ``decider.action_size``; sampled at each control step) and which publishes the decider's
+    ``observation`` (an output port computed from the estimate and the measured state): the
+    ports a :class:`pydrake.gym.DrakeGymEnv` drives."""
+
+    def __init__(self, decider: ActionDecider, station: Station, dt: float):
+        super().__init__(decider, station, dt)  # type: ignore[arg-type]
+        self.DeclareVectorInputPort("action", decider.action_size)
+        self.DeclareVectorOutputPort("observation", decider.observation_size, self._observation)
+
+    def _decide(self, context: Context, memory: Any) -> tuple[Any, Command | None]:
+        action = self.GetInputPort("action").Eval(context).copy()
+        return self.decider.decide(memory, action, *self._measured(context))  # type: ignore[call-arg]
+
+    def _observation(self, context: Context, output: BasicVector) -> None:
+        output.SetFromVector(self.decider.observe(*self._measured(context)))  # type: ignore[attr-defined]
