@@ -17,7 +17,7 @@ both alike. After every chunk each is validated on the fixed validation scenes t
 Printed and written to ``benchmarks/train_throughput.json`` (with the command line): per
 learner the environment steps per second of wall time and of this process's CPU time (the
 second does not see other processes), their ratios, and the final and best validation
-success with the validation curve.
+success with the validation curve (return and, for layers 2-3, the mean grasp time).
 """
 
 import argparse
@@ -83,7 +83,13 @@ class Learner:
         from rl.learn.validation import evaluate_layer
 
         row = evaluate_layer(self.val_env, frozen(self.model), self.scenes, self.layer)
-        row = {"step": self.steps, "success": row["success"], "return": round(row["return"], 3)}
+        manip = row["manip_time"]
+        row = {
+            "step": self.steps,
+            "success": row["success"],
+            "return": round(row["return"], 3),
+            "manip_time": None if manip is None else round(manip, 3),
+        }
         self.curve.append(row)
         return row
 
