@@ -48,6 +48,7 @@ def train_config(args):
         execution=execution,
         layer1_reach=bool(getattr(args, "layer1_reach", False)),
         layer2_wait_robust=bool(getattr(args, "layer2_wait_robust", False)),
+        layer2_grasp_success=bool(getattr(args, "layer2_grasp_success", False)),
     )
     if args.steps_per_layer:
         try:
@@ -471,6 +472,12 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="layer 2's wait penalty from the first robust grasp pose on (default: from the "
         "second step inside the IK set)",
+    )
+    tr.add_argument(
+        "--layer2-grasp-success",
+        action="store_true",
+        help="layer 2's grasp reward +alpha4 for a grasp that succeeds, -alpha4 for one that "
+        "fails (default: eq. (4), alpha4 |IK|)",
     )
     tr.add_argument(
         "--lower-from",

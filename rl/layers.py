@@ -226,6 +226,9 @@ class GraspLayerEnv(_Layer):
             charged for its first step there). A number k: the pose the step started from was
             robust by k sigmas (:meth:`rl.envs.PreGraspEnv.robust_here`, what layer 1's
             ``reach_sigmas`` ends at), charged from that first step on.
+        grasp_success: Eq. (4)'s grasp term as +alpha4 for a grasp that succeeds and -alpha4
+            for one that fails, instead of alpha4 |IK| (which pays pi_grasp for driving on
+            while the IK set grows).
     """
 
     terms: tuple[str, ...] = ("grasp_ik", "no_grasp")
@@ -236,11 +239,13 @@ class GraspLayerEnv(_Layer):
         pi_base: Policy,
         wait_penalty: bool = False,
         wait_sigmas: float | None = None,
+        grasp_success: bool = False,
     ):
         super().__init__(env)
         if wait_penalty:
             self.terms = (*self.terms, "wait")
         self.wait_sigmas = wait_sigmas
+        self.grasp_success = grasp_success
         self.pi_base = pi_base
         lo, hi = env.obs_low[:4], env.obs_high[:4]
         self.observation_space = spaces.Box(
@@ -261,6 +266,9 @@ class GraspLayerEnv(_Layer):
         if self.wait_sigmas is not None:  # replaces the environment's wait term
             drove_on = could and not info["grasped"]
             info["terms"]["wait"] = -self.env.rw.tau_time if drove_on else 0.0
+        if self.grasp_success and info["grasped"]:
+            alpha4 = self.env.rw.alpha4
+            info["terms"]["grasp_ik"] = alpha4 if info["success"] else -alpha4
         return self._layer_obs(), self._reward(info), terminated, truncated, info
 
 

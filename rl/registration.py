@@ -62,6 +62,7 @@ def make_layer_env(
     shaping: bool = True,
     reach_sigmas: float | None = None,
     wait_sigmas: float | None = None,
+    grasp_success: bool = False,
 ):
     """The environment layer ``layer`` trains in (see :mod:`rl.layers`): the one factory of
     ``drake-mm train`` and of the registered environments.
@@ -79,6 +80,8 @@ def make_layer_env(
             None: the paper's eq. (2).
         wait_sigmas: Layer 2's wait penalty from the first robust base pose on
             (:class:`GraspLayerEnv`); None: the environment's wait term.
+        grasp_success: Layer 2's grasp term +-alpha4 for success / failure instead of
+            alpha4 |IK| (:class:`GraspLayerEnv`).
 
     Raises:
         ValueError: a layer without its lower layers, or an unknown layer.
@@ -93,7 +96,13 @@ def make_layer_env(
     if pi_base is None or (layer == 3 and pi_grasp is None):
         raise ValueError(f"layer {layer} needs its frozen lower-layer policies (or policy=DIR)")
     if layer == 2:
-        return GraspLayerEnv(env, pi_base, wait_penalty=wait_penalty, wait_sigmas=wait_sigmas)
+        return GraspLayerEnv(
+            env,
+            pi_base,
+            wait_penalty=wait_penalty,
+            wait_sigmas=wait_sigmas,
+            grasp_success=grasp_success,
+        )
     assert pi_grasp is not None  # checked above, for layer 3
     return ArmLayerEnv(env, pi_base, pi_grasp, bpnet if shaping else None)
 

@@ -131,3 +131,28 @@ def test_layer2_robust_wait_charges_every_step_driven_on_from_a_robust_pose():
             if term or trunc:
                 break
     assert charged > 0  # the shipped pi_base drives through robust poses in these scenes
+
+
+def test_layer2_grasp_success_pays_plus_or_minus_alpha4_by_the_true_ik_set():
+    from drake_mm.scenes import sample_scenes
+    from rl.layers import GraspLayerEnv
+
+    sc = Scenario()
+    env = PreGraspEnv(sc)
+    layer = GraspLayerEnv(env, frozen(_shipped(1)), grasp_success=True)
+    outcomes = set()
+    for scene in sample_scenes(sc.sampler, 4, 4242):
+        for steps_before_grasp in (3, 12):  # a grasp far from the table fails, near succeeds
+            layer.reset(options={"scene": scene})
+            for _ in range(steps_before_grasp):
+                _, _, term, trunc, _ = layer.step(np.array([-1.0]))
+                if term or trunc:
+                    break
+            else:
+                n_true = env.solver.compute(env.scene.base_pose, env.scene.object_pose).count
+                _, _, term, _, info = layer.step(np.array([1.0]))
+                assert term and info["grasped"]
+                want = sc.rewards.alpha4 if n_true > 0 else -sc.rewards.alpha4
+                assert info["terms"]["grasp_ik"] == want
+                outcomes.add(n_true > 0)
+    assert outcomes == {True, False}

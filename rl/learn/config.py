@@ -18,6 +18,9 @@ Beyond the paper (the shipped six-joint ``ours``; each a ``TrainConfig`` field):
 * ``layer2_wait_robust``: layer 2's wait penalty is charged from the first base pose robust by
   ``execution.sigmas`` (where ``layer1_reach`` ends) instead of from the second step inside the
   IK set (:class:`rl.layers.GraspLayerEnv`).
+* ``layer2_grasp_success``: layer 2's grasp term is +alpha4 for a grasp that succeeds and
+  -alpha4 for one that fails, instead of eq. (4)'s alpha4 |IK| (which pays for waiting while
+  the IK set grows).
 * ``execution = "ours"`` (the layered methods' default): the layers (and BP-Net's data) train
   under the execution rules they are deployed with (:func:`rl.execution.training_rules`: the
   scenario's rules except those that fire a grasp on their own, so pi_grasp decides every
@@ -80,6 +83,7 @@ class TrainConfig:
     layer2_wait_penalty: bool = True
     layer1_reach: bool = False
     layer2_wait_robust: bool = False
+    layer2_grasp_success: bool = False
     select_best: bool = True
     learning_rate: float = 1e-4
     arm_learning_rate: float = 3e-4
