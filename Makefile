@@ -3,6 +3,8 @@ PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.drake-mm-installed
+# pytest-xdist processes for the test targets (CI has 2 cores; 6.6 min there for `make test`).
+WORKERS ?= 2
 
 .PHONY: demo test test-all test-other-cpu check bench bench-sweep reliability clean
 
@@ -22,13 +24,13 @@ demo: $(STAMP)  ## the main job: shipped policy vs the four baselines on paired 
 	$(VENV)/bin/drake-mm show --base-pose -0.95 0 0 --html out/demo/scene.html
 	$(VENV)/bin/drake-mm compare-episode --methods ours,mnmm --seed 1 --html out/demo/compare.html
 
-test: $(STAMP)  ## the default test suite (excludes tests marked slow)
+test: $(STAMP)  ## the default test suite (excludes tests marked slow), on WORKERS processes
 	.ci/ensure-chromium
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n $(WORKERS)
 
 test-all: $(STAMP)  ## every test, slow ones included
 	.ci/ensure-chromium
-	$(PY) -m pytest -q -m ""
+	$(PY) -m pytest -q -n $(WORKERS) -m ""
 
 test-other-cpu: $(STAMP)  ## the default suite with the numerics of another x86-64 CPU (no AVX2/FMA)
 	NPY_DISABLE_CPU_FEATURES=X86_V3 ATEN_CPU_CAPABILITY=default OPENBLAS_CORETYPE=Nehalem \
