@@ -106,6 +106,25 @@ class ControlConfig:
 
 
 @dc.dataclass
+class GraspMotionConfig:
+    """The grasp motion after the grasp decision, for every method (:mod:`drake_mm.grasp_motion`).
+
+    Attributes:
+        path: ``straight`` (the synchronised straight joint motion to the fastest IK solution,
+            not checked for collisions: every committed table so far) or ``pregrasp`` (through
+            the pre-grasp configuration, then along the approach axis; collision-checked, the
+            grasp fails when no motion is free).
+        pregrasp_offset: How far back along the approach axis the pre-grasp TCP stands (m).
+        resolution: Spacing of the collision checks along the motion (rad of the largest
+            joint travel; 0.005 rad moves the TCP about 4 mm at full reach).
+    """
+
+    path: str = "straight"
+    pregrasp_offset: float = 0.10
+    resolution: float = 0.005
+
+
+@dc.dataclass
 class SimConfig:
     """The closed-loop simulation in Drake's Simulator (:mod:`drake_mm.sim`).
 
@@ -329,8 +348,11 @@ class Scenario:
     rewards: RewardConfig = dc.field(default_factory=RewardConfig)
     execution: ExecutionConfig = dc.field(default_factory=ExecutionConfig)
     sim: SimConfig = dc.field(default_factory=SimConfig)
+    grasp_motion: GraspMotionConfig = dc.field(default_factory=GraspMotionConfig)
 
 
+#: Values of ``grasp_motion.path``.
+GRASP_PATHS = ("straight", "pregrasp")
 #: Values of ``planners.mnmm_solver``.
 MNMM_SOLVERS = ("fast", "snopt")
 
@@ -465,6 +487,8 @@ RANGES: dict[str, Range] = {
     "rewards.no_grasp_penalty": Range(-1e9, 1e9),
     "rewards.scale": _positive(1.0),
     "execution.sigmas": Range(0.0, 10.0),
+    "grasp_motion.pregrasp_offset": Range(0.0, 0.5),
+    "grasp_motion.resolution": _positive(0.5),
     "execution.stall_distance": Range(0.0, 1.0),
     "execution.servo_fractions": _positive(1.0),
     # Each grid size is a count of commands tried per step (their product, up to 441).
@@ -541,6 +565,11 @@ def _validate(s: Scenario) -> Scenario:
         s.planners.mnmm_solver in MNMM_SOLVERS,
         f"scenario: planners.mnmm_solver must be one of {', '.join(MNMM_SOLVERS)}, got "
         f"{s.planners.mnmm_solver!r}",
+    )
+    need(
+        s.grasp_motion.path in GRASP_PATHS,
+        f"scenario: grasp_motion.path must be one of {', '.join(GRASP_PATHS)}, got "
+        f"{s.grasp_motion.path!r}",
     )
     try:
         check_rules(s.execution.rules)

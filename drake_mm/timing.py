@@ -163,13 +163,6 @@ def grasp_time(
     return GraspChoice(float(t[k]), k, targets[k])
 
 
-def grasp_time_or_inf(q_from, solutions, v_max=0.5, a_max=0.25, lower=-UR_LIMIT, upper=UR_LIMIT):
-    """Like :func:`grasp_time` but returns +inf (and no choice) without solutions."""
-    if len(solutions) == 0:
-        return float("inf")
-    return grasp_time(q_from, solutions, v_max, a_max, lower, upper).time
-
-
 ELBOW = 2  # the elbow cannot pass +-pi: the forearm folds into the upper arm (self-collision)
 
 

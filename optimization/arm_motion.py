@@ -4,6 +4,7 @@ upright configuration when the straight line collides with the robot itself or i
 import numpy as np
 
 from drake_mm.collision import CollisionChecker
+from drake_mm.grasp_motion import detour_waypoints
 from drake_mm.station import Station
 
 _FAR = np.array([50.0, 50.0, 0.0])  # a base pose far from the table: only self/base matter
@@ -40,19 +41,7 @@ def plan_arm_motion(
     q_from, q_to = np.asarray(q_from, float), np.asarray(q_to, float)
     if segment_collision_free(checker, station, q_from, q_to):
         return [q_to]
-    candidates = []
-    for pan in (q_from[0], q_to[0]):
-        for q2 in (-np.pi / 2, -2.0, -1.0):
-            for q3 in (0.0, 1.0, -1.0):
-                for q4 in (-np.pi / 2, np.pi / 2, 0.0, np.pi):
-                    for wrist in (q_to[4:], q_from[4:]):
-                        candidates.append(np.array([pan, q2, q3, q4, *wrist]))
-
-    # Shortest detours first (largest joint travel of the two legs).
-    def travel(m):
-        return np.abs(m - q_from).max() + np.abs(q_to - m).max()
-
-    for mid in sorted(candidates, key=travel):
+    for mid in detour_waypoints(q_from, q_to):
         if segment_collision_free(checker, station, q_from, mid) and segment_collision_free(
             checker, station, mid, q_to
         ):

@@ -5,8 +5,10 @@ path step by step (through the osqp safety filter; MNMM's arm moves to its pre-g
 configuration meanwhile) -> on arrival observe again and check the IK set for the fresh
 estimate -> re-plan from where the robot stands, up to ``planners.max_replans`` times -> grasp.
 The grasp succeeds when the IK set for the *true* object pose at the final base pose is
-non-empty and nothing collided; its time is the synchronised minimum-time motion from the arm
-configuration at the grasp decision to the fastest IK solution.
+non-empty, nothing collided and the grasp motion from the arm configuration at the grasp
+decision is found (:mod:`drake_mm.grasp_motion`: by default the synchronised minimum-time
+straight motion to the fastest IK solution; with ``grasp_motion.path: pregrasp`` the fastest
+collision-free one); its time is that motion's.
 
 With execution rules (:mod:`drake_mm.execution`; the ``-servo`` methods), the planner gets the
 tools the hybrid ``ours`` has where they apply to a plan: ``grasp_check`` commits the grasp on
@@ -24,13 +26,14 @@ import numpy as np
 
 from drake_mm.collision import CollisionChecker
 from drake_mm.execution import NO_RULES, Rules, Supervisor
+from drake_mm.grasp_motion import GraspMotionPlanner
 from drake_mm.scenes import Scene
 from drake_mm.se2 import compose
 from drake_mm.stepped import SteppedScene
 from drake_mm.timing import nearest_equivalent
 from optimization.arm_motion import plan_arm_motion, segment_collision_free
 from optimization.navigation import SafetyFilter
-from optimization.planners.base import Plan, Planner, PlanningContext, grasp_time_from
+from optimization.planners.base import Plan, Planner, PlanningContext
 
 NO_TRUE_IK = "no IK solution for the true object pose"
 
@@ -138,6 +141,7 @@ class Executor:
         self._checker = CollisionChecker(ctx.station)
         self.rules = rules.for_planner()
         self.supervisor = Supervisor(ctx.station, scene, ctx.solver, self.rules)
+        self.grasp_motion = GraspMotionPlanner(ctx.station, ctx.solver)
 
     def arm_command(
         self,
@@ -228,7 +232,6 @@ class Executor:
     def run(self, planner: Planner, scene: Scene, method: str | None = None) -> Episode:
         """One episode of ``planner`` on ``scene`` (``method``: the name the row carries,
         default the planner's)."""
-        st = self.ctx.station
         sim = self.scene
         obs = sim.reset(scene)
         estimate = compose(sim.base_pose, obs)
@@ -291,8 +294,14 @@ class Executor:
         success = not failure and true_ik.count > 0
         if not failure and true_ik.count == 0:
             failure = NO_TRUE_IK
-        manip = grasp_time_from(st, sim.q_arm, true_ik.all_solutions()) if success else float("nan")
         grasped = not failure or failure == NO_TRUE_IK
+        manip = float("nan")
+        if success:
+            motion = self.grasp_motion.plan(sim.base_pose, sim.object_pose, sim.q_arm, true_ik)
+            if motion.ok:
+                manip = motion.time
+            else:  # grasp_motion.path pregrasp: no collision-free grasp motion
+                success, failure = False, f"collision: grasp motion: {motion.collision}"
         return Episode(
             method or planner.name,
             scene.index,

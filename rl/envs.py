@@ -37,13 +37,14 @@ from gymnasium import spaces
 
 from drake_mm.config import Scenario, load_scenario
 from drake_mm.execution import REACH, Command
+from drake_mm.grasp_motion import GraspMotionPlanner
 from drake_mm.ik_set import IkSetSolver
 from drake_mm.noise import PoseNoiseModel
 from drake_mm.scenes import sample_scene
 from drake_mm.se2 import compose, relative
 from drake_mm.station import make_station
 from drake_mm.stepped import SteppedScene
-from drake_mm.timing import gap_to_solutions, grasp_time
+from drake_mm.timing import gap_to_solutions
 
 ENV_ID = "drake_mm/PreGrasp-v0"
 ARM_JOINT_SETS = {
@@ -132,6 +133,7 @@ class PreGraspEnv(gym.Env):
         noise = PoseNoiseModel.from_config(self.scenario.noise, noise_scale)
         self.scene = SteppedScene(self.station, noise)
         self.solver = IkSetSolver(self.station)
+        self.grasp_motion = GraspMotionPlanner(self.station, self.solver)
         self.rw = self.scenario.rewards
         self.horizon = self.scenario.control.horizon
         hi = np.r_[10.0, 10.0, 1.0, 1.0, np.full(n, 2 * np.pi)].astype(np.float32)
@@ -247,15 +249,15 @@ class PreGraspEnv(gym.Env):
             sols = self.ik_solutions(sim.base_pose, sim.object_pose)
             n_ik = len(sols)
             terms["grasp_ik"] = rw.alpha4 * n_ik
+            collided, cats = False, []
             if n_ik:
-                st = self.station
-                manip_time = grasp_time(
-                    sim.q_arm, sols, self.v_arm, self.a_arm, st.arm_lower, st.arm_upper
-                ).time
+                motion = self.grasp_motion.plan(sim.base_pose, sim.object_pose, sim.q_arm)
                 # Eq. (6): the solution closest to the current s_arm.
                 terms["arm_grasp"] = rw.alpha5 / (1.0 + self.arm_gap(sols))
-                success = True
-            collided, cats = False, []
+                if motion.ok:
+                    manip_time, success = motion.time, True
+                else:  # grasp_motion.path pregrasp: no collision-free grasp motion
+                    collided, cats = True, [f"grasp motion: {motion.collision}"]
             self._obs_pose = sim.observe()
         else:
             r = sim.step(v, omega, qdot)

@@ -28,6 +28,7 @@ from pydrake.systems.controllers import InverseDynamics
 from pydrake.systems.framework import Context, Diagram, DiagramBuilder, EventStatus
 
 from drake_mm.config import Scenario
+from drake_mm.grasp_motion import GraspMotion, GraspMotionPlanner
 from drake_mm.ik_set import IkSetSolver
 from drake_mm.noise import PoseNoiseModel
 from drake_mm.scenes import Scene
@@ -112,12 +113,15 @@ def build_simulation(
         scenario, meshcat, builder=builder, time_step=scenario.sim.time_step, prefix="sim"
     )
     plant, h = station.plant, scenario.sim.time_step
-    solver = IkSetSolver(make_station(scenario))  # the grasp target, on a kinematic twin
+    twin = make_station(scenario)  # the grasp motion is planned on a kinematic twin
+    solver = IkSetSolver(twin)
+    planner = GraspMotionPlanner(twin, solver)
 
-    def solutions(base_pose, object_pose) -> np.ndarray:
-        return solver.compute(base_pose, object_pose, reasons=False).all_solutions()
+    def grasp_motion(base_pose, object_pose, q_arm) -> tuple[int, GraspMotion]:
+        ik_set = solver.compute(base_pose, object_pose, reasons=False)
+        return ik_set.count, planner.plan(base_pose, object_pose, q_arm, ik_set)
 
-    reference = builder.AddNamedSystem("reference", MotionReference(station, solutions))
+    reference = builder.AddNamedSystem("reference", MotionReference(station, grasp_motion))
     noise = PoseNoiseModel.from_config(scenario.noise, noise_scale)
     sensor = builder.AddNamedSystem("sensor", PoseSensor(station, noise, scenario.control.dt))
     period = scenario.sim.contact_period or h

@@ -17,7 +17,17 @@ from drake_mm.methods import MethodContext
 from drake_mm.scenes import Scene
 from drake_mm.se2 import wrap_angle
 from drake_mm.sim.diagram import Simulation, build_simulation, reset_episode
-from drake_mm.sim.systems import DONE, ERR_ARM, ERR_BASE, GRASP, IK_COUNT, INTENT, MODE
+from drake_mm.sim.systems import (
+    BLOCKED,
+    DONE,
+    ERR_ARM,
+    ERR_BASE,
+    GRASP,
+    IK_COUNT,
+    INTENT,
+    MODE,
+    bits_reasons,
+)
 
 NO_TRUE_IK = "no IK solution for the true object pose"
 #: The columns the simulator adds to an episode row: the largest distance (m) of the base from
@@ -67,6 +77,8 @@ def episode_row(sim: Simulation, scene: Scene, method: str, wall_s: float = floa
         failure = "collision: " + ", ".join(cats)
     elif grasped and ref[IK_COUNT] == 0:
         failure = NO_TRUE_IK
+    elif grasped and ref[BLOCKED]:
+        failure = "collision: grasp motion: " + bits_reasons(int(ref[BLOCKED]))
     elif not grasped:
         failure = outcome.get("failure") or "no grasp within the time limit"
     success = not failure

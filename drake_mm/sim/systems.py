@@ -16,13 +16,14 @@ from pydrake.common.value import AbstractValue
 from pydrake.geometry import QueryObject
 from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
 
-from drake_mm.collision import Contact, classify_contacts
+from drake_mm.collision import CATEGORIES, Contact, classify_contacts
 from drake_mm.execution import Command
+from drake_mm.grasp_motion import GraspMotion
 from drake_mm.noise import PoseNoiseModel
 from drake_mm.se2 import relative, wrap_angle
 from drake_mm.station import Station
 from drake_mm.stepped import integrate_unicycle
-from drake_mm.timing import grasp_time, motion_progress
+from drake_mm.timing import joint_motion_time, motion_progress
 
 COMMAND_SIZE = 10
 
@@ -39,12 +40,32 @@ POSE, Q, V, W, QDOT = slice(0, 3), slice(3, 9), 9, 10, slice(11, 17)
 MODE, T_DECIDE, T_PATH, Q_FROM, Q_TO, T_MOTION = 17, 18, 19, slice(20, 26), slice(26, 32), 32
 INTENT, ACC_V, ACC_W, QDDOT, OBJECT = 33, 34, 35, slice(36, 42), slice(42, 45)
 ERR_BASE, ERR_ARM, IK_COUNT = 45, 46, 47
-REFERENCE_SIZE = 48
+# The grasp motion's waypoints after the current segment (two at most, row-major), their count,
+# and, for a grasp without a collision-free motion, its reasons (:func:`reason_bits`).
+QUEUE, N_QUEUED, BLOCKED = slice(48, 60), 60, 61
+REFERENCE_SIZE = 62
+#: What a blocked grasp motion reports besides contact categories (bit ``len(CATEGORIES)``).
+NO_PREGRASP = "no pre-grasp configuration"
 #: Modes of the reference: tracking commands, stopping (base and arm to rest), the grasp
 #: motion, done (at rest, the episode is over).
 DRIVE, STOPPING, GRASPING, DONE = 0, 1, 2, 3
 #: Intents of a stop: a grasp motion follows, or nothing.
 GRASP, STOP = 1, 2
+
+
+def reason_bits(reasons: str) -> int:
+    """A blocked grasp motion's reasons (``GraspMotion.collision``: categories of
+    :data:`drake_mm.collision.CATEGORIES`, comma-separated, or :data:`NO_PREGRASP`) as bits."""
+    bits = 0
+    for r in filter(None, (r.strip() for r in reasons.split(","))):
+        bits |= 1 << (CATEGORIES.index(r) if r in CATEGORIES else len(CATEGORIES))
+    return bits or 1 << len(CATEGORIES)
+
+
+def bits_reasons(bits: int) -> str:
+    """The inverse of :func:`reason_bits`."""
+    names = [*CATEGORIES, NO_PREGRASP]
+    return ", ".join(n for i, n in enumerate(names) if bits >> i & 1)
 
 
 def _toward(value: np.ndarray, target: np.ndarray, step: np.ndarray) -> np.ndarray:
@@ -89,9 +110,10 @@ class MotionReference(LeafSystem):
     most ``accel_max h`` (base forward), ``alpha_max h`` (turn) and ``acceleration_max h`` (each
     joint); the reference pose integrates them (the unicycle's exact arc over ``h``, the arm
     linearly within its joint limits). A grasp or stop command brings every velocity to zero
-    the same way; a grasp then moves the arm from rest to rest to the fastest IK solution for
-    the true object pose at the base pose where the robot stopped (the target and the time of
-    the stepped scene's grasp, :func:`drake_mm.timing.grasp_time`).
+    the same way; a grasp then runs the grasp motion for the true object pose at the base pose
+    where the robot stopped, segment by segment from rest to rest (the stepped scene's grasp
+    motion, :class:`drake_mm.grasp_motion.GraspMotionPlanner`: its waypoints and times); a
+    grasp without a collision-free motion ends the episode at rest (``BLOCKED``).
 
     Input ports: ``command`` (10, see the module docstring), ``state`` (the plant's state).
     Output ports: ``desired_state`` (the plant's q and v), ``desired_acceleration`` (the
@@ -99,14 +121,19 @@ class MotionReference(LeafSystem):
 
     Args:
         station: The simulated station (its plant's position and velocity order).
-        grasp_solutions: ``(base_pose, object_pose) -> (K, 6)`` IK solutions of the grasp.
+        grasp_motion: ``(base_pose, object_pose, q_arm) -> (|IK|, GraspMotion)``: the IK set's
+            size for the object at the base pose and the grasp motion from ``q_arm``.
     """
 
-    def __init__(self, station: Station, grasp_solutions: Callable[[Any, Any], np.ndarray]):
+    def __init__(
+        self,
+        station: Station,
+        grasp_motion: Callable[[Any, Any, Any], tuple[int, GraspMotion]],
+    ):
         super().__init__()
         sc = station.scenario
         self._station = station
-        self._solutions = grasp_solutions
+        self._grasp_motion = grasp_motion
         self._h = float(station.plant.time_step())
         self._nq, self._nv = station.plant.num_positions(), station.plant.num_velocities()
         self._base_q, self._arm_q, self._obj_q = station.base_q, station.arm_q, station.object_q
@@ -198,7 +225,7 @@ class MotionReference(LeafSystem):
             x[QDDOT], x[QDOT], x[Q] = (qdot - x[QDOT]) / h, qdot, q
             if t + h >= x[T_PATH] + x[T_MOTION]:
                 x[Q], x[QDOT], x[QDDOT] = x[Q_TO], 0.0, 0.0
-                mode = DONE
+                mode = self._next_segment(x)
         else:
             x[ACC_V] = x[ACC_W] = 0.0
             x[QDDOT] = 0.0
@@ -207,13 +234,35 @@ class MotionReference(LeafSystem):
 
     def _start_grasp(self, x: np.ndarray, base_pose: np.ndarray, t: float) -> int:
         """Plans the grasp motion from the reference arm at rest (returns the next mode)."""
-        st = self._station
-        sols = self._solutions(base_pose, x[OBJECT])
-        x[IK_COUNT] = len(sols)
-        if not len(sols):
+        count, motion = self._grasp_motion(base_pose, x[OBJECT], x[Q])
+        x[IK_COUNT] = count
+        if not count:
             return DONE
-        choice = grasp_time(x[Q], sols, self._qdot_lim, self._qddot_lim, st.arm_lower, st.arm_upper)
-        x[Q_FROM], x[Q_TO], x[T_PATH], x[T_MOTION] = x[Q], choice.target, t, choice.time
+        if not motion.ok:
+            x[BLOCKED] = reason_bits(motion.collision)
+            return DONE
+        rest = motion.waypoints[1:]
+        x[Q_FROM], x[Q_TO], x[T_PATH], x[T_MOTION] = (
+            x[Q],
+            motion.waypoints[0],
+            t,
+            motion.durations[0],
+        )
+        x[N_QUEUED] = len(rest)
+        x[QUEUE] = np.r_[rest.ravel(), np.zeros(12 - rest.size)]
+        return GRASPING
+
+    def _next_segment(self, x: np.ndarray) -> int:
+        """At the end of a grasp-motion segment: starts the next queued one (from rest, at the
+        segment's nominal end) and returns GRASPING, or DONE after the last."""
+        if x[N_QUEUED] < 1:
+            return DONE
+        queue = x[QUEUE].reshape(2, 6)
+        x[T_PATH] += x[T_MOTION]
+        x[Q_FROM], x[Q_TO] = x[Q_TO], queue[0]
+        x[T_MOTION] = float(joint_motion_time(x[Q_FROM], x[Q_TO], self._qdot_lim, self._qddot_lim))
+        x[QUEUE] = np.r_[queue[1], np.zeros(6)]
+        x[N_QUEUED] -= 1
         return GRASPING
 
 

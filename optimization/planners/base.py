@@ -8,7 +8,6 @@ import numpy as np
 
 from drake_mm.ik_set import IkSetSolver
 from drake_mm.station import Station
-from drake_mm.timing import grasp_time_or_inf
 from optimization.irm import Irm
 from optimization.navigation import Path, plan_path
 
@@ -112,17 +111,3 @@ class Timer:
 
     def __exit__(self, *exc):
         self.seconds = time.perf_counter() - self.t0
-
-
-def grasp_time_from(station: Station, q_from: np.ndarray, solutions: np.ndarray) -> float:
-    """Manipulation time (s) to the fastest solution over its 2 pi-equivalents, under the
-    scenario's joint limits; +inf without solutions."""
-    arm = station.scenario.arm
-    return grasp_time_or_inf(
-        q_from,
-        solutions,
-        arm.velocity_limits(),
-        arm.acceleration_limits(),
-        station.arm_lower,
-        station.arm_upper,
-    )
