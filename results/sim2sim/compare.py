@@ -1,0 +1,120 @@
+"""The sim-to-sim table: the same methods on the same scenes in the stepped scene and in
+Drake's simulator, side by side (issue 20, deliverable 4).
+
+    .venv/bin/python results/sim2sim/compare.py STEPPED_DIR SIMULATOR_DIR [--out results/sim2sim]
+
+Both folders are ``drake-mm evaluate`` outputs (``episodes.csv``), the first with the default
+``--backend stepped``, the second with ``--backend simulator``, of the same seed, noise and
+scenario. Only the (method, scene) pairs present in both are compared, so a stepped run over
+more scenes (the 2000 of Table I) pairs with a simulator run over its first scenes (scene i of
+a seed does not depend on how many are drawn). Per method and backend: success, mean
+navigation / manipulation / total time over the episodes both backends solve (paired, so the
+difference is the backends' and not the scenes'), the grasps whose motion collides or has no
+collision-free motion, and the failure categories. Written: ``table.md`` and ``summary.json``
+(with both folders and this command).
+"""
+
+import argparse
+import csv
+import json
+import sys
+from collections import Counter
+from pathlib import Path
+
+
+def _rows(folder: Path) -> dict[tuple[str, int], dict]:
+    with open(folder / "episodes.csv") as f:
+        return {(r["method"], int(r["scene"])): r for r in csv.DictReader(f)}
+
+
+def _category(row: dict, dt: float) -> str:
+    """A failure's category. A simulated collision at or after the instant of the control
+    step that decided the grasp (``steps`` x ``dt``; the row's ``nav_time`` is the collision
+    instant when it came first) happened while stopping or in the grasp motion."""
+    failure = row["failure"]
+    if not failure:
+        return ""
+    if failure.startswith("collision: grasp motion"):
+        return "no free grasp motion"
+    if failure.startswith("collision"):
+        after = float(row["nav_time"]) >= int(row["steps"]) * dt - 1e-6
+        where = "after the grasp decision" if after else "while driving"
+        return f"collision {where} ({failure.removeprefix('collision: ')})"
+    return failure
+
+
+def _mean(values: list[float]) -> float | None:
+    return round(sum(values) / len(values), 3) if values else None
+
+
+def compare(stepped: Path, simulated: Path, dt: float = 1.5) -> dict:
+    a, b = _rows(stepped), _rows(simulated)
+    keys = sorted(set(a) & set(b))
+    if not keys:
+        raise SystemExit(f"no (method, scene) pair is in both {stepped} and {simulated}")
+    out: dict = {}
+    for method in dict.fromkeys(k[0] for k in keys):
+        mk = [k for k in keys if k[0] == method]
+        both = [k for k in mk if a[k]["success"] == "1" and b[k]["success"] == "1"]
+        entry: dict = {"scenes": len(mk), "solved_by_both": len(both)}
+        for name, rows in (("stepped", a), ("simulator", b)):
+            success = [rows[k]["success"] == "1" for k in mk]
+            entry[name] = {
+                "success_pct": round(100.0 * sum(success) / len(mk), 2),
+                **{
+                    f"{t}_time": _mean([float(rows[k][f"{t}_time"]) for k in both])
+                    for t in ("nav", "manip", "total")
+                },
+                "failures": dict(Counter(c for k in mk if (c := _category(rows[k], dt)))),
+            }
+        out[method] = entry
+    return out
+
+
+def table(result: dict) -> str:
+    lines = [
+        "| Method | backend | success (%) | nav (s) | manip (s) | total (s) | failures |",
+        "|---|---|---:|---:|---:|---:|---|",
+    ]
+    for method, e in result.items():
+        for name in ("stepped", "simulator"):
+            r = e[name]
+            fails = "; ".join(f"{c} {n}" for c, n in sorted(r["failures"].items())) or "–"
+            lines.append(
+                f"| {method.upper()} | {name} | {r['success_pct']:.2f} | {r['nav_time']} | "
+                f"{r['manip_time']} | {r['total_time']} | {fails} |"
+            )
+    lines.append("")
+    lines.append(
+        "Times: means over the scenes both backends solve (per method: "
+        + ", ".join(
+            f"{m.upper()} {e['solved_by_both']} of {e['scenes']}" for m, e in result.items()
+        )
+        + ")."
+    )
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("stepped", type=Path)
+    ap.add_argument("simulator", type=Path)
+    ap.add_argument("--out", type=Path, default=Path(__file__).parent)
+    ap.add_argument("--dt", type=float, default=1.5, help="control step of both runs (s)")
+    args = ap.parse_args(argv)
+    result = compare(args.stepped, args.simulator, args.dt)
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "table.md").write_text(table(result))
+    record = {
+        "command": " ".join(["python", "results/sim2sim/compare.py", *(argv or sys.argv[1:])]),
+        "stepped": str(args.stepped),
+        "simulator": str(args.simulator),
+        "methods": result,
+    }
+    (args.out / "summary.json").write_text(json.dumps(record, indent=2) + "\n")
+    print(table(result), end="")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
