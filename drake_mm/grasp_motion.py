@@ -35,7 +35,13 @@ import numpy as np
 from drake_mm.config import GRASP_PATHS
 from drake_mm.ik_set import IkSet, IkSetSolver
 from drake_mm.station import Station
-from drake_mm.timing import ELBOW, grasp_time, joint_motion_time, nearest_equivalent
+from drake_mm.timing import (
+    ELBOW,
+    grasp_time,
+    joint_motion_time,
+    motion_progress,
+    nearest_equivalent,
+)
 from drake_mm.ur_kinematics import analytic_ik, wrap_to_pi
 
 #: Pre-grasp offsets tried, as fractions of ``grasp_motion.pregrasp_offset``.
@@ -82,8 +88,6 @@ class GraspMotion:
     def configuration(self, q_from: np.ndarray, t: float, v_max, a_max) -> np.ndarray:
         """The arm's configuration ``t`` seconds into the motion (each segment's synchronised
         trapezoidal profile, :func:`drake_mm.timing.motion_progress`)."""
-        from drake_mm.timing import motion_progress
-
         q = np.asarray(q_from, float)
         for target, duration in zip(self.waypoints, self.durations):
             if t < duration:
@@ -99,11 +103,11 @@ class GraspMotionPlanner:
 
     Args:
         station: The station (its grasps, TCP offset, joint limits and collision filters).
-        path: One of :data:`GRASP_PATHS` (default: the scenario's ``grasp_motion.path``).
         solver: The IK set solver to check with (default: a new one on ``station``).
         offset: The pre-grasp offset (m; default ``grasp_motion.pregrasp_offset``).
         resolution: Collision-check spacing (rad of the largest joint travel; default
             ``grasp_motion.resolution``).
+        path: One of :data:`GRASP_PATHS` (default: the scenario's ``grasp_motion.path``).
     """
 
     def __init__(

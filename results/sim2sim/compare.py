@@ -2,6 +2,7 @@
 Drake's simulator, side by side (issue 20, deliverable 4).
 
     .venv/bin/python results/sim2sim/compare.py STEPPED_DIR SIMULATOR_DIR [--out results/sim2sim]
+        [--labels stepped,simulator]
 
 Both folders are ``drake-mm evaluate`` outputs (``episodes.csv``), the first with the default
 ``--backend stepped``, the second with ``--backend simulator``, of the same seed, noise and
@@ -11,7 +12,9 @@ a seed does not depend on how many are drawn). Per method and backend: success, 
 navigation / manipulation / total time over the episodes both backends solve (paired, so the
 difference is the backends' and not the scenes'), the grasps whose motion collides or has no
 collision-free motion, and the failure categories. Written: ``table.md`` and ``summary.json``
-(with both folders and this command).
+(with both folders and this command). Any two evaluations of the same scenes pair the same way
+(``--labels`` names their columns: e.g. two grasp-motion paths in one backend); a folder
+argument may join several with ``+`` (``results/comparison+results/comparison/servo``).
 """
 
 import argparse
@@ -23,8 +26,13 @@ from pathlib import Path
 
 
 def _rows(folder: Path) -> dict[tuple[str, int], dict]:
-    with open(folder / "episodes.csv") as f:
-        return {(r["method"], int(r["scene"])): r for r in csv.DictReader(f)}
+    """(method, scene) -> row of a folder's ``episodes.csv`` (folders joined by ``+``: all of
+    theirs, the later winning)."""
+    out = {}
+    for part in str(folder).split("+"):
+        with open(Path(part) / "episodes.csv") as f:
+            out.update({(r["method"], int(r["scene"])): r for r in csv.DictReader(f)})
+    return out
 
 
 def _category(row: dict, dt: float) -> str:
@@ -47,7 +55,9 @@ def _mean(values: list[float]) -> float | None:
     return round(sum(values) / len(values), 3) if values else None
 
 
-def compare(stepped: Path, simulated: Path, dt: float = 1.5) -> dict:
+def compare(
+    stepped: Path, simulated: Path, dt: float = 1.5, labels=("stepped", "simulator")
+) -> dict:
     a, b = _rows(stepped), _rows(simulated)
     keys = sorted(set(a) & set(b))
     if not keys:
@@ -57,7 +67,7 @@ def compare(stepped: Path, simulated: Path, dt: float = 1.5) -> dict:
         mk = [k for k in keys if k[0] == method]
         both = [k for k in mk if a[k]["success"] == "1" and b[k]["success"] == "1"]
         entry: dict = {"scenes": len(mk), "solved_by_both": len(both)}
-        for name, rows in (("stepped", a), ("simulator", b)):
+        for name, rows in zip(labels, (a, b)):
             success = [rows[k]["success"] == "1" for k in mk]
             entry[name] = {
                 "success_pct": round(100.0 * sum(success) / len(mk), 2),
@@ -71,13 +81,13 @@ def compare(stepped: Path, simulated: Path, dt: float = 1.5) -> dict:
     return out
 
 
-def table(result: dict) -> str:
+def table(result: dict, labels=("stepped", "simulator"), column: str = "backend") -> str:
     lines = [
-        "| Method | backend | success (%) | nav (s) | manip (s) | total (s) | failures |",
+        f"| Method | {column} | success (%) | nav (s) | manip (s) | total (s) | failures |",
         "|---|---|---:|---:|---:|---:|---|",
     ]
     for method, e in result.items():
-        for name in ("stepped", "simulator"):
+        for name in labels:
             r = e[name]
             fails = "; ".join(f"{c} {n}" for c, n in sorted(r["failures"].items())) or "–"
             lines.append(
@@ -101,18 +111,24 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("simulator", type=Path)
     ap.add_argument("--out", type=Path, default=Path(__file__).parent)
     ap.add_argument("--dt", type=float, default=1.5, help="control step of both runs (s)")
+    ap.add_argument("--labels", default="stepped,simulator", help="the two columns' names")
     args = ap.parse_args(argv)
-    result = compare(args.stepped, args.simulator, args.dt)
+    labels = tuple(args.labels.split(","))
+    if len(labels) != 2 or len(set(labels)) != 2:
+        raise SystemExit(f"--labels: two different names, got {args.labels!r}")
+    result = compare(args.stepped, args.simulator, args.dt, labels)
+    column = "backend" if labels == ("stepped", "simulator") else "run"
+    text = table(result, labels, column)
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "table.md").write_text(table(result))
+    (args.out / "table.md").write_text(text)
     record = {
         "command": " ".join(["python", "results/sim2sim/compare.py", *(argv or sys.argv[1:])]),
-        "stepped": str(args.stepped),
-        "simulator": str(args.simulator),
+        labels[0]: str(args.stepped),
+        labels[1]: str(args.simulator),
         "methods": result,
     }
     (args.out / "summary.json").write_text(json.dumps(record, indent=2) + "\n")
-    print(table(result), end="")
+    print(text, end="")
     return 0
 
 
