@@ -270,20 +270,20 @@ def test_the_sim2sim_table_pairs_scenes_and_sorts_failures(tmp_path):
     spec = importlib.util.spec_from_file_location("sim2sim_compare", path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    head = "method,scene,success,failure,nav_time,manip_time,total_time,steps,grasp_by\n"
+    head = "method,scene,success,failure,nav_time,manip_time,total_time,steps,grasp_by"
     stepped = tmp_path / "a"
     simulated = tmp_path / "b"
     stepped.mkdir()
     simulated.mkdir()
     (stepped / "episodes.csv").write_text(
-        head + "m,0,1,,18,2,20,12,planner\nm,1,1,,21,3,24,14,planner\n"
+        head + "\nm,0,1,,18,2,20,12,planner\nm,1,1,,21,3,24,14,planner\n"
         "m,2,0,collision: grasp motion: arm-object,15,nan,nan,10,planner\n"
         "m,3,1,,15,1,16,10,planner\n"  # scene 3 is not simulated: not compared
     )
     (simulated / "episodes.csv").write_text(
-        head + "m,0,1,,18,3,21,12,planner\n"
-        "m,1,0,collision: arm-object,21,nan,nan,14,planner\n"  # at the decision instant
-        "m,2,0,collision: base-table,14.2,nan,nan,10,\n"  # before it: while driving
+        head + ",sim_time\nm,0,1,,18,3,21,12,planner,21\n"
+        "m,1,0,collision: arm-object,21,nan,nan,14,planner,22\n"  # at the decision instant
+        "m,2,0,collision: base-table,14.2,nan,nan,10,,14.2\n"  # before it: while driving
     )
     result = mod.compare(stepped, simulated, dt=1.5)["m"]
     assert (result["scenes"], result["solved_by_both"]) == (3, 1)
