@@ -246,12 +246,15 @@ class PreGraspEnv(gym.Env):
         manip_time: float | None = None
         success = False
         if grasp:
-            sols = self.ik_solutions(sim.base_pose, sim.object_pose)
+            base, obj = sim.base_pose, sim.object_pose
+            far = np.hypot(*(base[:2] - obj[:2])) > REACH
+            ik_set = None if far else self.solver.compute(base, obj, reasons=False)
+            sols = np.zeros((0, 6)) if ik_set is None else ik_set.all_solutions()
             n_ik = len(sols)
             terms["grasp_ik"] = rw.alpha4 * n_ik
             collided, cats = False, []
             if n_ik:
-                motion = self.grasp_motion.plan(sim.base_pose, sim.object_pose, sim.q_arm)
+                motion = self.grasp_motion.plan(base, obj, sim.q_arm, ik_set)
                 # Eq. (6): the solution closest to the current s_arm.
                 terms["arm_grasp"] = rw.alpha5 / (1.0 + self.arm_gap(sols))
                 if motion.ok:
