@@ -39,7 +39,6 @@ from drake_mm.timing import (
     ELBOW,
     grasp_time,
     joint_motion_time,
-    motion_progress,
     nearest_equivalent,
 )
 from drake_mm.ur_kinematics import analytic_ik, wrap_to_pi
@@ -84,18 +83,6 @@ class GraspMotion:
     def target(self) -> np.ndarray:
         """The grasp configuration driven to (the last waypoint)."""
         return self.waypoints[-1]
-
-    def configuration(self, q_from: np.ndarray, t: float, v_max, a_max) -> np.ndarray:
-        """The arm's configuration ``t`` seconds into the motion (each segment's synchronised
-        trapezoidal profile, :func:`drake_mm.timing.motion_progress`)."""
-        q = np.asarray(q_from, float)
-        for target, duration in zip(self.waypoints, self.durations):
-            if t < duration:
-                s = float(motion_progress(q, target, t, v_max, a_max))
-                return q + s * (target - q)
-            t -= duration
-            q = target
-        return q.copy()
 
 
 class GraspMotionPlanner:

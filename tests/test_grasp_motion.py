@@ -95,7 +95,6 @@ def test_pregrasp_motion_is_collision_free_and_backs_off_along_the_approach(setu
     times = [joint_motion_time(q_from, motion.waypoints[0], v, a)]
     times.append(joint_motion_time(motion.waypoints[0], motion.waypoints[1], v, a))
     assert motion.time == pytest.approx(sum(times), rel=1e-12)
-    assert motion.configuration(q_from, motion.time + 1.0, v, a) == pytest.approx(motion.target)
 
 
 def test_no_faster_direct_motion_is_free(setup):
