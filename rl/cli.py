@@ -49,6 +49,7 @@ def train_config(args):
         layer1_reach=bool(getattr(args, "layer1_reach", False)),
         layer2_wait_robust=bool(getattr(args, "layer2_wait_robust", False)),
         layer2_grasp_success=bool(getattr(args, "layer2_grasp_success", False)),
+        layer3_pregrasp=bool(getattr(args, "layer3_pregrasp", False)),
     )
     if args.steps_per_layer:
         try:
@@ -478,6 +479,12 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="layer 2's grasp reward +alpha4 for a grasp that succeeds, -alpha4 for one that "
         "fails (default: eq. (4), alpha4 |IK|)",
+    )
+    tr.add_argument(
+        "--layer3-pregrasp",
+        action="store_true",
+        help="layer 3's rewards (6), (7) toward the IK solutions' pre-grasp configurations, 5 cm "
+        "back along the approach, for grasp_motion.path pregrasp (default: toward the solutions)",
     )
     tr.add_argument(
         "--lower-from",

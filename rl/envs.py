@@ -164,6 +164,25 @@ class PreGraspEnv(gym.Env):
             return np.zeros((0, 6))
         return self.solver.compute(base, obj, reasons=False).all_solutions()
 
+    def pregrasp_configurations(self, base_pose, object_pose, k: int = 1) -> np.ndarray:
+        """Pre-grasp configurations (K, 6) of the IK solutions at a base pose for an object pose
+        (both planar, in W): per solution, the nearest analytic branch with the TCP
+        ``PREGRASP_FRACTIONS[k]`` x ``grasp_motion.pregrasp_offset`` back along the grasp's
+        approach axis (:meth:`GraspMotionPlanner.pregrasp_configuration`); solutions without
+        one are left out."""
+        base = np.asarray(base_pose, float)
+        obj = np.asarray(object_pose, float)
+        if np.hypot(*(base[:2] - obj[:2])) > REACH:
+            return np.zeros((0, 6))
+        ik_set = self.solver.compute(base, obj, reasons=False)
+        out = [
+            q_p
+            for g, grasp in enumerate(ik_set.grasps)
+            for q_g in grasp.solutions
+            if (q_p := self.grasp_motion.pregrasp_configuration(ik_set, g, q_g, k)) is not None
+        ]
+        return np.asarray(out, float).reshape(-1, 6)
+
     def robust_here(self, sigmas: float) -> bool:
         """Whether the IK set at the current base pose is non-empty for the *true* object pose
         and for it moved by +-``sigmas`` noise standard deviations (at the true distance) along

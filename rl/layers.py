@@ -72,6 +72,10 @@ def frozen(model) -> Policy:
 #: object's yaw in B; each arm joint is within +-2 pi (rad). ``tests/test_policy_io.py`` keeps
 #: them equal to the environment's own.
 _OBS_OBJ_BOUND = (10.0, 10.0, 1.0, 1.0)
+#: Layer 3's pre-grasp target with ``pregrasp``: the index into
+#: :data:`drake_mm.grasp_motion.PREGRASP_FRACTIONS` (1: half of ``grasp_motion.pregrasp_offset``,
+#: 5 cm by default, more than twice the pose noise's sigma at grasping distance).
+PREGRASP_TARGET = 1
 
 
 def layer_spaces(layer: str, arm_joints: int) -> tuple[spaces.Box, spaces.Box]:
@@ -274,13 +278,33 @@ class GraspLayerEnv(_Layer):
 
 class ArmLayerEnv(_Layer):
     """Layer 3: pre-grasp arm motion, with frozen approaching and grasp-decision policies and
-    the BP-Net shaped reward (eq. 7)."""
+    the BP-Net shaped reward (eq. 7).
+
+    Args:
+        env: The acting environment.
+        pi_base, pi_grasp: The frozen lower layers.
+        bpnet: BP-Net of eq. (7); None: no shaped reward.
+        pregrasp: Eqs. (6) and (7) measure the gap to the IK solutions' *pre-grasp
+            configurations* (the TCP :data:`PREGRASP_TARGET` of ``grasp_motion.pregrasp_offset``
+            back along the approach axis) instead of to the solutions: pi_arm pre-positions
+            the gripper in front of the grasp, where the collision-checked grasp motion
+            (``grasp_motion.path: pregrasp``) closes in along the approach, rather than beside
+            the object, where the motion must detour round it. False: the paper's.
+    """
 
     terms = ("arm_grasp", "arm_collision", "arm_shaped")
 
-    def __init__(self, env: ActingEnv, pi_base: Policy, pi_grasp: Policy, bpnet=None):
+    def __init__(
+        self,
+        env: ActingEnv,
+        pi_base: Policy,
+        pi_grasp: Policy,
+        bpnet=None,
+        pregrasp: bool = False,
+    ):
         super().__init__(env)
         self.pi_base, self.pi_grasp, self.bpnet = pi_base, pi_grasp, bpnet
+        self.pregrasp = pregrasp
         lo, hi = env.obs_low, env.obs_high
         self.observation_space = spaces.Box(
             np.r_[lo, -1.0, -1.0, -1.0].astype(np.float32),
@@ -304,10 +328,16 @@ class ArmLayerEnv(_Layer):
         (object at the current estimate), gap in the infinity norm over s_arm."""
         env = self.env
         base = self.bpnet.grasp_base_pose(env.scene.base_pose, self._obs[:4])
-        sols = env.ik_solutions(base, env.object_estimate_world())
+        sols = self._targets(base, env.object_estimate_world())
         if len(sols) == 0:
             return 0.0
         return env.rw.alpha7 / (1.0 + env.arm_gap(sols))
+
+    def _targets(self, base_pose, object_pose) -> np.ndarray:
+        """The configurations eqs. (6) and (7) measure s_arm against (see ``pregrasp``)."""
+        if self.pregrasp:
+            return self.env.pregrasp_configurations(base_pose, object_pose, PREGRASP_TARGET)
+        return self.env.ik_solutions(base_pose, object_pose)
 
     def step(self, action):
         a = self._action(action, self.n_arm)
@@ -315,6 +345,11 @@ class ArmLayerEnv(_Layer):
         self._obs, _, terminated, truncated, info = self.env.step(full)
         if self.bpnet is not None and not info["grasped"] and not info["collided"]:
             info["terms"]["arm_shaped"] = self._shaped()  # the environment leaves it 0
+        if self.pregrasp and info["grasped"] and info["terms"]["arm_grasp"]:
+            # Eq. (6) at the grasp (the robot did not move): toward the true pre-grasps.
+            scene = self.env.scene
+            targets = self._targets(scene.base_pose, scene.object_pose)
+            info["terms"]["arm_grasp"] = self.env.rw.alpha5 / (1.0 + self.env.arm_gap(targets))
         return self._layer_obs(), self._reward(info), terminated, truncated, info
 
 

@@ -63,6 +63,7 @@ def make_layer_env(
     reach_sigmas: float | None = None,
     wait_sigmas: float | None = None,
     grasp_success: bool = False,
+    arm_pregrasp: bool = False,
 ):
     """The environment layer ``layer`` trains in (see :mod:`rl.layers`): the one factory of
     ``drake-mm train`` and of the registered environments.
@@ -82,6 +83,8 @@ def make_layer_env(
             (:class:`GraspLayerEnv`); None: the environment's wait term.
         grasp_success: Layer 2's grasp term +-alpha4 for success / failure instead of
             alpha4 |IK| (:class:`GraspLayerEnv`).
+        arm_pregrasp: Layer 3's eqs. (6), (7) toward the pre-grasp configurations
+            (:class:`ArmLayerEnv`'s ``pregrasp``).
 
     Raises:
         ValueError: a layer without its lower layers, or an unknown layer.
@@ -104,7 +107,7 @@ def make_layer_env(
             grasp_success=grasp_success,
         )
     assert pi_grasp is not None  # checked above, for layer 3
-    return ArmLayerEnv(env, pi_base, pi_grasp, bpnet if shaping else None)
+    return ArmLayerEnv(env, pi_base, pi_grasp, bpnet if shaping else None, arm_pregrasp)
 
 
 def _lower_layers(folder: Path, layer: int, bpnet):

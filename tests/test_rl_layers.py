@@ -156,3 +156,51 @@ def test_layer2_grasp_success_pays_plus_or_minus_alpha4_by_the_true_ik_set():
                 assert info["terms"]["grasp_ik"] == want
                 outcomes.add(n_true > 0)
     assert outcomes == {True, False}
+
+
+def test_layer3_pregrasp_targets_stand_back_along_the_approach_and_pay_eq6_there():
+    """``pregrasp``: the targets of eqs. (6), (7) put the TCP (Drake FK) on a grasp frame moved
+    back 5 cm along its approach axis, and an arm standing on one earns eq. (6)'s full alpha5
+    at the grasp, where the paper's target (the grasp solutions) pays less."""
+    from drake_mm.grasp_motion import PREGRASP_FRACTIONS
+    from drake_mm.scenes import Scene
+    from rl.layers import PREGRASP_TARGET, ArmLayerEnv
+
+    sc = Scenario()
+    env = PreGraspEnv(sc)
+    st = env.station
+    base, obj = np.array([-0.8, 0.0, -np.pi / 2]), np.array([0.0, 0.0, 0.3])
+    targets = env.pregrasp_configurations(base, obj, PREGRASP_TARGET)
+    assert len(targets) > 0
+    back = sc.grasp_motion.pregrasp_offset * PREGRASP_FRACTIONS[PREGRASP_TARGET]
+    plant = st.plant
+    ctx = plant.CreateDefaultContext()
+    for q_p in targets:
+        plant.SetPositions(ctx, st.full_q(base, q_p, obj))
+        X = [
+            plant.CalcRelativeTransform(ctx, st.frames[f"grasp_{n}"], st.frames["tcp"])
+            for n in st.grasp_names
+        ]
+        # On some grasp frame's approach axis (z), ``back`` behind it, with its orientation.
+        assert min(
+            np.linalg.norm(x.translation() - [0.0, 0.0, -back])
+            + np.linalg.norm(x.rotation().matrix() - np.eye(3))
+            for x in X
+        ) < 1e-6
+
+    def always_grasp(obs):
+        return np.array([1.0])
+
+    def stand_still(obs):
+        return np.array([-1.0, 0.0])
+
+    paid = {}
+    for pregrasp in (False, True):
+        layer = ArmLayerEnv(env, stand_still, always_grasp, pregrasp=pregrasp)
+        layer.reset(options={"scene": Scene(0, tuple(base), tuple(obj), 7)})
+        env.scene.q_arm = targets[0].copy()  # the grasp step does not move the robot
+        _, _, term, _, info = layer.step(np.zeros(6))
+        assert term and info["grasped"]
+        paid[pregrasp] = info["terms"]["arm_grasp"]
+    assert paid[True] == sc.rewards.alpha5
+    assert 0.0 < paid[False] < sc.rewards.alpha5

@@ -21,6 +21,9 @@ Beyond the paper (the shipped six-joint ``ours``; each a ``TrainConfig`` field):
 * ``layer2_grasp_success``: layer 2's grasp term is +alpha4 for a grasp that succeeds and
   -alpha4 for one that fails, instead of eq. (4)'s alpha4 |IK| (which pays for waiting while
   the IK set grows).
+* ``layer3_pregrasp``: layer 3's eqs. (6), (7) measure the gap to the IK solutions' pre-grasp
+  configurations (5 cm back along the approach axis) instead of to the solutions, for the
+  collision-checked grasp motion (``grasp_motion.path: pregrasp``; :class:`rl.layers.ArmLayerEnv`).
 * ``execution = "ours"`` (the layered methods' default): the layers (and BP-Net's data) train
   under the execution rules they are deployed with (:func:`rl.execution.training_rules`: the
   scenario's rules except those that fire a grasp on their own, so pi_grasp decides every
@@ -84,6 +87,7 @@ class TrainConfig:
     layer1_reach: bool = False
     layer2_wait_robust: bool = False
     layer2_grasp_success: bool = False
+    layer3_pregrasp: bool = False
     select_best: bool = True
     learning_rate: float = 1e-4
     arm_learning_rate: float = 3e-4

@@ -60,6 +60,7 @@ def make_layer_env(layer: int, scenario: Scenario, cfg: TrainConfig, lower: dict
         reach_sigmas=scenario.execution.sigmas if cfg.layer1_reach else None,
         wait_sigmas=scenario.execution.sigmas if cfg.layer2_wait_robust else None,
         grasp_success=cfg.layer2_grasp_success,
+        arm_pregrasp=cfg.layer3_pregrasp,
     )
 
 
