@@ -98,11 +98,24 @@ def _per_joint(value) -> "np.ndarray":
 
 @dc.dataclass
 class ControlConfig:
-    """The stepped scene: control step, horizon and collision sampling inside one step."""
+    """The stepped scene: control step, horizon and collision sampling inside one step.
+
+    Attributes:
+        dt: Control step (s).
+        horizon: Steps per episode.
+        collision_substeps: SceneGraph queries per step.
+        arm_dynamics: ``instant`` (every committed table so far: each step's joint velocities
+            apply at once and the arm stops the instant a step ends) or ``accel_limited`` (as
+            in the simulator: the joint velocities ramp toward each command within
+            ``arm.acceleration_max`` and carry over from step to step, and a grasp decision
+            first brakes the arm to rest, its braking path collision-checked and its braking
+            time counted in the manipulation time; :class:`drake_mm.stepped.SteppedScene`).
+    """
 
     dt: float = 1.5
     horizon: int = 25
     collision_substeps: int = 3
+    arm_dynamics: str = "instant"
 
 
 @dc.dataclass
@@ -353,6 +366,8 @@ class Scenario:
 
 #: Values of ``grasp_motion.path``.
 GRASP_PATHS = ("straight", "pregrasp")
+#: How the stepped scene moves the arm between commands (``control.arm_dynamics``).
+ARM_DYNAMICS = ("instant", "accel_limited")
 #: Values of ``planners.mnmm_solver``.
 MNMM_SOLVERS = ("fast", "snopt")
 
@@ -565,6 +580,11 @@ def _validate(s: Scenario) -> Scenario:
         s.planners.mnmm_solver in MNMM_SOLVERS,
         f"scenario: planners.mnmm_solver must be one of {', '.join(MNMM_SOLVERS)}, got "
         f"{s.planners.mnmm_solver!r}",
+    )
+    need(
+        s.control.arm_dynamics in ARM_DYNAMICS,
+        f"scenario: control.arm_dynamics must be one of {', '.join(ARM_DYNAMICS)}, got "
+        f"{s.control.arm_dynamics!r}",
     )
     need(
         s.grasp_motion.path in GRASP_PATHS,

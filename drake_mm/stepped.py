@@ -5,11 +5,19 @@ A step applies a command (v, omega, six arm joint velocities) for ``control.dt``
 
 * the commands are clamped to the limits (|v| <= v_max, |omega| <= omega_max,
   |qdot| <= arm.velocity_max) and the arm to its joint limits;
-* the unicycle is integrated exactly (arc of radius v/omega), the arm linearly;
+* the unicycle is integrated exactly (arc of radius v/omega); the arm linearly under
+  ``control.arm_dynamics: instant`` (the default: each step's joint velocities apply at once
+  and the arm stops the instant the step ends), or under ``accel_limited`` (as the simulator's
+  arm) with each joint velocity ramping from the last step's toward the command within
+  ``arm.acceleration_max`` and carried over to the next step; a joint reaching its limit stops;
 * SceneGraph is queried at ``control.collision_substeps`` evenly spaced instants of the step; at
   the first colliding instant the robot stops there and the step reports the classified contacts
   (base-table, arm-table, arm-base, arm-self, arm-object);
 * the observation is the object pose in the base frame with distance-proportional noise.
+
+Before a grasp motion the arm must be at rest: :meth:`SteppedScene.brake_arm` brings every
+joint to rest within its acceleration limit (a no-op under ``instant``), checking the braking
+path for collisions; the methods count its time as manipulation (the simulator does the same).
 """
 
 import dataclasses as dc
@@ -88,11 +96,15 @@ class SteppedScene:
         self.substeps = sc.control.collision_substeps
         self.v_max, self.omega_max = sc.base.v_max, sc.base.omega_max
         self.qdot_max = sc.arm.velocity_limits()  # (6,)
+        self.qddot_max = sc.arm.acceleration_limits()  # (6,)
+        self.accel_limited = sc.control.arm_dynamics == "accel_limited"
+        self.brake_resolution = sc.grasp_motion.resolution
         self.checker = CollisionChecker(station)
         self.context = self.checker.context
         self._rng = np.random.default_rng(0)
         self.base_pose = np.zeros(3)
         self.q_arm = np.asarray(sc.arm.tucked, dtype=float).copy()
+        self.arm_velocity = np.zeros(6)  # carried between steps under accel_limited only
         self.object_pose = np.zeros(3)
         self.time = 0.0
         self.steps = 0
@@ -146,6 +158,7 @@ class SteppedScene:
             raise ValueError(f"q_arm outside the joint limits: {q_arm.tolist()}")
         self._rng = rng if rng is not None else np.random.default_rng(0)
         self.base_pose, self.object_pose, self.q_arm = base_pose, object_pose, q_arm.copy()
+        self.arm_velocity = np.zeros(6)
         self.time, self.steps = 0.0, 0
         self._write()
         contacts = self.checker.contacts() if self.checker.in_collision() else []
@@ -181,18 +194,67 @@ class SteppedScene:
         out = np.clip(c, -lim, lim)
         return out, bool(np.any(out != c))
 
+    def arm_after(self, qdot: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """(q, qdot) of the arm ``t`` s into a step commanded ``qdot`` from the current state,
+        unclamped and before the joint limits: linear under ``instant``; under
+        ``accel_limited`` each joint's velocity ramps from :attr:`arm_velocity` toward its
+        command at its acceleration limit, then holds."""
+        qdot = np.asarray(qdot, float)
+        if not self.accel_limited:
+            return self.q_arm + qdot * t, qdot.copy()
+        v0, a = self.arm_velocity, self.qddot_max
+        ramp = np.minimum(t, np.abs(qdot - v0) / a)  # time spent accelerating, per joint
+        acc = np.sign(qdot - v0) * a
+        q = self.q_arm + v0 * ramp + 0.5 * acc * ramp**2 + qdot * (t - ramp)
+        return q, v0 + acc * ramp
+
     def substep_states(
         self, v: float, omega: float, qdot: np.ndarray
     ) -> Iterator[tuple[float, np.ndarray, np.ndarray]]:
         """(t, base pose, arm) at each collision substep of one control step from the current
-        state under (v, omega, qdot), unclamped: the instants, the exact unicycle and the joint
-        clipping that :meth:`step` checks (the execution rules check planned steps with it)."""
+        state under (v, omega, qdot), unclamped: the instants, the exact unicycle, the arm's
+        motion (:meth:`arm_after`) and the joint clipping that :meth:`step` checks (the
+        execution rules check planned steps with it)."""
         st = self.station
-        start_pose, start_q = self.base_pose, self.q_arm
+        start_pose = self.base_pose
         for k in range(1, self.substeps + 1):
             t = self.dt * k / self.substeps
             pose = integrate_unicycle(start_pose, v, omega, t)
-            yield t, pose, np.clip(start_q + qdot * t, st.arm_lower, st.arm_upper)
+            q, _ = self.arm_after(qdot, t)
+            yield t, pose, np.clip(q, st.arm_lower, st.arm_upper)
+
+    def brake_arm(self) -> tuple[float, list[Contact]]:
+        """Brings the arm to rest, every joint at its acceleration limit (as the simulator's
+        arm before a grasp motion), checking the braking path every ``grasp_motion.resolution``
+        rad of the largest joint travel. Returns (braking time in s, contacts at the first
+        colliding configuration, where the arm then stays). Under ``instant`` (or at rest) the
+        arm is already still: (0.0, [])."""
+        v0, a = self.arm_velocity, self.qddot_max
+        stop = np.abs(v0) / a  # per joint
+        duration = float(stop.max())
+        if duration <= 0.0:
+            return 0.0, []
+        st = self.station
+
+        def at(t: float) -> np.ndarray:
+            tt = np.minimum(t, stop)
+            q = self.q_arm + v0 * tt - 0.5 * np.sign(v0) * a * tt**2
+            return np.clip(q, st.arm_lower, st.arm_upper)
+
+        travel = float(np.abs(at(duration) - self.q_arm).max())
+        n = max(2, int(np.ceil(travel / self.brake_resolution)) + 1)
+        contacts: list[Contact] = []
+        q = self.q_arm
+        for t in np.linspace(0.0, duration, n)[1:]:
+            q = at(t)
+            self._write(q_arm=q)
+            if self.checker.in_collision():
+                contacts = self.checker.contacts()
+                duration = float(t)
+                break
+        self.q_arm, self.arm_velocity = q, np.zeros(6)
+        self._write()
+        return duration, contacts
 
     def step(self, v: float, omega: float, qdot_arm=None) -> StepResult:
         """Advances one control step of ``dt`` under (v, omega, qdot_arm).
@@ -212,16 +274,21 @@ class SteppedScene:
         if not np.all(np.isfinite(raw)):
             raise ValueError(f"command contains NaN or inf: {raw.tolist()}")
         cmd, clamped = self.clamp(raw)
-        start_pose, start_q = self.base_pose, self.q_arm
         contacts: list[Contact] = []
         collision_time = None
-        pose, q = start_pose, start_q
+        pose, q = self.base_pose, self.q_arm
         for t, pose, q in self.substep_states(cmd[0], cmd[1], cmd[2:]):
             self._write(pose, q)
             if self.checker.in_collision():
                 contacts = self.checker.contacts()
                 collision_time = t
                 break
+        if self.accel_limited and collision_time is None:
+            q_free, velocity = self.arm_after(cmd[2:], self.dt)
+            at_limit = (q_free < self.station.arm_lower) | (q_free > self.station.arm_upper)
+            self.arm_velocity = np.where(at_limit, 0.0, velocity)
+        else:  # instant, or stopped by a collision
+            self.arm_velocity = np.zeros(6)
         self.base_pose, self.q_arm = pose, q
         self.time += self.dt if collision_time is None else collision_time
         self.steps += 1

@@ -25,6 +25,7 @@ import dataclasses as dc
 import numpy as np
 
 from drake_mm.collision import CollisionChecker
+from drake_mm.config import Scenario
 from drake_mm.execution import NO_RULES, Rules, Supervisor
 from drake_mm.grasp_motion import GraspMotionPlanner
 from drake_mm.scenes import Scene
@@ -82,6 +83,18 @@ class Episode:
             "final_theta": self.final_base_pose[2],
             "grasp_by": "planner" if self.grasped else "",
         }
+
+
+#: rad per joint: a pre-grasp waypoint counts as reached while the base still drives (under an
+#: acceleration-limited arm; an arm that stops at once reaches it exactly).
+DRIVING_REACH = 1e-3
+
+
+def arm_reach_tolerance(scenario: Scenario) -> np.ndarray:
+    """Per joint (6,), rad: the distance a joint covers from rest to rest in one control step
+    at its acceleration limit, a_j dt^2 / 4 (an acceleration-limited arm's pre-grasp waypoint
+    tolerance once the base has arrived)."""
+    return scenario.arm.acceleration_limits() * scenario.control.dt**2 / 4.0
 
 
 def braking_cap(
@@ -142,6 +155,16 @@ class Executor:
         self.rules = rules.for_planner()
         self.supervisor = Supervisor(ctx.station, scene, ctx.solver, self.rules)
         self.grasp_motion = GraspMotionPlanner(ctx.station, ctx.solver)
+        self.arrived_reach = arm_reach_tolerance(sc)
+
+    def _ramp(self, reached) -> tuple:
+        """(reached, accel, velocity) for :meth:`arm_command` in the stepped scene: under
+        ``control.arm_dynamics: accel_limited`` the arm's acceleration limits and velocity and
+        the tolerance ``reached`` (the simulator's), else an arm that stops at once."""
+        if not self.scene.accel_limited:
+            return 1e-9, None, None
+        accel = self.ctx.station.scenario.arm.acceleration_limits()
+        return reached, accel, self.scene.arm_velocity.copy()
 
     def arm_command(
         self,
@@ -254,7 +277,9 @@ class Executor:
                 if sim.steps >= self.max_steps:
                     failure = "step budget exhausted"
                     break
-                u, qdot, servoed = self.path_step(cmd, k == len(commands) - 1, obs, waypoints)
+                u, qdot, servoed = self.path_step(
+                    cmd, k == len(commands) - 1, obs, waypoints, *self._ramp(DRIVING_REACH)
+                )
                 servo_steps += servoed
                 r = sim.step(u[0], u[1], qdot)
                 obs = r.observation
@@ -267,7 +292,7 @@ class Executor:
                 break
             # Finish the pre-grasp arm motion if the base arrived first.
             while waypoints and sim.steps < self.max_steps:
-                qdot = self.arm_command(sim.q_arm, waypoints)
+                qdot = self.arm_command(sim.q_arm, waypoints, *self._ramp(self.arrived_reach))
                 if not waypoints:
                     break
                 r = sim.step(0.0, 0.0, qdot)
@@ -297,9 +322,13 @@ class Executor:
         grasped = not failure or failure == NO_TRUE_IK
         manip = float("nan")
         if success:
+            brake_time, contacts = sim.brake_arm()  # control.arm_dynamics accel_limited only
             motion = self.grasp_motion.plan(sim.base_pose, sim.object_pose, sim.q_arm, true_ik)
-            if motion.ok:
-                manip = motion.time
+            if contacts:
+                cats = sorted({c.category for c in contacts})
+                success, failure = False, "collision: " + ", ".join(cats)
+            elif motion.ok:
+                manip = brake_time + motion.time
             else:  # grasp_motion.path pregrasp: no collision-free grasp motion
                 success, failure = False, f"collision: grasp motion: {motion.collision}"
         return Episode(

@@ -41,27 +41,18 @@ import dataclasses as dc
 
 import numpy as np
 
-from drake_mm.config import Scenario
 from drake_mm.execution import Command
 from drake_mm.methods import MethodContext, get_method
 from drake_mm.se2 import compose, relative
 from drake_mm.sim.controllers import ControllerSpec
 from drake_mm.sim.systems import stopping_pose
 from drake_mm.stepped import SteppedScene
-from optimization.executor import Executor
+from optimization.executor import DRIVING_REACH, Executor, arm_reach_tolerance
 from optimization.methods import PlannerMethod
 from optimization.planners.base import Plan
 
 NO_BASE_POSE = "no valid base pose"
-#: rad per joint: a pre-grasp waypoint counts as reached while the base still drives.
-DRIVING_REACH = 1e-3
 BUDGET = "step budget exhausted"
-
-
-def arm_reach_tolerance(scenario: Scenario) -> np.ndarray:
-    """Per joint (6,), rad: the distance a joint covers from rest to rest in one control step
-    at its acceleration limit, a_j dt^2 / 4 (the simulator's pre-grasp waypoint tolerance)."""
-    return scenario.arm.acceleration_limits() * scenario.control.dt**2 / 4.0
 
 
 @dc.dataclass
@@ -125,6 +116,7 @@ class PlannerDecider:
         m, model = memory, self.model
         model.base_pose = np.asarray(base_pose, float).copy()
         model.q_arm = np.asarray(q_arm, float).copy()
+        model.arm_velocity = m.arm_vel.copy()  # what the model's rules predict from
         estimate_B = np.asarray(estimate_B, float)
         if not m.started:
             m.started = True

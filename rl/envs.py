@@ -146,6 +146,8 @@ class PreGraspEnv(gym.Env):
         self._ik_here = 0  # |IK| for the true object at the current base pose
         self._ik_before = 0  # ... and at the base pose one step earlier
         self.last_info: StepInfo | None = None
+        #: The arm configuration at the last grasp decision (before any braking).
+        self.decision_arm: np.ndarray | None = None
 
     # -- helpers ----------------------------------------------------------------------------
     def ik_count(self, base_pose=None) -> int:
@@ -271,15 +273,20 @@ class PreGraspEnv(gym.Env):
             sols = np.zeros((0, 6)) if ik_set is None else ik_set.all_solutions()
             n_ik = len(sols)
             terms["grasp_ik"] = rw.alpha4 * n_ik
-            collided, cats = False, []
-            if n_ik:
+            # Eq. (6): the solution closest to s_arm at the decision.
+            self.decision_arm = sim.q_arm.copy()
+            gap = self.arm_gap(sols)
+            brake_time, contacts = sim.brake_arm()  # control.arm_dynamics accel_limited only
+            collided, cats = bool(contacts), sorted({c.category for c in contacts})
+            if n_ik and not collided:
                 motion = self.grasp_motion.plan(base, obj, sim.q_arm, ik_set)
-                # Eq. (6): the solution closest to the current s_arm.
-                terms["arm_grasp"] = rw.alpha5 / (1.0 + self.arm_gap(sols))
+                terms["arm_grasp"] = rw.alpha5 / (1.0 + gap)
                 if motion.ok:
-                    manip_time, success = motion.time, True
+                    manip_time, success = brake_time + motion.time, True
                 else:  # grasp_motion.path pregrasp: no collision-free grasp motion
                     collided, cats = True, [f"grasp motion: {motion.collision}"]
+            if {"arm-self", "arm-base"} & set(cats):
+                terms["arm_collision"] = rw.alpha6
             self._obs_pose = sim.observe()
         else:
             r = sim.step(v, omega, qdot)

@@ -349,7 +349,8 @@ class ArmLayerEnv(_Layer):
             # Eq. (6) at the grasp (the robot did not move): toward the true pre-grasps.
             scene = self.env.scene
             targets = self._targets(scene.base_pose, scene.object_pose)
-            info["terms"]["arm_grasp"] = self.env.rw.alpha5 / (1.0 + self.env.arm_gap(targets))
+            gap = self.env.arm_gap(targets, self.env.decision_arm)
+            info["terms"]["arm_grasp"] = self.env.rw.alpha5 / (1.0 + gap)
         return self._layer_obs(), self._reward(info), terminated, truncated, info
 
 

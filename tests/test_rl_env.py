@@ -298,3 +298,31 @@ def test_registered_layer_envs_are_the_ones_training_builds():
         np.testing.assert_array_equal(np.concatenate(a), np.concatenate(b))
     with pytest.raises(ValueError, match="needs its frozen lower-layer policies"):
         gym.make(LAYER_ENV_IDS[2])
+
+
+def test_an_accel_limited_arm_brakes_before_the_grasp_motion_and_that_time_counts():
+    """``control.arm_dynamics: accel_limited``: the grasp's manipulation time is the braking
+    time (|qdot| / a, by hand) plus the grasp motion planned from where the arm came to rest
+    (the braking distance qdot^2 / (2 a) by hand, the motion by the planner)."""
+    from drake_mm.config import load_scenario
+    from drake_mm.grasp_motion import GraspMotionPlanner
+
+    sc = load_scenario(scenario_text="{control: {arm_dynamics: accel_limited}}")
+    env = PreGraspEnv(sc)
+    base, obj = (-0.8, 0.0, -np.pi / 2), (0.0, 0.0, 0.3)
+    env.reset(options={"scene": Scene(0, base, obj, 3)})
+    q0 = env.scene.q_arm.copy()
+    still = np.r_[-1.0, 0.0, np.zeros(6), -1.0]
+    turn_wrist = still.copy()
+    turn_wrist[7] = 1.0  # wrist 3 at +0.5 rad/s: after 1.5 s of ramp, 0.375 rad/s
+    _, _, term, _, info = env.step(turn_wrist)
+    assert not term
+    grasp = still.copy()
+    grasp[-1] = 1.0
+    _, _, term, _, info = env.step(grasp)
+    assert term and info["success"]
+    braked = q0.copy()
+    braked[5] += 0.28125 + 0.375**2 / (2 * 0.25)
+    motion = GraspMotionPlanner(env.station).plan(base, obj, braked)
+    assert info["manip_time"] == pytest.approx(0.375 / 0.25 + motion.time, abs=1e-9)
+    np.testing.assert_allclose(env.decision_arm[5], q0[5] + 0.28125, atol=1e-12)

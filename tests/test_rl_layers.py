@@ -182,11 +182,14 @@ def test_layer3_pregrasp_targets_stand_back_along_the_approach_and_pay_eq6_there
             for n in st.grasp_names
         ]
         # On some grasp frame's approach axis (z), ``back`` behind it, with its orientation.
-        assert min(
-            np.linalg.norm(x.translation() - [0.0, 0.0, -back])
-            + np.linalg.norm(x.rotation().matrix() - np.eye(3))
-            for x in X
-        ) < 1e-6
+        assert (
+            min(
+                np.linalg.norm(x.translation() - [0.0, 0.0, -back])
+                + np.linalg.norm(x.rotation().matrix() - np.eye(3))
+                for x in X
+            )
+            < 1e-6
+        )
 
     def always_grasp(obs):
         return np.array([1.0])

@@ -70,6 +70,29 @@ def test_turn_and_arm_follow_their_acceleration_limits():
     assert np.allclose(q[1:5], tucked[1:5], atol=1e-3)
 
 
+def test_the_accel_limited_stepped_arm_is_the_simulated_arm():
+    """``control.arm_dynamics: accel_limited``: the stepped scene's arm after each of three
+    steps of changing joint velocities is where the simulator's arm is (one start delay later),
+    within one plant step's motion; the default stepped arm is ahead by the ramps."""
+    sc = load_scenario(scenario_text="{control: {arm_dynamics: accel_limited}}")
+    h, dt = sc.sim.time_step, sc.control.dt
+    t0 = 2 * h  # as above: the plant follows a step's command two plant steps late
+    arm = [[0.4, 0.0, 0.0, 0.0, 0.0, -0.3], [-0.2, 0.0, 0.0, 0.0, 0.0, 0.4], [0.0] * 6]
+    stepped = SteppedScene(make_station(sc), PoseNoiseModel(0, 0))
+    instant = SteppedScene(make_station(load_scenario()), PoseNoiseModel(0, 0))
+    for s in (stepped, instant):
+        s.reset(START)
+    tol = 1.5 * 0.4 * h + 1e-3
+    for k, qdot in enumerate(arm, start=1):
+        r, r_instant = stepped.step(0.0, 0.0, qdot), instant.step(0.0, 0.0, qdot)
+        _, _, q = _simulate([[0.0, 0.0, *c] for c in arm], k * dt + t0, sc)
+        np.testing.assert_allclose(r.q_arm, q, atol=tol)
+        assert np.abs(r_instant.q_arm - q).max() > 10 * tol
+        # Joint 6 by hand: -0.3 rad/s after 1.2 s of ramp; then 1.5 s of ramp toward +0.4
+        # (0.075 rad/s); then 0.3 s back to rest.
+        assert stepped.arm_velocity[5] == pytest.approx([-0.3, 0.075, 0.0][k - 1], abs=1e-12)
+
+
 def test_a_drive_into_the_table_is_a_base_table_collision_in_both():
     sc = load_scenario()
     scene = Scene(0, (-1.2, 0.0, 0.0), (0.0, 0.0, 0.0), 3)

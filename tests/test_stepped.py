@@ -108,3 +108,57 @@ def test_observation_noise_is_seeded(station):
     np.testing.assert_array_equal(np.array(obs_a), np.array(obs_b))
     truth = a.true_object_in_base()
     assert np.hypot(*(obs_a[-1][:2] - truth[:2])) < 0.2  # ~1 % of ~2.5 m, far below 20 cm
+
+
+def _accel_limited():
+    from drake_mm.config import load_scenario
+    from drake_mm.station import make_station
+
+    sc = load_scenario(scenario_text="{control: {arm_dynamics: accel_limited}}")
+    return SteppedScene(make_station(sc), PoseNoiseModel(0, 0))
+
+
+def test_an_accel_limited_arm_ramps_carries_its_velocity_over_and_brakes_by_hand():
+    scene = _accel_limited()
+    scene.reset(base_pose=(3.0, 0.0, 0.0))
+    q0 = scene.q_arm.copy()
+    cmd = [0.5, 0, 0, 0, 0, -0.2]  # at 0.25 rad/s^2: 2 s and 0.8 s to reach
+    r = scene.step(0.0, 0.0, cmd)
+    # Hand computation, joint 1: still ramping after 1.5 s: 0.25 * 1.5^2 / 2 = 0.28125 rad,
+    # at 0.375 rad/s; joint 6: 0.8 s of ramp (0.08 rad) then 0.7 s at 0.2 rad/s (0.14 rad).
+    np.testing.assert_allclose(r.q_arm - q0, [0.28125, 0, 0, 0, 0, -0.22], atol=1e-12)
+    np.testing.assert_allclose(scene.arm_velocity, [0.375, 0, 0, 0, 0, -0.2], atol=1e-12)
+    # The next step starts at that velocity: 0.5 s more ramp, then 1 s at full speed.
+    r = scene.step(0.0, 0.0, cmd)
+    np.testing.assert_allclose(r.q_arm - q0, [1.0, 0, 0, 0, 0, -0.52], atol=1e-12)
+    # Braking: v / a s, v^2 / (2 a) rad further (2 s and 0.5 rad for joint 1).
+    q1 = scene.q_arm.copy()
+    duration, contacts = scene.brake_arm()
+    assert duration == pytest.approx(2.0, abs=1e-12) and contacts == []
+    np.testing.assert_allclose(scene.q_arm - q1, [0.5, 0, 0, 0, 0, -0.08], atol=1e-12)
+    assert not np.any(scene.arm_velocity)
+    assert scene.brake_arm() == (0.0, [])  # at rest
+
+
+def test_the_default_arm_stops_at_once(station):
+    scene = SteppedScene(station, PoseNoiseModel(0, 0))
+    scene.reset(base_pose=(3.0, 0.0, 0.0))
+    q0 = scene.q_arm.copy()
+    r = scene.step(0.0, 0.0, [0.5, 0, 0, 0, 0, 0])
+    assert r.q_arm[0] - q0[0] == pytest.approx(0.75, abs=1e-12)
+    assert scene.brake_arm() == (0.0, []) and np.array_equal(scene.q_arm, r.q_arm)
+
+
+def test_braking_into_the_arm_itself_is_reported_where_it_happens():
+    scene = _accel_limited()
+    scene.reset(base_pose=(3.0, 0.0, 0.0))
+    r = scene.step(0.0, 0.0, [0, 0, 0, 0, -0.5, 0])  # a free step toward the upper arm...
+    assert not r.collided
+    q1, v1 = scene.q_arm.copy(), scene.arm_velocity.copy()
+    duration, contacts = scene.brake_arm()  # ... whose 0.28 rad overshoot is not
+    assert contacts and {c.category for c in contacts} == {"arm-self"}
+    assert 0.0 < duration < abs(v1[4]) / 0.25
+    # Where it stopped: the braking formula at that instant, and that configuration collides.
+    expected = q1 + v1 * duration - 0.5 * np.sign(v1) * 0.25 * duration**2
+    np.testing.assert_allclose(scene.q_arm, expected, atol=1e-12)
+    assert scene.checker.in_collision()
