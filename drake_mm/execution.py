@@ -46,7 +46,7 @@ from drake_mm.ik_set import IkSetSolver
 from drake_mm.se2 import compose
 from drake_mm.station import Station
 from drake_mm.stepped import SteppedScene, integrate_unicycle
-from drake_mm.timing import grasp_time
+from drake_mm.timing import braking_cap, grasp_time
 
 REACH = 1.45  # base-centre distance to the object beyond which |IK| = 0 (IRM radius_max)
 
@@ -218,13 +218,18 @@ class Supervisor:
     def servo_velocity(self, sols: np.ndarray) -> np.ndarray:
         """Joint velocities (6,) of the full one-step servo from the current arm toward the
         fastest of the IK solutions ``sols`` (within the velocity limits; only the moved
-        joints)."""
+        joints). An acceleration-limited arm (``control.arm_dynamics: accel_limited``) gets
+        them scaled down together until every joint, ramping from its velocity and braking
+        after the step, still stops short of the solution (:func:`drake_mm.timing.braking_cap`,
+        as the planners' executor does for its waypoints)."""
         sim, st = self.scene, self.station
         q = sim.q_arm
         target = grasp_time(q, sols, self.v_arm, self.a_arm, st.arm_lower, st.arm_upper).target
         j = list(self.arm_joints)
         qdot = np.zeros(6)
         qdot[j] = np.clip((target - q)[j] / sim.dt, -self.v_arm[j], self.v_arm[j])
+        if sim.accel_limited:
+            qdot *= braking_cap(target - q, qdot, sim.arm_velocity, self.a_arm, sim.dt)
         return qdot
 
     def path_collides(self, v: float, omega: float, qdot: np.ndarray, objects) -> bool:

@@ -255,3 +255,32 @@ def toppra_joint_motion_time(
     if s_traj is None:
         raise RuntimeError("Toppra failed to parametrise the path")
     return float(s_traj.end_time())
+
+
+def braking_cap(
+    delta: np.ndarray, qdot: np.ndarray, v0: np.ndarray, accel: np.ndarray, dt: float
+) -> float:
+    """The largest factor in [0, 1] by which the joint velocities ``qdot`` (6,) can be
+    scaled so that every joint, moving at ``v0`` (6,) and ramping toward its scaled command
+    within its acceleration limit ``accel`` (6,) for one step of ``dt`` s, then braking to
+    rest at that limit, stops short of ``delta`` (6,), the distance to the waypoint (rad)."""
+    direction = np.sign(delta)
+    u0, goal = direction * v0, np.abs(delta)
+
+    def travel(u1: np.ndarray) -> np.ndarray:  # along delta, over the step and the braking
+        ue = u0 + np.clip(u1 - u0, -accel * dt, accel * dt)
+        t_ramp = np.abs(ue - u0) / accel
+        return (u0 + ue) / 2 * t_ramp + ue * (dt - t_ramp) + np.sign(ue) * ue**2 / (2 * accel)
+
+    u_cmd = direction * qdot  # >= 0: the synchronised command points along delta
+    moving = u_cmd > 0
+    if not np.any(moving) or np.all(travel(u_cmd)[moving] <= goal[moving]):
+        return 1.0
+    lo, hi = 0.0, 1.0  # travel grows with the factor: bisect for the largest that fits
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        if np.all(travel(mid * u_cmd)[moving] <= goal[moving]):
+            lo = mid
+        else:
+            hi = mid
+    return lo

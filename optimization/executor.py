@@ -31,7 +31,7 @@ from drake_mm.grasp_motion import GraspMotionPlanner
 from drake_mm.scenes import Scene
 from drake_mm.se2 import compose
 from drake_mm.stepped import SteppedScene
-from drake_mm.timing import nearest_equivalent
+from drake_mm.timing import braking_cap, nearest_equivalent
 from optimization.arm_motion import plan_arm_motion, segment_collision_free
 from optimization.navigation import SafetyFilter
 from optimization.planners.base import Plan, Planner, PlanningContext
@@ -95,35 +95,6 @@ def arm_reach_tolerance(scenario: Scenario) -> np.ndarray:
     at its acceleration limit, a_j dt^2 / 4 (an acceleration-limited arm's pre-grasp waypoint
     tolerance once the base has arrived)."""
     return scenario.arm.acceleration_limits() * scenario.control.dt**2 / 4.0
-
-
-def braking_cap(
-    delta: np.ndarray, qdot: np.ndarray, v0: np.ndarray, accel: np.ndarray, dt: float
-) -> float:
-    """The largest factor in [0, 1] by which the joint velocities ``qdot`` (6,) can be
-    scaled so that every joint, moving at ``v0`` (6,) and ramping toward its scaled command
-    within its acceleration limit ``accel`` (6,) for one step of ``dt`` s, then braking to
-    rest at that limit, stops short of ``delta`` (6,), the distance to the waypoint (rad)."""
-    direction = np.sign(delta)
-    u0, goal = direction * v0, np.abs(delta)
-
-    def travel(u1: np.ndarray) -> np.ndarray:  # along delta, over the step and the braking
-        ue = u0 + np.clip(u1 - u0, -accel * dt, accel * dt)
-        t_ramp = np.abs(ue - u0) / accel
-        return (u0 + ue) / 2 * t_ramp + ue * (dt - t_ramp) + np.sign(ue) * ue**2 / (2 * accel)
-
-    u_cmd = direction * qdot  # >= 0: the synchronised command points along delta
-    moving = u_cmd > 0
-    if not np.any(moving) or np.all(travel(u_cmd)[moving] <= goal[moving]):
-        return 1.0
-    lo, hi = 0.0, 1.0  # travel grows with the factor: bisect for the largest that fits
-    for _ in range(40):
-        mid = 0.5 * (lo + hi)
-        if np.all(travel(mid * u_cmd)[moving] <= goal[moving]):
-            lo = mid
-        else:
-            hi = mid
-    return lo
 
 
 class Executor:
@@ -326,7 +297,7 @@ class Executor:
             motion = self.grasp_motion.plan(sim.base_pose, sim.object_pose, sim.q_arm, true_ik)
             if contacts:
                 cats = sorted({c.category for c in contacts})
-                success, failure = False, "collision: " + ", ".join(cats)
+                success, failure = False, "collision: braking: " + ", ".join(cats)
             elif motion.ok:
                 manip = brake_time + motion.time
             else:  # grasp_motion.path pregrasp: no collision-free grasp motion

@@ -277,7 +277,8 @@ class PreGraspEnv(gym.Env):
             self.decision_arm = sim.q_arm.copy()
             gap = self.arm_gap(sols)
             brake_time, contacts = sim.brake_arm()  # control.arm_dynamics accel_limited only
-            collided, cats = bool(contacts), sorted({c.category for c in contacts})
+            braked = sorted({c.category for c in contacts})
+            collided, cats = bool(contacts), [f"braking: {', '.join(braked)}"] if contacts else []
             if n_ik and not collided:
                 motion = self.grasp_motion.plan(base, obj, sim.q_arm, ik_set)
                 terms["arm_grasp"] = rw.alpha5 / (1.0 + gap)
@@ -285,7 +286,7 @@ class PreGraspEnv(gym.Env):
                     manip_time, success = brake_time + motion.time, True
                 else:  # grasp_motion.path pregrasp: no collision-free grasp motion
                     collided, cats = True, [f"grasp motion: {motion.collision}"]
-            if {"arm-self", "arm-base"} & set(cats):
+            if {"arm-self", "arm-base"} & set(braked):
                 terms["arm_collision"] = rw.alpha6
             self._obs_pose = sim.observe()
         else:

@@ -299,7 +299,8 @@ def test_the_sim2sim_table_pairs_scenes_and_sorts_failures(tmp_path):
     stepped.mkdir()
     simulated.mkdir()
     (stepped / "episodes.csv").write_text(
-        head + "\nm,0,1,,18,2,20,12,planner\nm,1,1,,21,3,24,14,planner\n"
+        head + "\nm,0,1,,18,2,20,12,planner\n"
+        "m,1,0,collision: braking: arm-object,21,nan,nan,14,planner\n"
         "m,2,0,collision: grasp motion: arm-object,15,nan,nan,10,planner\n"
         "m,3,1,,15,1,16,10,planner\n"  # scene 3 is not simulated: not compared
     )
@@ -310,9 +311,12 @@ def test_the_sim2sim_table_pairs_scenes_and_sorts_failures(tmp_path):
     )
     result = mod.compare(stepped, simulated, dt=1.5)["m"]
     assert (result["scenes"], result["solved_by_both"]) == (3, 1)
-    assert result["stepped"]["success_pct"] == pytest.approx(200 / 3, abs=0.01)
+    assert result["stepped"]["success_pct"] == pytest.approx(100 / 3, abs=0.01)
     assert result["simulator"]["total_time"] == 21 and result["stepped"]["total_time"] == 20
-    assert result["stepped"]["failures"] == {"no free grasp motion": 1}
+    assert result["stepped"]["failures"] == {
+        "no free grasp motion": 1,
+        "collision after the grasp decision (arm-object)": 1,  # braking, accel_limited
+    }
     assert result["simulator"]["failures"] == {
         "collision after the grasp decision (arm-object)": 1,
         "collision while driving (base-table)": 1,

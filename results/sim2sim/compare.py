@@ -37,14 +37,19 @@ def _rows(folder: Path) -> dict[tuple[str, int], dict]:
 
 def _category(row: dict, dt: float) -> str:
     """A failure's category. In the stepped scene every collision but a blocked grasp motion
-    happens while driving; a simulated collision (a row with ``sim_time``) at or after the
-    instant of the control step that decided the grasp (``steps`` x ``dt``; the row's ``nav_time`` is the collision
-    instant when it came first) happened while stopping or in the grasp motion."""
+    and the arm's braking before it (``control.arm_dynamics: accel_limited``) happens while
+    driving; a simulated collision (a row with ``sim_time``) at or after the instant of the
+    control step that decided the grasp (``steps`` x ``dt``; the row's ``nav_time`` is the
+    collision instant when it came first) happened while stopping or in the grasp motion."""
     failure = row["failure"]
     if not failure:
         return ""
     if failure.startswith("collision: grasp motion"):
         return "no free grasp motion"
+    if failure.startswith("collision: braking: "):  # control.arm_dynamics accel_limited
+        return (
+            f"collision after the grasp decision ({failure.removeprefix('collision: braking: ')})"
+        )
     if failure.startswith("collision") and "sim_time" not in row:
         return f"collision while driving ({failure.removeprefix('collision: ')})"
     if failure.startswith("collision"):
