@@ -230,10 +230,56 @@ class PreGraspSimEnv(DrakeGymEnv):
         return None
 
 
+class BaseLayerSimEnv(gym.Env):
+    """Layer 1 (the approaching base motion, pi_base) on ``PreGraspSim-v0``: the stepped
+    :class:`rl.layers.BaseLayerEnv`'s spaces and reward in the simulator. The action is
+    (v, omega) normalised to [-1, 1]; the arm is held and no grasp is ever decided (the
+    episode ends in a collision or at the horizon); the observation is s_obj of the sensor's
+    estimate; the reward is eq. (2)'s terms of the step (:attr:`BaseLayerEnv.terms`: approach,
+    collision, |IK| of the true object, time), weighted and scaled as there.
+
+    Args:
+        env: The simulated environment (default: a new one on the packaged scenario).
+    """
+
+    def __init__(self, env: PreGraspSimEnv | None = None):
+        from rl.layers import BaseLayerEnv
+
+        super().__init__()
+        env = env if env is not None else PreGraspSimEnv()
+        self.env = env
+        self.terms = BaseLayerEnv.terms
+        self._pad = np.r_[np.zeros(len(env.twin.arm_joints)), -1.0]
+        lo, hi = env.twin.obs_low[:4], env.twin.obs_high[:4]
+        self.observation_space = gym.spaces.Box(lo, hi, dtype=np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+
+    metadata: dict = {"render_modes": []}  # noqa: RUF012 (gymnasium's convention)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        obs, info = self.env.reset(seed=seed, options=options)
+        return obs[:4].copy(), info
+
+    def step(self, action):
+        a = np.asarray(action, dtype=float).ravel()
+        if a.shape != (2,) or not np.all(np.isfinite(a)):
+            raise ValueError(f"BaseLayerSimEnv action must be 2 finite numbers, got {a.tolist()}")
+        obs, _, terminated, truncated, info = self.env.step(np.r_[a, self._pad])
+        reward = self.env.rw.scale * float(sum(info["terms"][t] for t in self.terms))
+        return obs[:4].copy(), reward, terminated, truncated, info
+
+
 def register_sim_env() -> None:
     """Registers ``drake_mm/PreGraspSim-v0`` with gymnasium (idempotent; an explicit call)."""
     if SIM_ENV_ID not in gym.registry:
         gym.register(id=SIM_ENV_ID, entry_point="rl.sim_gym:PreGraspSimEnv")
 
 
-__all__ = ["SIM_ENV_ID", "ActionDecoder", "PreGraspSimEnv", "register_sim_env"]
+__all__ = [
+    "SIM_ENV_ID",
+    "ActionDecoder",
+    "BaseLayerSimEnv",
+    "PreGraspSimEnv",
+    "register_sim_env",
+]

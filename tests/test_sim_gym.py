@@ -105,3 +105,38 @@ def test_a_stepped_policy_runs_in_it_as_in_the_example():
         for r in rows:
             assert isinstance(r["success"], bool)
             assert r["nav"] is None or r["nav"] > 0
+
+
+def test_layer1_on_the_simulator_is_eq2_of_the_simulated_motion():
+    """BaseLayerSimEnv: gymnasium's checker is clean; a step's reward is eq. (2) computed by
+    hand from the simulated base poses and the true IK set there; SB3's SAC trains on it."""
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3 import SAC
+
+    from drake_mm.config import load_scenario
+    from drake_mm.ik_set import IkSetSolver
+    from rl.sim_gym import BaseLayerSimEnv
+
+    sc = load_scenario()
+    layer = BaseLayerSimEnv(PreGraspSimEnv(sc, noise_scale=0.0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(layer, skip_render_check=True)
+    sim_env = layer.env
+    solver = IkSetSolver(sim_env.twin.station)
+    obs, _ = layer.reset(options={"scene": SCENE})
+    assert obs.shape == (4,)
+    rw = sc.rewards
+    for _ in range(3):
+        base0, _, obj = sim_env._poses()
+        _, reward, term, trunc, _ = layer.step(np.array([1.0, 0.0]))  # full speed ahead
+        base1, _, _ = sim_env._poses()
+        n_ik = solver.compute(base1, obj, reasons=False).count
+        d0, d1 = (float(np.hypot(*(b[:2] - obj[:2]))) for b in (base0, base1))
+        expected = rw.alpha1 * (d0 - d1) + rw.alpha3 * n_ik - rw.tau_time
+        assert reward == pytest.approx(rw.scale * expected, rel=1e-9, abs=1e-9)
+        assert d0 - d1 > 0.1  # driving toward the object at close to 0.1 m/s for 1.5 s
+        assert not (term or trunc)
+    model = SAC("MlpPolicy", layer, learning_starts=4, batch_size=4, buffer_size=32, seed=0)
+    model.learn(total_timesteps=8)
+    assert model.num_timesteps == 8
