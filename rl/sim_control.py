@@ -24,6 +24,9 @@ class PolicyMemory:
     steps: int = 0
     last_base: np.ndarray | None = None
     grasp_by_rule: bool = False
+    #: The arm's joint velocities (rad/s, (6,)) at the end of the last step, predicted from the
+    #: commands as the reference ramps them (what the rules' model scene starts a step from).
+    arm_vel: np.ndarray = dc.field(default_factory=lambda: np.zeros(6))
 
 
 class PolicyDecider:
@@ -31,7 +34,8 @@ class PolicyDecider:
     stepped environment (s_obj of the estimate, the measured moved joints), the policy's
     action decoded as there, carried out under the method's execution rules (the supervisor
     reads the measured state through the environment's stepped scene, which it never
-    steps). The horizon ends the episode as there.
+    steps; under ``control.arm_dynamics: accel_limited`` with the arm's velocity predicted
+    from the commands). The horizon ends the episode as there.
 
     Args:
         method: The policy method (its policy, environment and rules).
@@ -54,6 +58,7 @@ class PolicyDecider:
             return memory, None
         model = env.scene
         model.base_pose, model.q_arm = np.asarray(base_pose, float), np.asarray(q_arm, float)
+        model.arm_velocity = memory.arm_vel.copy()  # used under accel_limited only
         obs = np.r_[obs_from_pose(estimate_B), model.q_arm[self.joints]]
         obs = np.clip(obs, env.obs_low, env.obs_high).astype(np.float32)
         command: Command = env.decode(self.policy.act(obs))
@@ -67,6 +72,9 @@ class PolicyDecider:
         memory.last_base = model.base_pose.copy()
         if not command.grasp:
             memory.steps += 1
+            qdot = np.clip(command.qdot, -model.qdot_max, model.qdot_max)
+            ramp = model.qddot_max * model.dt
+            memory.arm_vel = memory.arm_vel + np.clip(qdot - memory.arm_vel, -ramp, ramp)
         return memory, command
 
     def outcome(self, memory: PolicyMemory) -> dict:

@@ -321,3 +321,23 @@ def test_the_sim2sim_table_pairs_scenes_and_sorts_failures(tmp_path):
         "collision after the grasp decision (arm-object)": 1,
         "collision while driving (base-table)": 1,
     }
+
+
+def test_a_policy_controller_predicts_the_arm_velocity_as_the_accel_limited_stepped_arm():
+    """Under ``accel_limited`` the policy controller's model arm starts every step at the
+    velocity the stepped scene's arm has after the same commands."""
+    from drake_mm.methods import MethodContext
+    from rl.sim_control import build_policy_decider
+
+    sc = load_scenario(scenario_text="{control: {arm_dynamics: accel_limited}}")
+    decider = build_policy_decider("ours-nocheck", MethodContext(scenario=sc, noise_scale=0.0))
+    stepped = SteppedScene(make_station(sc), PoseNoiseModel(0, 0))
+    obs = stepped.reset(START)
+    memory = decider.initial_memory()
+    for _ in range(4):
+        memory, command = decider.decide(memory, obs, stepped.base_pose, stepped.q_arm)
+        assert command is not None and not command.grasp
+        r = stepped.step(command.v, command.omega, command.qdot)
+        obs = r.observation
+        np.testing.assert_allclose(memory.arm_vel, stepped.arm_velocity, atol=1e-12)
+    assert np.any(memory.arm_vel)  # the policy does move its arm while driving
