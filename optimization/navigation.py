@@ -160,13 +160,14 @@ def circle_path_options(
     for sense in (1.0, -1.0):  # counter-clockwise, clockwise
         b_in, b_out = phD + sense * aD, phP - sense * aP
         sweep = np.mod(sense * (b_out - b_in), 2 * np.pi)
-        T_in = R * np.array([np.cos(b_in), np.sin(b_in)])
-        T_out = R * np.column_stack([np.cos(b_out), np.sin(b_out)])
-        h1 = np.arctan2(*(T_in - D)[::-1])
-        h2 = b_in + sense * np.pi / 2
-        h3 = np.arctan2(P[:, 1] - T_out[:, 1], P[:, 0] - T_out[:, 0])
-        arc = ("arc", h2, R * sweep, sense / R)
-        yield [("line", h1, lD, 0.0), arc, ("line", h3, lP, 0.0)], around
+        # A tangent line runs perpendicular to the radius at its tangent point, in the arc's
+        # direction of travel: the headings in closed form. (Taken from the tangent points
+        # instead, they are undefined for a point on the circle, where departures and
+        # approaches from inside it start and end: the direction of a vector of rounding
+        # error, which differs between numpy's vector and scalar maths.)
+        h_in, h_out = b_in + sense * np.pi / 2, b_out + sense * np.pi / 2
+        arc = ("arc", h_in, R * sweep, sense / R)
+        yield [("line", h_in, lD, 0.0), arc, ("line", h_out, lP, 0.0)], around
 
 
 def _circle_paths(D: np.ndarray, P: np.ndarray, R: float):

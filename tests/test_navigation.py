@@ -122,3 +122,29 @@ def test_execute_path_matches_the_stepped_scene(station):
     np.testing.assert_allclose(
         execute_path(np.array([0.0, 2.8, -1.0]), cmds, sc.control.dt)[:2], [0.0, -1.0], atol=1e-9
     )
+
+
+@pytest.mark.parametrize("inside", [0.0, 1e-15, -1e-15])
+def test_paths_between_points_on_the_safety_circle_leave_along_its_tangent(inside):
+    """Departure and approach points from inside the safety circle lie on it, up to rounding
+    (either side). The path between two such points is the arc alone, entered and left along
+    the tangent (hand geometry): heading = angle of the point + pi/2 counter-clockwise,
+    - pi/2 clockwise; the zero-length tangent lines carry that heading too."""
+    from optimization.navigation import circle_path_options
+
+    R = 1.2
+    a, b = 0.3, 1.9  # angles of D and P on the circle
+    D = R * (1 - inside) * np.array([np.cos(a), np.sin(a)])
+    P = R * (1 + inside) * np.array([[np.cos(b), np.sin(b)]])
+    options = [pieces for pieces, valid in circle_path_options(D, P, R) if valid[0]]
+    assert len(options) == 2  # around either way; the chord crosses the circle
+    for pieces, sense in zip(options, (1.0, -1.0)):
+        (k1, h1, l1, _), (k2, h2, l2, c2), (k3, h3, l3, _) = pieces
+        assert (k1, k2, k3) == ("line", "arc", "line")
+        assert abs(l1) < 1e-6 and np.all(np.abs(l3) < 1e-6)
+        sweep = (b - a) if sense > 0 else 2 * np.pi - (b - a)
+        assert float(np.squeeze(l2)) == pytest.approx(R * sweep, abs=1e-6)
+        assert c2 == pytest.approx(sense / R)
+        for h, angle in ((h1, a), (h2, a), (h3, b)):
+            err = np.angle(np.exp(1j * (np.squeeze(h) - (angle + sense * np.pi / 2))))
+            assert abs(err) < 1e-6
