@@ -1180,5 +1180,5 @@ def story_camera(
     look = np.array([c * look[0] - s * look[1], s * look[0] + c * look[1]])
     close = close_camera(np.vstack(points), look)
     if t_stop <= 0:
-        return [(0.0, *close)]
-    return [(0.0, *wide), (t_from, *wide), (t_stop, *close)]
+        return [(0.0, close[0], close[1])]
+    return [(0.0, wide[0], wide[1]), (t_from, wide[0], wide[1]), (t_stop, close[0], close[1])]
