@@ -48,6 +48,16 @@ def integrate_unicycle(pose: np.ndarray, v: float, omega: float, t: float) -> np
     )
 
 
+def ramp_velocity(v0, command, v_max, a_max, dt: float) -> np.ndarray:
+    """Joint velocities after one control step of ``dt`` s of an acceleration-limited arm
+    (``control.arm_dynamics: accel_limited``, the simulator's reference): from ``v0`` toward
+    ``command`` clamped to +-``v_max``, by at most ``a_max * dt`` (all (6,))."""
+    v0 = np.asarray(v0, float)
+    target = np.clip(np.asarray(command, float), -v_max, v_max)
+    ramp = np.asarray(a_max, float) * dt
+    return v0 + np.clip(target - v0, -ramp, ramp)
+
+
 @dc.dataclass
 class StepResult:
     """Outcome of one control step.

@@ -46,7 +46,7 @@ from drake_mm.methods import MethodContext, get_method
 from drake_mm.se2 import compose, relative
 from drake_mm.sim.controllers import ControllerSpec
 from drake_mm.sim.systems import stopping_pose
-from drake_mm.stepped import SteppedScene
+from drake_mm.stepped import SteppedScene, ramp_velocity
 from optimization.executor import DRIVING_REACH, Executor, arm_reach_tolerance
 from optimization.methods import PlannerMethod
 from optimization.planners.base import Plan
@@ -182,8 +182,7 @@ class PlannerDecider:
         m.steps += 1
         m.last_u = np.asarray(u, float).copy()
         qdot = np.clip(qdot, -self.arm_vmax, self.arm_vmax)
-        ramp = self.arm_accel * self.model.dt
-        m.arm_vel = m.arm_vel + np.clip(qdot - m.arm_vel, -ramp, ramp)
+        m.arm_vel = ramp_velocity(m.arm_vel, qdot, self.arm_vmax, self.arm_accel, self.model.dt)
         return m, Command(float(u[0]), float(u[1]), np.asarray(qdot, float).copy(), False)
 
     def _grasp(self, m: PlannerMemory):

@@ -11,6 +11,7 @@ import numpy as np
 from drake_mm.execution import Command
 from drake_mm.methods import MethodContext, get_method
 from drake_mm.sim.controllers import ControllerSpec
+from drake_mm.stepped import ramp_velocity
 from rl.envs import PreGraspEnv, obs_from_pose
 from rl.execution import SupervisedEnv
 from rl.methods import PolicyMethod
@@ -72,9 +73,9 @@ class PolicyDecider:
         memory.last_base = model.base_pose.copy()
         if not command.grasp:
             memory.steps += 1
-            qdot = np.clip(command.qdot, -model.qdot_max, model.qdot_max)
-            ramp = model.qddot_max * model.dt
-            memory.arm_vel = memory.arm_vel + np.clip(qdot - memory.arm_vel, -ramp, ramp)
+            memory.arm_vel = ramp_velocity(
+                memory.arm_vel, command.qdot, model.qdot_max, model.qddot_max, model.dt
+            )
         return memory, command
 
     def outcome(self, memory: PolicyMemory) -> dict:

@@ -13,6 +13,11 @@ from drake_mm.timing import grasp_time, toppra_joint_motion_time
 from rl.envs import ENV_ID, PreGraspEnv, obs_from_pose
 from rl.registration import LAYER_ENV_IDS, register_envs
 
+#: Hand computations of the acceleration-limited arm: a few IEEE +, *, / (no transcendental
+#: functions, which differ across CPUs) on angles below 2 pi, so rounding stays below ~1e-14
+#: rad; 1e-12 leaves a 100x margin and is still 1e9 x smaller than any modelling error.
+HAND_TOL = 1e-12
+
 
 def _a(env, v=0.0, w=0.0, arm=None, grasp=-1.0):
     """A normalised full action of ``env`` (its n arm joints): base, arm, grasp score."""
@@ -325,4 +330,4 @@ def test_an_accel_limited_arm_brakes_before_the_grasp_motion_and_that_time_count
     braked[5] += 0.28125 + 0.375**2 / (2 * 0.25)
     motion = GraspMotionPlanner(env.station).plan(base, obj, braked)
     assert info["manip_time"] == pytest.approx(0.375 / 0.25 + motion.time, abs=1e-9)
-    np.testing.assert_allclose(env.decision_arm[5], q0[5] + 0.28125, atol=1e-12)
+    np.testing.assert_allclose(env.decision_arm[5], q0[5] + 0.28125, atol=HAND_TOL)

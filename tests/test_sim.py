@@ -17,6 +17,11 @@ from drake_mm.sim.episode import run_episode
 from drake_mm.station import make_station
 from drake_mm.stepped import SteppedScene, integrate_unicycle
 
+#: Hand computations of the acceleration-limited arm: a few IEEE +, *, / (no transcendental
+#: functions, which differ across CPUs) on angles below 2 pi, so rounding stays below ~1e-14
+#: rad; 1e-12 leaves a 100x margin and is still 1e9 x smaller than any modelling error.
+HAND_TOL = 1e-12
+
 START = Scene(0, (-3.0, 0.0, 0.0), (0.0, 0.0, 0.3), 7)
 
 
@@ -90,7 +95,7 @@ def test_the_accel_limited_stepped_arm_is_the_simulated_arm():
         assert np.abs(r_instant.q_arm - q).max() > 10 * tol
         # Joint 6 by hand: -0.3 rad/s after 1.2 s of ramp; then 1.5 s of ramp toward +0.4
         # (0.075 rad/s); then 0.3 s back to rest.
-        assert stepped.arm_velocity[5] == pytest.approx([-0.3, 0.075, 0.0][k - 1], abs=1e-12)
+        assert stepped.arm_velocity[5] == pytest.approx([-0.3, 0.075, 0.0][k - 1], abs=HAND_TOL)
 
 
 def test_a_drive_into_the_table_is_a_base_table_collision_in_both():
@@ -339,5 +344,5 @@ def test_a_policy_controller_predicts_the_arm_velocity_as_the_accel_limited_step
         assert command is not None and not command.grasp
         r = stepped.step(command.v, command.omega, command.qdot)
         obs = r.observation
-        np.testing.assert_allclose(memory.arm_vel, stepped.arm_velocity, atol=1e-12)
+        np.testing.assert_allclose(memory.arm_vel, stepped.arm_velocity, atol=HAND_TOL)
     assert np.any(memory.arm_vel)  # the policy does move its arm while driving

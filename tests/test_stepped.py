@@ -8,6 +8,11 @@ from drake_mm.scenes import sample_scenes
 from drake_mm.se2 import wrap_angle
 from drake_mm.stepped import SteppedScene, integrate_unicycle
 
+#: Hand computations of the acceleration-limited arm: a few IEEE +, *, / (no transcendental
+#: functions, which differ across CPUs) on angles below 2 pi, so rounding stays below ~1e-14
+#: rad; 1e-12 leaves a 100x margin and is still 1e9 x smaller than any modelling error.
+HAND_TOL = 1e-12
+
 
 def _euler(pose, v, w, t, n=200_000):
     """Midpoint-rule quadrature of the unicycle ODE (independent of the closed form)."""
@@ -126,16 +131,16 @@ def test_an_accel_limited_arm_ramps_carries_its_velocity_over_and_brakes_by_hand
     r = scene.step(0.0, 0.0, cmd)
     # Hand computation, joint 1: still ramping after 1.5 s: 0.25 * 1.5^2 / 2 = 0.28125 rad,
     # at 0.375 rad/s; joint 6: 0.8 s of ramp (0.08 rad) then 0.7 s at 0.2 rad/s (0.14 rad).
-    np.testing.assert_allclose(r.q_arm - q0, [0.28125, 0, 0, 0, 0, -0.22], atol=1e-12)
-    np.testing.assert_allclose(scene.arm_velocity, [0.375, 0, 0, 0, 0, -0.2], atol=1e-12)
+    np.testing.assert_allclose(r.q_arm - q0, [0.28125, 0, 0, 0, 0, -0.22], atol=HAND_TOL)
+    np.testing.assert_allclose(scene.arm_velocity, [0.375, 0, 0, 0, 0, -0.2], atol=HAND_TOL)
     # The next step starts at that velocity: 0.5 s more ramp, then 1 s at full speed.
     r = scene.step(0.0, 0.0, cmd)
-    np.testing.assert_allclose(r.q_arm - q0, [1.0, 0, 0, 0, 0, -0.52], atol=1e-12)
+    np.testing.assert_allclose(r.q_arm - q0, [1.0, 0, 0, 0, 0, -0.52], atol=HAND_TOL)
     # Braking: v / a s, v^2 / (2 a) rad further (2 s and 0.5 rad for joint 1).
     q1 = scene.q_arm.copy()
     duration, contacts = scene.brake_arm()
-    assert duration == pytest.approx(2.0, abs=1e-12) and contacts == []
-    np.testing.assert_allclose(scene.q_arm - q1, [0.5, 0, 0, 0, 0, -0.08], atol=1e-12)
+    assert duration == pytest.approx(2.0, abs=HAND_TOL) and contacts == []
+    np.testing.assert_allclose(scene.q_arm - q1, [0.5, 0, 0, 0, 0, -0.08], atol=HAND_TOL)
     assert not np.any(scene.arm_velocity)
     assert scene.brake_arm() == (0.0, [])  # at rest
 
@@ -145,7 +150,7 @@ def test_the_default_arm_stops_at_once(station):
     scene.reset(base_pose=(3.0, 0.0, 0.0))
     q0 = scene.q_arm.copy()
     r = scene.step(0.0, 0.0, [0.5, 0, 0, 0, 0, 0])
-    assert r.q_arm[0] - q0[0] == pytest.approx(0.75, abs=1e-12)
+    assert r.q_arm[0] - q0[0] == pytest.approx(0.75, abs=HAND_TOL)
     assert scene.brake_arm() == (0.0, []) and np.array_equal(scene.q_arm, r.q_arm)
 
 
@@ -160,5 +165,5 @@ def test_braking_into_the_arm_itself_is_reported_where_it_happens():
     assert 0.0 < duration < abs(v1[4]) / 0.25
     # Where it stopped: the braking formula at that instant, and that configuration collides.
     expected = q1 + v1 * duration - 0.5 * np.sign(v1) * 0.25 * duration**2
-    np.testing.assert_allclose(scene.q_arm, expected, atol=1e-12)
+    np.testing.assert_allclose(scene.q_arm, expected, atol=HAND_TOL)
     assert scene.checker.in_collision()
