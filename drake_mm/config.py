@@ -280,7 +280,14 @@ class RewardConfig:
 
 
 #: The execution rules, in the order they act in one step (see :mod:`drake_mm.execution`).
-RULES = ("grasp_check", "stall_grasp", "eager_grasp", "final_servo", "base_lookahead")
+RULES = (
+    "grasp_check",
+    "stall_grasp",
+    "eager_grasp",
+    "final_servo",
+    "base_lookahead",
+    "arm_guard",
+)
 #: The rules a rule builds on.
 RULE_NEEDS = {
     "stall_grasp": "grasp_check",
@@ -288,8 +295,9 @@ RULE_NEEDS = {
     "base_lookahead": "final_servo",
 }
 #: The rules that apply to a planner's executor: check before committing the grasp, servo the
-#: arm during the last approach step (a planner chooses its own base motion and grasp instant).
-PLANNER_RULES = ("grasp_check", "final_servo")
+#: arm during the last approach step, guard the arm's braking (a planner chooses its own base
+#: motion and grasp instant).
+PLANNER_RULES = ("grasp_check", "final_servo", "arm_guard")
 #: The executions a layered policy trains under (``drake-mm train --execution``): ``ours``
 #: (rules, see :func:`rl.execution.training_rules`) or ``none`` (the paper's).
 EXECUTIONS = ("ours", "none")
@@ -335,6 +343,7 @@ class ExecutionConfig:
             "eager_grasp",
             "final_servo",
             "base_lookahead",
+            "arm_guard",
         ]
     )
     sigmas: float = 2.0

@@ -30,6 +30,12 @@ through :class:`rl.execution.SupervisedEnv`, the planners through their executor
   a base path that is collision free with the arm held, for the estimate and its shifts) takes,
   of those, the command that leaves the least grasp time after a full one-step servo toward
   that pose (the method's own on ties): a one-step model-based planner on top of the method.
+* ``arm_guard`` (an acceleration-limited arm only, ``control.arm_dynamics: accel_limited``;
+  nothing to guard where the arm stops the instant a step ends): the step's arm command is
+  scaled by the largest of 1 and ``execution.servo_fractions`` for which the step's path and
+  then the arm's braking to rest at the pose the step reaches are collision free with the
+  object at the estimate and at each of its +-k sigma shifts (0, braking now, where none is):
+  the arm never commits to a velocity it could not stop from before a grasp.
 
 No rule reads the true object pose: every decision is made on the estimate the caller hands in
 (:meth:`Supervisor.observe`).
@@ -69,6 +75,7 @@ class Rules:
     eager_grasp: bool = False
     final_servo: bool = False
     base_lookahead: bool = False
+    arm_guard: bool = False
 
     @classmethod
     def of(cls, names: Iterable[str]) -> "Rules":
@@ -100,6 +107,7 @@ class Decision:
     grasp_eager: bool = False
     arm_servo: float = 0.0  # the servo fraction used; 0: the method's own arm command
     base_lookahead: bool = False
+    arm_guard: float = 1.0  # the fraction of the arm command the guard kept
 
     @property
     def grasp_by_rule(self) -> bool:
@@ -240,6 +248,36 @@ class Supervisor:
                 return True
         return False
 
+    def arm_can_stop(self, v: float, omega: float, qdot: np.ndarray, objects) -> bool:
+        """Whether the step under (v, omega, qdot) from here and then the arm's braking to
+        rest at the pose it reaches (:meth:`~drake_mm.stepped.SteppedScene.braking_path`) are
+        collision free with the object at each of ``objects``."""
+        sim = self.scene
+        cmd, _ = sim.clamp(np.r_[v, omega, qdot])
+        if self.path_collides(cmd[0], cmd[1], cmd[2:], objects):
+            return False
+        end = integrate_unicycle(sim.base_pose, cmd[0], cmd[1], sim.dt)
+        _, path = sim.braking_path(*sim.arm_after_step(cmd[2:]))
+        return not any(self.solver.in_collision(end, o, q) for q in path for o in objects)
+
+    def guard_command(self, v: float, omega: float, qdot: np.ndarray) -> tuple[np.ndarray, float]:
+        """The arm guard: (qdot scaled, fraction), the largest fraction of 1 and
+        ``execution.servo_fractions`` whose step the arm can stop from
+        (:meth:`arm_can_stop`), 0 where none; (qdot, 1.0) for an arm that stops at once."""
+        sim = self.scene
+        qdot = np.asarray(qdot, float)
+        if not sim.accel_limited or (not np.any(qdot) and not np.any(sim.arm_velocity)):
+            return qdot, 1.0
+        objects = self.estimate_and_shifts()
+        est = self.estimate
+        if np.hypot(est[0], est[1]) > REACH + sim.v_max * sim.dt:
+            objects = objects[:1]  # out of the arm's reach: only table, base and self matter
+        fractions = sorted({1.0, *self.config.servo_fractions}, reverse=True)
+        for fraction in fractions:
+            if self.arm_can_stop(v, omega, fraction * qdot, objects):
+                return fraction * qdot, float(fraction)
+        return np.zeros(6), 0.0
+
     def servo_left(self, end_pose, objects) -> float:
         """Grasp time (s) the full one-step servo toward ``end_pose`` would leave (path
         collisions ignored), for the estimate (``objects[0]``) and the current arm."""
@@ -322,4 +360,6 @@ class Supervisor:
             servo = self.servo_command(v, omega)
             if servo is not None:
                 qdot, d.arm_servo = servo
+        if r.arm_guard:
+            qdot, d.arm_guard = self.guard_command(v, omega, qdot)
         return Command(v, omega, qdot, False), d

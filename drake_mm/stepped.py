@@ -233,30 +233,53 @@ class SteppedScene:
             q, _ = self.arm_after(qdot, t)
             yield t, pose, np.clip(q, st.arm_lower, st.arm_upper)
 
-    def brake_arm(self) -> tuple[float, list[Contact]]:
-        """Brings the arm to rest, every joint at its acceleration limit (as the simulator's
-        arm before a grasp motion), checking the braking path every ``grasp_motion.resolution``
-        rad of the largest joint travel. Returns (braking time in s, contacts at the first
-        colliding configuration, where the arm then stays). Under ``instant`` (or at rest) the
-        arm is already still: (0.0, [])."""
-        v0, a = self.arm_velocity, self.qddot_max
+    def braking_path(self, q=None, velocity=None) -> tuple[np.ndarray, np.ndarray]:
+        """The arm's braking path to rest, every joint at its acceleration limit, from ``q``
+        moving at ``velocity`` (default: the current arm and :attr:`arm_velocity`):
+        (times (n,), configurations (n, 6)), sampled every ``grasp_motion.resolution`` rad of
+        the largest joint travel after the start (which is not included), clipped to the joint
+        limits. Empty at rest (always under ``instant``: the arm is already still)."""
+        q0 = self.q_arm if q is None else np.asarray(q, float)
+        v0 = self.arm_velocity if velocity is None else np.asarray(velocity, float)
+        a = self.qddot_max
         stop = np.abs(v0) / a  # per joint
         duration = float(stop.max())
         if duration <= 0.0:
-            return 0.0, []
+            return np.zeros(0), np.zeros((0, 6))
         st = self.station
 
         def at(t: float) -> np.ndarray:
             tt = np.minimum(t, stop)
-            q = self.q_arm + v0 * tt - 0.5 * np.sign(v0) * a * tt**2
-            return np.clip(q, st.arm_lower, st.arm_upper)
+            return np.clip(q0 + v0 * tt - 0.5 * np.sign(v0) * a * tt**2, st.arm_lower, st.arm_upper)
 
-        travel = float(np.abs(at(duration) - self.q_arm).max())
+        travel = float(np.abs(at(duration) - q0).max())
         n = max(2, int(np.ceil(travel / self.brake_resolution)) + 1)
-        contacts: list[Contact] = []
+        times = np.linspace(0.0, duration, n)[1:]
+        return times, np.array([at(t) for t in times])
+
+    def arm_after_step(self, qdot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(q, qdot) of the arm at the end of a collision-free step commanded ``qdot``
+        (clamped as :meth:`step` clamps): the joint limits applied, a joint at its limit
+        stopped; the velocity carried over under ``accel_limited``, zero under ``instant``."""
+        qdot = np.clip(np.asarray(qdot, float), -self.qdot_max, self.qdot_max)
+        q_free, velocity = self.arm_after(qdot, self.dt)
+        lo, hi = self.station.arm_lower, self.station.arm_upper
+        q = np.clip(q_free, lo, hi)
+        if not self.accel_limited:
+            return q, np.zeros(6)
+        return q, np.where((q_free < lo) | (q_free > hi), 0.0, velocity)
+
+    def brake_arm(self) -> tuple[float, list[Contact]]:
+        """Brings the arm to rest along :meth:`braking_path` (as the simulator's arm before a
+        grasp motion), checking each of its configurations for collisions. Returns (braking
+        time in s, contacts at the first colliding configuration, where the arm then stays).
+        Under ``instant`` (or at rest) the arm is already still: (0.0, [])."""
+        times, path = self.braking_path()
+        if len(times) == 0:
+            return 0.0, []
+        duration, contacts = float(times[-1]), []
         q = self.q_arm
-        for t in np.linspace(0.0, duration, n)[1:]:
-            q = at(t)
+        for t, q in zip(times, path):
             self._write(q_arm=q)
             if self.checker.in_collision():
                 contacts = self.checker.contacts()
@@ -293,11 +316,9 @@ class SteppedScene:
                 contacts = self.checker.contacts()
                 collision_time = t
                 break
-        if self.accel_limited and collision_time is None:
-            q_free, velocity = self.arm_after(cmd[2:], self.dt)
-            at_limit = (q_free < self.station.arm_lower) | (q_free > self.station.arm_upper)
-            self.arm_velocity = np.where(at_limit, 0.0, velocity)
-        else:  # instant, or stopped by a collision
+        if collision_time is None:
+            self.arm_velocity = self.arm_after_step(cmd[2:])[1]
+        else:  # stopped by a collision
             self.arm_velocity = np.zeros(6)
         self.base_pose, self.q_arm = pose, q
         self.time += self.dt if collision_time is None else collision_time

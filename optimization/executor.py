@@ -16,7 +16,9 @@ arrival only if the IK set is non-empty for the fresh estimate *and* its +-k sig
 (else it re-plans), and ``final_servo`` replaces the arm command of the last step of each
 planned path by the supervisor's servo toward the fastest IK solution for the latest estimate
 at the pose that step reaches (the same fractions and collision check as ``ours``; the
-pre-grasp motion is then given up). Rules a planner has no use for (eager and stall grasp, the
+pre-grasp motion is then given up); ``arm_guard`` (an acceleration-limited arm) scales every
+arm command down until the arm could still brake to rest collision free. Rules a planner has
+no use for (eager and stall grasp, the
 base lookahead: the plan chooses its own base motion and grasp instant) are not applied.
 """
 
@@ -203,17 +205,27 @@ class Executor:
         ``waypoints`` (consumed as reached), and on the ``last`` step, under ``final_servo``,
         the supervisor's servo toward the grasp for the latest estimate ``obs`` (base frame;
         the pre-grasp motion is then given up). ``reached``, ``accel`` and
-        ``velocity``: as :meth:`arm_command`. Returns (u (2,), qdot (6,), servoed)."""
+        ``velocity``: as :meth:`arm_command`; the arm command then under ``arm_guard``
+        (:meth:`guarded`). Returns (u (2,), qdot (6,), servoed)."""
         sim = self.scene
         u, _ = self.filter.filter(sim.base_pose, cmd)
         qdot = self.arm_command(sim.q_arm, waypoints, reached, accel, velocity)
+        servoed = False
         if self.rules.final_servo and last:
             self.supervisor.observe(obs)  # the latest estimate
             servo = self.supervisor.servo_command(u[0], u[1])
             if servo is not None:
                 waypoints.clear()  # the arm heads for the grasp itself
-                return u, servo[0], True
-        return u, qdot, False
+                qdot, servoed = servo[0], True
+        return u, self.guarded(u, qdot, obs), servoed
+
+    def guarded(self, u: np.ndarray, qdot: np.ndarray, obs: np.ndarray) -> np.ndarray:
+        """The arm command under ``arm_guard`` (the supervisor's, for the latest estimate
+        ``obs``), else ``qdot``."""
+        if not self.rules.arm_guard:
+            return qdot
+        self.supervisor.observe(obs)
+        return self.supervisor.guard_command(u[0], u[1], qdot)[0]
 
     def grasp_here(self, obs: np.ndarray, estimate: np.ndarray) -> bool:
         """The arrival check: commit the grasp here (True) or re-plan. Without rules: the IK
@@ -266,6 +278,9 @@ class Executor:
                 qdot = self.arm_command(sim.q_arm, waypoints, *self._ramp(self.arrived_reach))
                 if not waypoints:
                     break
+                qdot = self.guarded(np.zeros(2), qdot, obs)
+                if not np.any(qdot) and not np.any(sim.arm_velocity):
+                    break  # the guard stops the pre-grasp motion here: on to the grasp
                 r = sim.step(0.0, 0.0, qdot)
                 obs = r.observation
                 arm.append(r.q_arm.copy())

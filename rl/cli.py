@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from drake_mm.cli import (
+    MAX_EPISODES,
     NOISE_HELP,
     TRUST_PICKLE_HELP,
     CliError,
@@ -26,6 +27,11 @@ from drake_mm.cli import (
     open_meshcat,
     seed_int,
 )
+
+
+def _sim_episodes(text: str) -> int:
+    """``report --sim-episodes``: 0 (no sim-to-sim section) or a number of episodes."""
+    return 0 if text.strip() == "0" else episodes_int(text)
 
 
 def train_config(args):
@@ -261,6 +267,7 @@ def cmd_report(args) -> int:
         seed=args.seed,
         study_episodes=args.study_episodes,
         fig6_episodes=args.fig6_episodes,
+        sim_episodes=args.sim_episodes,
         learning=learning,
         workers=args.workers,
         quick=args.quick,
@@ -564,6 +571,13 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     )
     rp.add_argument(
         "--fig6-episodes", type=episodes_int, default=500, help="Fig. 6 episodes (default 500)"
+    )
+    rp.add_argument(
+        "--sim-episodes",
+        type=_sim_episodes,
+        default=100,
+        help="Table I's first scenes simulated in Drake's Simulator for the sim-to-sim "
+        f"section (default 100; 0: none; at most {MAX_EPISODES})",
     )
     rp.add_argument(
         "--learning",

@@ -128,6 +128,15 @@ def composite_spec(folder: Path, scenario, n_arm: int) -> dict:
             "grasp time after a full one-step servo toward its end pose (pi_base's on ties), "
             "if any; only where the estimate is within reach + v_max * control_period_s"
         ),
+        "arm_guard": (
+            "under control.arm_dynamics accel_limited only (joint velocities ramping within "
+            f"{[float(a) for a in sc.arm.acceleration_limits()]} rad/s^2 and carried over "
+            "between steps): qdot is scaled by the largest of "
+            f"{sorted({1.0, *ex.servo_fractions}, reverse=True)} for which the step's path and "
+            "then braking every joint to rest at its acceleration limit, at the base pose the "
+            "step reaches, are collision free with the object at the estimate and at its "
+            "shifts; 0 where none is"
+        ),
     }
 
 

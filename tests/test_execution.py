@@ -44,10 +44,18 @@ def _finish(env, action) -> dict:
 
 
 def test_rules_are_named_and_need_what_they_build_on():
-    every = ["grasp_check", "stall_grasp", "eager_grasp", "final_servo", "base_lookahead"]
+    every = [
+        "grasp_check",
+        "stall_grasp",
+        "eager_grasp",
+        "final_servo",
+        "base_lookahead",
+        "arm_guard",
+    ]
     assert list(Rules.of(EXEC.rules).names()) == EXEC.rules == every
     assert Rules.of(reversed(every)).names() == tuple(every)  # in the order they act
-    assert Rules.of(EXEC.rules).for_planner() == Rules(grasp_check=True, final_servo=True)
+    planner = Rules(grasp_check=True, final_servo=True, arm_guard=True)
+    assert Rules.of(EXEC.rules).for_planner() == planner
     for names, need in (
         (["eager_grasp"], "needs grasp_check"),
         (["stall_grasp"], "needs grasp_check"),
@@ -217,6 +225,49 @@ def test_final_servo_heads_for_the_grasp_on_the_predicted_last_step(noise):
     assert info["manip_time"] < plain_info["manip_time"]
 
 
+def _guarded_env(dynamics: str, base_pose=(3.0, 0.0, 0.0)) -> SupervisedEnv:
+    """A ground-truth env under the arm guard alone, the arm moving as ``dynamics`` says."""
+    sc = load_scenario(scenario_text=f"{{control: {{arm_dynamics: {dynamics}}}}}")
+    env = SupervisedEnv(PreGraspEnv(sc, noise_scale=0.0), Rules(arm_guard=True))
+    env.reset(options={"scene": Scene(0, tuple(base_pose), OBJECT, seed=1)})
+    return env
+
+
+def _brakes_free_after(fraction: float, qdot) -> bool:
+    """Replayed on a fresh scene without rules: whether the step under ``fraction * qdot`` is
+    free and the scene's own braking after it (``SteppedScene.brake_arm``) touches nothing."""
+    env = _guarded_env("accel_limited")
+    r = env.scene.step(0.0, 0.0, fraction * np.asarray(qdot))
+    return not r.collided and env.scene.brake_arm()[1] == []
+
+
+def test_the_arm_guard_keeps_the_largest_fraction_the_arm_can_brake_from():
+    """Wrist 2 swung toward the upper arm at 0.5 rad/s: under ``accel_limited`` the step is
+    free but braking after it is not (tests/test_stepped.py); the guard keeps the largest
+    fraction after which the scene's own braking touches nothing — the next larger one
+    brakes into the arm (replayed without rules) — and a slow command whole."""
+    qdot = np.array([0.0, 0.0, 0.0, 0.0, -0.5, 0.0])
+    env = _guarded_env("accel_limited")
+    command, d = env.supervisor.supervise(Command(0.0, 0.0, qdot, False))
+    fractions = sorted({1.0, 0.0, *EXEC.servo_fractions})
+    assert d.arm_guard in fractions and d.arm_guard < 1.0
+    np.testing.assert_array_equal(command.qdot, d.arm_guard * qdot)
+    assert _brakes_free_after(d.arm_guard, qdot)
+    larger = fractions[fractions.index(d.arm_guard) + 1]
+    assert not _brakes_free_after(larger, qdot)
+    slow = 0.1 * qdot
+    command, d = _guarded_env("accel_limited").supervisor.supervise(Command(0, 0, slow, False))
+    assert d.arm_guard == 1.0 and np.array_equal(command.qdot, slow)
+    assert _brakes_free_after(1.0, slow)
+
+
+def test_the_arm_guard_leaves_an_arm_that_stops_at_once_alone():
+    qdot = np.array([0.0, 0.0, 0.0, 0.0, -0.5, 0.0])
+    env = _guarded_env("instant")
+    command, d = env.supervisor.supervise(Command(0.0, 0.0, qdot, False))
+    assert d.arm_guard == 1.0 and np.array_equal(command.qdot, qdot)
+
+
 def _left_after_servo(env, end):
     """Grasp time a full one-step servo toward ``end`` leaves (hand computation)."""
     st, sim = env.station, env.scene
@@ -368,7 +419,7 @@ def test_mnmm_servo_never_grasps_where_the_robust_check_fails():
     noise = PoseNoiseModel.from_config(scenario.noise, 3.0)  # often not robust on arrival
     rules = Rules.of(scenario.execution.rules)
     ex = Executor(ctx, SteppedScene(station, noise), rules=rules)
-    assert ex.rules == Rules(grasp_check=True, final_servo=True)
+    assert ex.rules == Rules(grasp_check=True, final_servo=True, arm_guard=True)
     planner = make_planner("mnmm", ctx)
     solver = IkSetSolver(station)
     servoed = replanned = 0
@@ -414,7 +465,7 @@ def test_training_executions_and_the_rules_a_policy_is_deployed_with(tmp_path):
 
     scenario = Scenario()
     ours = training_rules("ours", scenario)
-    assert ours == Rules(grasp_check=True, final_servo=True, base_lookahead=True)
+    assert ours == Rules(grasp_check=True, final_servo=True, base_lookahead=True, arm_guard=True)
     assert training_rules("none", scenario) == NO_RULES
     custom = load_scenario(scenario_text="{execution: {rules: [grasp_check, eager_grasp]}}")
     assert training_rules("ours", custom) == Rules(grasp_check=True)

@@ -7,7 +7,7 @@ import json
 import re
 
 from drake_mm.cli import main
-from rl.repro.report import CLAIMS, MNMM_RULE_STEPS, OURS_RULE_STEPS, judge
+from rl.repro.report import CLAIMS, MNMM_RULE_STEPS, OURS_RULE_STEPS, SIM2SIM_RUNS, judge
 
 
 def test_quick_report_has_every_section_figure_and_claim(tmp_path):
@@ -15,7 +15,7 @@ def test_quick_report_has_every_section_figure_and_claim(tmp_path):
     assert main(["report", "--quick", "--quiet", "--out", str(out)]) == 0
     text = (out / "report.md").read_text()
     for heading in ("## Table I", "## Fig. 5", "## Fig. 6", "## Fig. 7", "## Noise study",
-                    "## What each execution rule adds",
+                    "## What each execution rule adds", "## Sim-to-sim",
                     "## What holds and what does not"):  # fmt: skip
         assert heading in text
     pngs = re.findall(r"!\[[^]]*\]\(([^)]+\.png)\)", text)
@@ -23,7 +23,8 @@ def test_quick_report_has_every_section_figure_and_claim(tmp_path):
     for png in pngs:
         assert (out / png).stat().st_size > 10_000, png
     for folder in ("table1", "fig7_none", "fig7_paper", "noise_0_replan", "noise_4_noreplan",
-                   "attribution/none", "attribution/grasp_check+final_servo"):  # fmt: skip
+                   "attribution/none", "attribution/grasp_check+final_servo",
+                   "sim2sim/stepped", "sim2sim/simulator"):  # fmt: skip
         assert (out / folder / "summary.json").exists() and (out / folder / "episodes.csv").exists()
     claims = json.loads((out / "numbers.json").read_text())["claims"]
     assert len(claims) == len(CLAIMS)
@@ -36,6 +37,21 @@ def test_quick_report_has_every_section_figure_and_claim(tmp_path):
     assert [r["rules"] for r in attribution["mnmm-servo"]] == [list(s) for s in MNMM_RULE_STEPS]
     for rows in attribution.values():
         assert rows[0]["paired_delta"] in (0.0, None)
+    # Sim-to-sim: every Table I method with a controller, in the three runs of the same scene.
+    from drake_mm.sim.controllers import controllers
+
+    numbers = json.loads((out / "numbers.json").read_text())["numbers"]
+    sim = numbers["sim2sim"]
+    assert set(sim["methods"]) == set(numbers["table"]) & set(controllers())
+    assert {"ours", "mnmm", "pbp"} <= set(sim["methods"])
+    for e in sim["methods"].values():
+        assert e["scenes"] == 1 and set(SIM2SIM_RUNS) <= set(e)
+    for label in SIM2SIM_RUNS:
+        assert sorted(sim["time_order"][label]) == sorted(sim["methods"])
+        assert f"* by total time, {label}: " in text
+    with open(out / "sim2sim" / "simulator" / "episodes.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert {r["scene"] for r in rows} == {"0"} and all(r["sim_time"] for r in rows)
 
 
 def _numbers() -> dict:

@@ -3,6 +3,7 @@ acceleration-limited transient of open-loop commands, the stepped scene's collis
 the noise model's draws and statistics, and the evaluation's row schema."""
 
 import csv
+import json
 
 import numpy as np
 import pytest
@@ -291,41 +292,74 @@ def test_the_stopping_pose_is_where_the_reference_comes_to_rest():
 
 
 def test_the_sim2sim_table_pairs_scenes_and_sorts_failures(tmp_path):
-    import importlib.util
-    from pathlib import Path
+    from drake_mm.cli import main
+    from drake_mm.sim.compare import Sim2SimError, compare, order_agreement, time_order
 
-    path = Path(__file__).resolve().parent.parent / "results" / "sim2sim" / "compare.py"
-    spec = importlib.util.spec_from_file_location("sim2sim_compare", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
     head = "method,scene,success,failure,nav_time,manip_time,total_time,steps,grasp_by"
-    stepped = tmp_path / "a"
-    simulated = tmp_path / "b"
-    stepped.mkdir()
-    simulated.mkdir()
+    stepped, simulated, other = tmp_path / "a", tmp_path / "b", tmp_path / "c"
+    for folder in (stepped, simulated, other):
+        folder.mkdir()
     (stepped / "episodes.csv").write_text(
         head + "\nm,0,1,,18,2,20,12,planner\n"
         "m,1,0,collision: braking: arm-object,21,nan,nan,14,planner\n"
         "m,2,0,collision: grasp motion: arm-object,15,nan,nan,10,planner\n"
         "m,3,1,,15,1,16,10,planner\n"  # scene 3 is not simulated: not compared
+        "n,0,1,,10,1,11,7,planner\n"
     )
     (simulated / "episodes.csv").write_text(
         head + ",sim_time\nm,0,1,,18,3,21,12,planner,21\n"
         "m,1,0,collision: arm-object,21,nan,nan,14,planner,22\n"  # at the decision instant
         "m,2,0,collision: base-table,14.2,nan,nan,10,,14.2\n"  # before it: while driving
+        "n,0,1,,10,2,12,7,planner,12\n"
     )
-    result = mod.compare(stepped, simulated, dt=1.5)["m"]
-    assert (result["scenes"], result["solved_by_both"]) == (3, 1)
-    assert result["stepped"]["success_pct"] == pytest.approx(100 / 3, abs=0.01)
-    assert result["simulator"]["total_time"] == 21 and result["stepped"]["total_time"] == 20
-    assert result["stepped"]["failures"] == {
+    result = compare([("stepped", stepped), ("simulator", simulated)], dt=1.5)
+    m = result["m"]
+    assert (m["scenes"], m["solved_by_all"]) == (3, 1)
+    assert m["stepped"]["success_pct"] == pytest.approx(100 / 3, abs=0.01)
+    assert m["simulator"]["total_time"] == 21 and m["stepped"]["total_time"] == 20
+    assert m["stepped"]["failures"] == {
         "no free grasp motion": 1,
         "collision after the grasp decision (arm-object)": 1,  # braking, accel_limited
     }
-    assert result["simulator"]["failures"] == {
+    assert m["simulator"]["failures"] == {
         "collision after the grasp decision (arm-object)": 1,
         "collision while driving (base-table)": 1,
     }
+    assert time_order(result, "simulator") == ["n", "m"]
+    assert order_agreement(result, "stepped", "simulator") == {
+        "pairs": 1,
+        "kept": 1,
+        "swapped": [],
+        "kendall_tau": 1.0,
+    }
+    # A third run pairs over the scenes all three have: only scene 0 of m.
+    (other / "episodes.csv").write_text(head + "\nm,0,1,,17,2,19,11,planner\n")
+    three = compare([("a", stepped), ("b", simulated), ("c", other)])
+    assert list(three) == ["m"] and (three["m"]["scenes"], three["m"]["solved_by_all"]) == (1, 1)
+    assert three["m"]["c"]["total_time"] == 19
+    with pytest.raises(Sim2SimError, match="different labels"):
+        compare([("a", stepped), ("a", simulated)])
+    with pytest.raises(Sim2SimError, match=r"episodes\.csv"):
+        compare([("a", stepped), ("b", tmp_path / "missing")])
+    # The command writes the table and the record of how it was made.
+    out = tmp_path / "out"
+    assert main(["sim2sim", str(stepped), str(simulated), "--out", str(out)]) == 0
+    record = json.loads((out / "summary.json").read_text())
+    assert record["methods"] == result and record["command"].startswith("drake-mm sim2sim ")
+    assert "| M | stepped | 33.33 |" in (out / "table.md").read_text()
+    assert main(["sim2sim", str(stepped), str(simulated), str(other), "--out", str(out)]) == 2
+
+
+def test_order_agreement_counts_kept_and_swapped_pairs_by_hand():
+    from drake_mm.sim.compare import order_agreement
+
+    def run(x, y):
+        return {"x": {"total_time": x}, "y": {"total_time": y}}
+
+    # a < b < c in x; in y b < a < c: (a, b) swaps, (a, c) and (b, c) keep; d has no y time.
+    result = {"a": run(1, 2), "b": run(2, 1), "c": run(3, 3), "d": run(0.5, None)}
+    agreement = order_agreement(result, "x", "y")
+    assert agreement == {"pairs": 3, "kept": 2, "swapped": [("a", "b")], "kendall_tau": 1 / 3}
 
 
 def test_a_policy_controller_predicts_the_arm_velocity_as_the_accel_limited_stepped_arm():
