@@ -110,12 +110,19 @@ class ControlConfig:
             ``arm.acceleration_max`` and carry over from step to step, and a grasp decision
             first brakes the arm to rest, its braking path collision-checked and its braking
             time counted in the manipulation time; :class:`drake_mm.stepped.SteppedScene`).
+        base_dynamics: ``instant`` (every committed table so far: each step's (v, omega)
+            applies at once and the base stops the instant it decides to grasp) or
+            ``accel_limited`` (as in the simulator: (v, omega) ramp toward each command within
+            ``base.accel_max`` / ``base.alpha_max`` and carry over from step to step, and a
+            grasp decision brings the base to rest from its last twist, as the simulator's
+            reference does, while the arm brakes; the grasp follows where the base stopped).
     """
 
     dt: float = 1.5
     horizon: int = 25
     collision_substeps: int = 3
     arm_dynamics: str = "instant"
+    base_dynamics: str = "instant"
 
 
 @dc.dataclass
@@ -375,8 +382,10 @@ class Scenario:
 
 #: Values of ``grasp_motion.path``.
 GRASP_PATHS = ("straight", "pregrasp")
-#: How the stepped scene moves the arm between commands (``control.arm_dynamics``).
+#: How the stepped scene moves the arm and the base between commands
+#: (``control.arm_dynamics``, ``control.base_dynamics``).
 ARM_DYNAMICS = ("instant", "accel_limited")
+BASE_DYNAMICS = ARM_DYNAMICS
 #: Values of ``planners.mnmm_solver``.
 MNMM_SOLVERS = ("fast", "snopt")
 
@@ -594,6 +603,11 @@ def _validate(s: Scenario) -> Scenario:
         s.control.arm_dynamics in ARM_DYNAMICS,
         f"scenario: control.arm_dynamics must be one of {', '.join(ARM_DYNAMICS)}, got "
         f"{s.control.arm_dynamics!r}",
+    )
+    need(
+        s.control.base_dynamics in BASE_DYNAMICS,
+        f"scenario: control.base_dynamics must be one of {', '.join(BASE_DYNAMICS)}, got "
+        f"{s.control.base_dynamics!r}",
     )
     need(
         s.grasp_motion.path in GRASP_PATHS,

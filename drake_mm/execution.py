@@ -51,7 +51,7 @@ from drake_mm.config import PLANNER_RULES, RULES, ExecutionConfig, check_rules
 from drake_mm.ik_set import IkSetSolver
 from drake_mm.se2 import compose
 from drake_mm.station import Station
-from drake_mm.stepped import SteppedScene, integrate_unicycle
+from drake_mm.stepped import SteppedScene
 from drake_mm.timing import braking_cap, grasp_time
 
 REACH = 1.45  # base-centre distance to the object beyond which |IK| = 0 (IRM radius_max)
@@ -201,9 +201,11 @@ class Supervisor:
         return poses
 
     def grasp_is_robust(self, sigmas: float | None = None, base_pose=None) -> bool:
-        """Whether the IK set at a base pose (default: here) is non-empty for the object
-        estimate and for each of its shifts (:meth:`estimate_and_shifts`)."""
-        base = self.scene.base_pose if base_pose is None else np.asarray(base_pose, float)
+        """Whether the IK set at a base pose (default: where the base comes to rest if the
+        robot grasps now, :meth:`~drake_mm.stepped.SteppedScene.rest_pose`: here under
+        ``control.base_dynamics: instant``) is non-empty for the object estimate and for each
+        of its shifts (:meth:`estimate_and_shifts`)."""
+        base = self.scene.rest_pose() if base_pose is None else np.asarray(base_pose, float)
         return all(self.ik_nonempty(base, o) for o in self.estimate_and_shifts(sigmas))
 
     def ik_nonempty(self, base_pose, object_pose) -> bool:
@@ -249,16 +251,19 @@ class Supervisor:
         return False
 
     def arm_can_stop(self, v: float, omega: float, qdot: np.ndarray, objects) -> bool:
-        """Whether the step under (v, omega, qdot) from here and then the arm's braking to
-        rest at the pose it reaches (:meth:`~drake_mm.stepped.SteppedScene.braking_path`) are
+        """Whether the step under (v, omega, qdot) from here and then the robot's coming to
+        rest from the state it reaches (:meth:`~drake_mm.stepped.SteppedScene.stop_path`: the
+        arm braking, and the base too under ``control.base_dynamics: accel_limited``) are
         collision free with the object at each of ``objects``."""
         sim = self.scene
         cmd, _ = sim.clamp(np.r_[v, omega, qdot])
         if self.path_collides(cmd[0], cmd[1], cmd[2:], objects):
             return False
-        end = integrate_unicycle(sim.base_pose, cmd[0], cmd[1], sim.dt)
-        _, path = sim.braking_path(*sim.arm_after_step(cmd[2:]))
-        return not any(self.solver.in_collision(end, o, q) for q in path for o in objects)
+        end = sim.base_after(cmd[0], cmd[1], sim.dt)
+        _, poses, path = sim.stop_path(*sim.arm_after_step(cmd[2:]), end, cmd[:2])
+        return not any(
+            self.solver.in_collision(p, o, q) for p, q in zip(poses, path) for o in objects
+        )
 
     def guard_command(self, v: float, omega: float, qdot: np.ndarray) -> tuple[np.ndarray, float]:
         """The arm guard: (qdot scaled, fraction), the largest fraction of 1 and
@@ -294,13 +299,12 @@ class Supervisor:
         est = self.estimate
         if np.hypot(est[0], est[1]) > REACH + sc.base.v_max * sim.dt:
             return None
-        start = sim.base_pose.copy()
         n_v, n_w = self.config.lookahead_grid
         grid = np.array([(a, b) for a in np.linspace(-1, 1, n_v) for b in np.linspace(-1, 1, n_w)])
         # The method's own command first: it is kept on ties.
         v_c = np.r_[v, (grid[:, 0] + 1.0) / 2.0 * sc.base.v_max]
         w_c = np.r_[omega, grid[:, 1] * sc.base.omega_max]
-        ends = np.array([integrate_unicycle(start, a, b, sim.dt) for a, b in zip(v_c, w_c)])
+        ends = np.array([sim.rest_pose_after(a, b) for a, b in zip(v_c, w_c)])
         objects = self.estimate_and_shifts()
         # Necessary for the check, for every command at once: an IK branch for the estimate.
         candidates = np.flatnonzero(self.solver.reachable(ends, objects[0]))
@@ -322,7 +326,7 @@ class Supervisor:
         """The last-step arm servo: (qdot (6,), fraction), or None if the check is not
         predicted to pass after this step, or no fraction's path is free."""
         sim = self.scene
-        pred = integrate_unicycle(sim.base_pose, v, omega, sim.dt)
+        pred = sim.rest_pose_after(v, omega)
         if not self.grasp_is_robust(base_pose=pred):
             return None
         objects = self.estimate_and_shifts()

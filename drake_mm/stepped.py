@@ -15,9 +15,11 @@ A step applies a command (v, omega, six arm joint velocities) for ``control.dt``
   (base-table, arm-table, arm-base, arm-self, arm-object);
 * the observation is the object pose in the base frame with distance-proportional noise.
 
-Before a grasp motion the arm must be at rest: :meth:`SteppedScene.brake_arm` brings every
-joint to rest within its acceleration limit (a no-op under ``instant``), checking the braking
-path for collisions; the methods count its time as manipulation (the simulator does the same).
+Before a grasp motion the robot must be at rest: :meth:`SteppedScene.brake` brings every joint
+to rest within its acceleration limit and, under ``control.base_dynamics: accel_limited``
+(where (v, omega) also ramp between commands), the base from its last twist (a no-op under
+``instant``), checking the path for collisions; the methods count its time as manipulation
+and grasp where the robot stopped (the simulator does the same).
 """
 
 import dataclasses as dc
@@ -46,6 +48,56 @@ def integrate_unicycle(pose: np.ndarray, v: float, omega: float, t: float) -> np
             float(wrap_angle(th1)),
         ]
     )
+
+
+def step_toward(value: np.ndarray, target: np.ndarray, step: np.ndarray) -> np.ndarray:
+    """``value`` moved toward ``target`` by at most ``step`` (per component)."""
+    return value + np.clip(target - value, -step, step)
+
+
+def ramped_unicycle(pose, twist0, twist, accel, t: float, h: float) -> np.ndarray:
+    """Pose (x, y, theta) ``t`` s after ``pose`` of a base moving at ``twist0`` (v, omega) and
+    commanded ``twist``: each of v and omega moves toward its command by at most ``accel * h``
+    (m/s^2, rad/s^2; (2,)) per plant step of ``h`` s, the pose advanced plant step by plant
+    step at the new twist (the simulator's reference), and once both have arrived along the
+    exact arc. The whole step at ``twist`` when it equals ``twist0``."""
+    vel = np.asarray(twist0, float).copy()
+    twist = np.asarray(twist, float)
+    pose = np.asarray(pose, float).copy()
+    step = np.asarray(accel, float) * h
+    elapsed = 0.0
+    while np.any(vel != twist) and elapsed + h <= t + 1e-12:
+        vel = step_toward(vel, twist, step)
+        pose = integrate_unicycle(pose, vel[0], vel[1], h)
+        elapsed += h
+    if t > elapsed:
+        pose = integrate_unicycle(pose, vel[0], vel[1], t - elapsed)
+    return pose
+
+
+def stopping_path(
+    pose, twist, accel, h: float, held_steps: int = 1
+) -> tuple[np.ndarray, np.ndarray]:
+    """The base poses of a stop decided at ``pose`` (x, y, theta in W) while moving at
+    ``twist`` (v, omega), plant step by plant step of ``h`` s: ``held_steps`` steps more under
+    the held twist (the simulator's reference sees a new command one plant step after the
+    control step decides it), then (v, omega) brought to zero by at most ``accel * h`` (m/s^2,
+    rad/s^2; (2,)) per step. Returns (times (n,), poses (n, 3), theta wrapped); empty at rest."""
+    pose = np.asarray(pose, float).copy()
+    vel = np.asarray(twist, float).copy()
+    if not np.any(vel):
+        return np.zeros(0), np.zeros((0, 3))
+    times, poses = [], []
+    step = np.asarray(accel, float) * h
+    k = 0
+    while np.any(vel) or k < held_steps:
+        if k >= held_steps:
+            vel = step_toward(vel, np.zeros(2), step)
+        pose = integrate_unicycle(pose, vel[0], vel[1], h)
+        k += 1
+        times.append(k * h)
+        poses.append(pose.copy())
+    return np.array(times), np.array(poses)
 
 
 def ramp_velocity(v0, command, v_max, a_max, dt: float) -> np.ndarray:
@@ -108,6 +160,9 @@ class SteppedScene:
         self.qdot_max = sc.arm.velocity_limits()  # (6,)
         self.qddot_max = sc.arm.acceleration_limits()  # (6,)
         self.accel_limited = sc.control.arm_dynamics == "accel_limited"
+        self.base_accel_limited = sc.control.base_dynamics == "accel_limited"
+        self.base_accel = np.array([sc.base.accel_max, sc.base.alpha_max])
+        self.plant_step = sc.sim.time_step  # the simulator's, for the base's ramps and stops
         self.brake_resolution = sc.grasp_motion.resolution
         self.checker = CollisionChecker(station)
         self.context = self.checker.context
@@ -115,6 +170,7 @@ class SteppedScene:
         self.base_pose = np.zeros(3)
         self.q_arm = np.asarray(sc.arm.tucked, dtype=float).copy()
         self.arm_velocity = np.zeros(6)  # carried between steps under accel_limited only
+        self.base_twist = np.zeros(2)  # (v, omega), carried under base_dynamics accel_limited
         self.object_pose = np.zeros(3)
         self.time = 0.0
         self.steps = 0
@@ -168,7 +224,7 @@ class SteppedScene:
             raise ValueError(f"q_arm outside the joint limits: {q_arm.tolist()}")
         self._rng = rng if rng is not None else np.random.default_rng(0)
         self.base_pose, self.object_pose, self.q_arm = base_pose, object_pose, q_arm.copy()
-        self.arm_velocity = np.zeros(6)
+        self.arm_velocity, self.base_twist = np.zeros(6), np.zeros(2)
         self.time, self.steps = 0.0, 0
         self._write()
         contacts = self.checker.contacts() if self.checker.in_collision() else []
@@ -218,6 +274,33 @@ class SteppedScene:
         q = self.q_arm + v0 * ramp + 0.5 * acc * ramp**2 + qdot * (t - ramp)
         return q, v0 + acc * ramp
 
+    def base_after(self, v: float, omega: float, t: float, pose=None, twist=None) -> np.ndarray:
+        """Base pose ``t`` s into a step commanded (v, omega) from ``pose`` moving at ``twist``
+        (default: the current pose and :attr:`base_twist`), unclamped: the exact arc under
+        ``control.base_dynamics: instant``; under ``accel_limited`` (v, omega) ramp from the
+        twist toward the command first (:func:`ramped_unicycle`)."""
+        pose = self.base_pose if pose is None else pose
+        if not self.base_accel_limited:
+            return integrate_unicycle(pose, v, omega, t)
+        twist = self.base_twist if twist is None else twist
+        return ramped_unicycle(pose, twist, (v, omega), self.base_accel, t, self.plant_step)
+
+    def rest_pose(self, pose=None, twist=None) -> np.ndarray:
+        """Where the base comes to rest if the robot stops for a grasp at ``pose`` moving at
+        ``twist`` (default: now; :func:`stopping_path`): ``pose`` itself under
+        ``base_dynamics: instant``."""
+        pose = self.base_pose if pose is None else np.asarray(pose, float)
+        if not self.base_accel_limited:
+            return pose.copy()
+        twist = self.base_twist if twist is None else twist
+        _, poses = stopping_path(pose, twist, self.base_accel, self.plant_step)
+        return pose.copy() if len(poses) == 0 else poses[-1]
+
+    def rest_pose_after(self, v: float, omega: float) -> np.ndarray:
+        """:meth:`rest_pose` at the end of a step commanded (v, omega) from now (unclamped)."""
+        end = self.base_after(v, omega, self.dt)
+        return self.rest_pose(end, (v, omega)) if self.base_accel_limited else end
+
     def substep_states(
         self, v: float, omega: float, qdot: np.ndarray
     ) -> Iterator[tuple[float, np.ndarray, np.ndarray]]:
@@ -226,10 +309,9 @@ class SteppedScene:
         motion (:meth:`arm_after`) and the joint clipping that :meth:`step` checks (the
         execution rules check planned steps with it)."""
         st = self.station
-        start_pose = self.base_pose
         for k in range(1, self.substeps + 1):
             t = self.dt * k / self.substeps
-            pose = integrate_unicycle(start_pose, v, omega, t)
+            pose = self.base_after(v, omega, t)
             q, _ = self.arm_after(qdot, t)
             yield t, pose, np.clip(q, st.arm_lower, st.arm_upper)
 
@@ -241,21 +323,20 @@ class SteppedScene:
         limits. Empty at rest (always under ``instant``: the arm is already still)."""
         q0 = self.q_arm if q is None else np.asarray(q, float)
         v0 = self.arm_velocity if velocity is None else np.asarray(velocity, float)
-        a = self.qddot_max
-        stop = np.abs(v0) / a  # per joint
-        duration = float(stop.max())
+        duration = float((np.abs(v0) / self.qddot_max).max())
         if duration <= 0.0:
             return np.zeros(0), np.zeros((0, 6))
-        st = self.station
-
-        def at(t: float) -> np.ndarray:
-            tt = np.minimum(t, stop)
-            return np.clip(q0 + v0 * tt - 0.5 * np.sign(v0) * a * tt**2, st.arm_lower, st.arm_upper)
-
-        travel = float(np.abs(at(duration) - q0).max())
+        travel = float(np.abs(self._braked(q0, v0, np.array([duration]))[0] - q0).max())
         n = max(2, int(np.ceil(travel / self.brake_resolution)) + 1)
         times = np.linspace(0.0, duration, n)[1:]
-        return times, np.array([at(t) for t in times])
+        return times, self._braked(q0, v0, times)
+
+    def _braked(self, q0: np.ndarray, v0: np.ndarray, times: np.ndarray) -> np.ndarray:
+        """The braking arm's configurations (n, 6) at ``times`` (n,) after the start."""
+        a, st = self.qddot_max, self.station
+        tt = np.minimum(np.asarray(times, float)[:, None], np.abs(v0) / a)
+        q = q0 + v0 * tt - 0.5 * np.sign(v0) * a * tt**2
+        return np.clip(q, st.arm_lower, st.arm_upper)
 
     def arm_after_step(self, qdot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(q, qdot) of the arm at the end of a collision-free step commanded ``qdot``
@@ -269,23 +350,48 @@ class SteppedScene:
             return q, np.zeros(6)
         return q, np.where((q_free < lo) | (q_free > hi), 0.0, velocity)
 
-    def brake_arm(self) -> tuple[float, list[Contact]]:
-        """Brings the arm to rest along :meth:`braking_path` (as the simulator's arm before a
-        grasp motion), checking each of its configurations for collisions. Returns (braking
-        time in s, contacts at the first colliding configuration, where the arm then stays).
-        Under ``instant`` (or at rest) the arm is already still: (0.0, [])."""
-        times, path = self.braking_path()
+    def stop_path(
+        self, q=None, velocity=None, pose=None, twist=None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The robot coming to rest for a grasp from arm ``q`` moving at ``velocity`` and the
+        base at ``pose`` moving at ``twist`` (defaults: the current state): the arm along
+        :meth:`braking_path`, the base along :func:`stopping_path` (``base_dynamics:
+        accel_limited``; at once otherwise), both from the same instant. Returns (times (n,),
+        base poses (n, 3), arm configurations (n, 6)) at the arm's braking samples and the base's
+        plant steps; empty where both are at rest."""
+        q0 = self.q_arm if q is None else np.asarray(q, float)
+        pose = self.base_pose if pose is None else np.asarray(pose, float)
+        arm_t, arm_q = self.braking_path(q0, velocity)  # arm_q: at rest in (0, 6) too
+        base_t, base_p = np.zeros(0), np.zeros((0, 3))
+        if self.base_accel_limited:
+            twist = self.base_twist if twist is None else twist
+            base_t, base_p = stopping_path(pose, twist, self.base_accel, self.plant_step)
+        if len(base_t) == 0:
+            return arm_t, np.tile(pose, (len(arm_t), 1)), arm_q
+        times = np.union1d(arm_t, base_t)
+        k = np.searchsorted(base_t, times, side="right") - 1  # the last base sample at or before
+        poses = np.where((k >= 0)[:, None], base_p[np.maximum(k, 0)], pose)
+        v0 = self.arm_velocity if velocity is None else np.asarray(velocity, float)
+        return times, poses, self._braked(q0, v0, times)
+
+    def brake(self) -> tuple[float, list[Contact]]:
+        """Brings the robot to rest for a grasp along :meth:`stop_path` (as the simulator's
+        robot before a grasp motion), checking each of its states for collisions. Returns
+        (stopping time in s, contacts at the first colliding state, where the robot then
+        stays). Under ``instant`` arm and base (or at rest) it is already still: (0.0, [])."""
+        times, poses, path = self.stop_path()
         if len(times) == 0:
             return 0.0, []
         duration, contacts = float(times[-1]), []
-        q = self.q_arm
-        for t, q in zip(times, path):
-            self._write(q_arm=q)
+        pose, q = self.base_pose, self.q_arm
+        for t, pose, q in zip(times, poses, path):
+            self._write(base_pose=pose, q_arm=q)
             if self.checker.in_collision():
                 contacts = self.checker.contacts()
                 duration = float(t)
                 break
-        self.q_arm, self.arm_velocity = q, np.zeros(6)
+        self.base_pose, self.q_arm = pose.copy(), q.copy()
+        self.arm_velocity, self.base_twist = np.zeros(6), np.zeros(2)
         self._write()
         return duration, contacts
 
@@ -318,8 +424,9 @@ class SteppedScene:
                 break
         if collision_time is None:
             self.arm_velocity = self.arm_after_step(cmd[2:])[1]
+            self.base_twist = cmd[:2].copy() if self.base_accel_limited else np.zeros(2)
         else:  # stopped by a collision
-            self.arm_velocity = np.zeros(6)
+            self.arm_velocity, self.base_twist = np.zeros(6), np.zeros(2)
         self.base_pose, self.q_arm = pose, q
         self.time += self.dt if collision_time is None else collision_time
         self.steps += 1

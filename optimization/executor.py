@@ -301,19 +301,22 @@ class Executor:
             replans += 1
             plan = planner.plan(sim.base_pose.copy(), estimate)
 
+        manip, brake_time = float("nan"), 0.0
+        if not failure:
+            # Under accel_limited arm / base dynamics the robot first comes to rest (a no-op
+            # under instant); the grasp is planned where it stopped.
+            brake_time, contacts = sim.brake()
+            if contacts:
+                cats = sorted({c.category for c in contacts})
+                failure = "collision: braking: " + ", ".join(cats)
         true_ik = self.ctx.solver.compute(sim.base_pose, sim.object_pose, reasons=False)
         success = not failure and true_ik.count > 0
         if not failure and true_ik.count == 0:
             failure = NO_TRUE_IK
-        grasped = not failure or failure == NO_TRUE_IK
-        manip = float("nan")
+        grasped = not failure or failure == NO_TRUE_IK or failure.startswith("collision: braking")
         if success:
-            brake_time, contacts = sim.brake_arm()  # control.arm_dynamics accel_limited only
             motion = self.grasp_motion.plan(sim.base_pose, sim.object_pose, sim.q_arm, true_ik)
-            if contacts:
-                cats = sorted({c.category for c in contacts})
-                success, failure = False, "collision: braking: " + ", ".join(cats)
-            elif motion.ok:
+            if motion.ok:
                 manip = brake_time + motion.time
             else:  # grasp_motion.path pregrasp: no collision-free grasp motion
                 success, failure = False, f"collision: grasp motion: {motion.collision}"

@@ -117,6 +117,7 @@ class PlannerDecider:
         model.base_pose = np.asarray(base_pose, float).copy()
         model.q_arm = np.asarray(q_arm, float).copy()
         model.arm_velocity = m.arm_vel.copy()  # what the model's rules predict from
+        model.base_twist = m.last_u.copy()  # the same, under base_dynamics accel_limited
         estimate_B = np.asarray(estimate_B, float)
         if not m.started:
             m.started = True
@@ -167,6 +168,7 @@ class PlannerDecider:
         # Arrival: the check where the base comes to rest, on the fresh estimate.
         estimate = compose(model.base_pose, estimate_B)
         model.base_pose = stopping_pose(model.base_pose, m.last_u, self.accel_limits, self.h)
+        model.base_twist = np.zeros(2)  # the check is made where the base is at rest
         at_rest_B = relative(model.base_pose, estimate)
         if ex.grasp_here(at_rest_B, estimate):
             return self._grasp(m)

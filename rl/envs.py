@@ -267,18 +267,20 @@ class PreGraspEnv(gym.Env):
         manip_time: float | None = None
         success = False
         if grasp:
+            # Eq. (6): the solution closest to s_arm at the decision.
+            self.decision_arm = sim.q_arm.copy()
+            # Under accel_limited arm / base dynamics the robot first comes to rest (a no-op
+            # under instant); the grasp is planned where it stopped.
+            brake_time, contacts = sim.brake()
+            braked = sorted({c.category for c in contacts})
+            collided, cats = bool(contacts), [f"braking: {', '.join(braked)}"] if contacts else []
             base, obj = sim.base_pose, sim.object_pose
             far = np.hypot(*(base[:2] - obj[:2])) > REACH
             ik_set = None if far else self.solver.compute(base, obj, reasons=False)
             sols = np.zeros((0, 6)) if ik_set is None else ik_set.all_solutions()
             n_ik = len(sols)
             terms["grasp_ik"] = rw.alpha4 * n_ik
-            # Eq. (6): the solution closest to s_arm at the decision.
-            self.decision_arm = sim.q_arm.copy()
-            gap = self.arm_gap(sols)
-            brake_time, contacts = sim.brake_arm()  # control.arm_dynamics accel_limited only
-            braked = sorted({c.category for c in contacts})
-            collided, cats = bool(contacts), [f"braking: {', '.join(braked)}"] if contacts else []
+            gap = self.arm_gap(sols, self.decision_arm)
             if n_ik and not collided:
                 motion = self.grasp_motion.plan(base, obj, sim.q_arm, ik_set)
                 terms["arm_grasp"] = rw.alpha5 / (1.0 + gap)
@@ -286,6 +288,8 @@ class PreGraspEnv(gym.Env):
                     manip_time, success = brake_time + motion.time, True
                 else:  # grasp_motion.path pregrasp: no collision-free grasp motion
                     collided, cats = True, [f"grasp motion: {motion.collision}"]
+            if {"base-table", "arm-table"} & set(braked):
+                terms["collision"] = rw.alpha2
             if {"arm-self", "arm-base"} & set(braked):
                 terms["arm_collision"] = rw.alpha6
             self._obs_pose = sim.observe()

@@ -28,6 +28,9 @@ class PolicyMemory:
     #: The arm's joint velocities (rad/s, (6,)) at the end of the last step, predicted from the
     #: commands as the reference ramps them (what the rules' model scene starts a step from).
     arm_vel: np.ndarray = dc.field(default_factory=lambda: np.zeros(6))
+    #: The base twist (v, omega) commanded last, clamped (the simulated base reaches it well
+    #: within a control step; what the rules' model stops from).
+    base_twist: np.ndarray = dc.field(default_factory=lambda: np.zeros(2))
 
 
 class PolicyDecider:
@@ -60,6 +63,7 @@ class PolicyDecider:
         model = env.scene
         model.base_pose, model.q_arm = np.asarray(base_pose, float), np.asarray(q_arm, float)
         model.arm_velocity = memory.arm_vel.copy()  # used under accel_limited only
+        model.base_twist = memory.base_twist.copy()  # used under base_dynamics accel_limited
         obs = np.r_[obs_from_pose(estimate_B), model.q_arm[self.joints]]
         obs = np.clip(obs, env.obs_low, env.obs_high).astype(np.float32)
         command: Command = env.decode(self.policy.act(obs))
@@ -76,6 +80,8 @@ class PolicyDecider:
             memory.arm_vel = ramp_velocity(
                 memory.arm_vel, command.qdot, model.qdot_max, model.qddot_max, model.dt
             )
+            limits = np.array([model.v_max, model.omega_max])
+            memory.base_twist = np.clip([command.v, command.omega], -limits, limits)
         return memory, command
 
     def outcome(self, memory: PolicyMemory) -> dict:

@@ -235,10 +235,10 @@ def _guarded_env(dynamics: str, base_pose=(3.0, 0.0, 0.0)) -> SupervisedEnv:
 
 def _brakes_free_after(fraction: float, qdot) -> bool:
     """Replayed on a fresh scene without rules: whether the step under ``fraction * qdot`` is
-    free and the scene's own braking after it (``SteppedScene.brake_arm``) touches nothing."""
+    free and the scene's own braking after it (``SteppedScene.brake``) touches nothing."""
     env = _guarded_env("accel_limited")
     r = env.scene.step(0.0, 0.0, fraction * np.asarray(qdot))
-    return not r.collided and env.scene.brake_arm()[1] == []
+    return not r.collided and env.scene.brake()[1] == []
 
 
 def test_the_arm_guard_keeps_the_largest_fraction_the_arm_can_brake_from():

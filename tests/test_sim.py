@@ -99,6 +99,30 @@ def test_the_accel_limited_stepped_arm_is_the_simulated_arm():
         assert stepped.arm_velocity[5] == pytest.approx([-0.3, 0.075, 0.0][k - 1], abs=HAND_TOL)
 
 
+def test_the_accel_limited_stepped_base_is_the_simulated_base():
+    """``control.base_dynamics: accel_limited``: the stepped scene's base after each of three
+    steps of changing twists is where the simulator's base is (one start delay later), within
+    one plant step's motion; the default stepped base is ahead or behind by the ramps."""
+    sc = load_scenario(scenario_text="{control: {base_dynamics: accel_limited}}")
+    h, dt = sc.sim.time_step, sc.control.dt
+    t0 = 2 * h  # as above: the plant follows a step's command two plant steps late
+    twists = [[0.1, 0.2], [0.05, -0.25], [0.0, 0.0]]
+    commands = [[*u, *[0.0] * 6] for u in twists]
+    stepped = SteppedScene(make_station(sc), PoseNoiseModel(0, 0))
+    instant = SteppedScene(make_station(load_scenario()), PoseNoiseModel(0, 0))
+    for s in (stepped, instant):
+        s.reset(START)
+    tol_xy, tol_yaw = 1.5 * 0.1 * h + 1e-3, 1.5 * 0.25 * h + 1e-3
+    for k, u in enumerate(twists, start=1):
+        r, r_instant = stepped.step(*u), instant.step(*u)
+        _, base, _ = _simulate(commands, k * dt + t0, sc)
+        assert np.hypot(*(r.base_pose[:2] - base[:2])) < tol_xy
+        assert abs(wrap_angle(r.base_pose[2] - base[2])) < tol_yaw
+        err = abs(wrap_angle(r_instant.base_pose[2] - base[2]))
+        assert err > 3 * tol_yaw  # the turn's ramp (0.25^2 / 2 rad at 1 rad/s^2 and more)
+    assert not np.any(stepped.base_twist)  # at rest after the last step
+
+
 def test_a_drive_into_the_table_is_a_base_table_collision_in_both():
     sc = load_scenario()
     scene = Scene(0, (-1.2, 0.0, 0.0), (0.0, 0.0, 0.0), 3)

@@ -138,11 +138,11 @@ def test_an_accel_limited_arm_ramps_carries_its_velocity_over_and_brakes_by_hand
     np.testing.assert_allclose(r.q_arm - q0, [1.0, 0, 0, 0, 0, -0.52], atol=HAND_TOL)
     # Braking: v / a s, v^2 / (2 a) rad further (2 s and 0.5 rad for joint 1).
     q1 = scene.q_arm.copy()
-    duration, contacts = scene.brake_arm()
+    duration, contacts = scene.brake()
     assert duration == pytest.approx(2.0, abs=HAND_TOL) and contacts == []
     np.testing.assert_allclose(scene.q_arm - q1, [0.5, 0, 0, 0, 0, -0.08], atol=HAND_TOL)
     assert not np.any(scene.arm_velocity)
-    assert scene.brake_arm() == (0.0, [])  # at rest
+    assert scene.brake() == (0.0, [])  # at rest
 
 
 def test_the_default_arm_stops_at_once(station):
@@ -151,7 +151,35 @@ def test_the_default_arm_stops_at_once(station):
     q0 = scene.q_arm.copy()
     r = scene.step(0.0, 0.0, [0.5, 0, 0, 0, 0, 0])
     assert r.q_arm[0] - q0[0] == pytest.approx(0.75, abs=HAND_TOL)
-    assert scene.brake_arm() == (0.0, []) and np.array_equal(scene.q_arm, r.q_arm)
+    assert scene.brake() == (0.0, []) and np.array_equal(scene.q_arm, r.q_arm)
+
+
+def test_an_accel_limited_base_ramps_and_stops_for_the_grasp_by_hand(station):
+    """``control.base_dynamics: accel_limited`` (the simulator's plant-step reference, h =
+    0.01 s): from rest at 0.1 m/s and 0.5 m/s^2, v reaches k a h after plant step k, so one
+    1.5 s step covers sum_{k<=20} k a h^2 + 1.3 s * v = 0.0105 + 0.13 m; stopping from v holds
+    one plant step (v h = 0.001 m), then sum_{k<20} (v - k a h) h = 0.0095 m, 21 plant steps.
+    A few IEEE +, *, / on numbers below 4 at heading 0 (cos 0 = 1, sin 0 = 0 exactly): within
+    HAND_TOL."""
+    from drake_mm.config import load_scenario
+    from drake_mm.station import make_station
+
+    sc = load_scenario(scenario_text="{control: {base_dynamics: accel_limited}}")
+    scene = SteppedScene(make_station(sc), PoseNoiseModel(0, 0))
+    scene.reset(base_pose=(-3.0, 0.0, 0.0))
+    r = scene.step(0.1, 0.0)
+    assert r.base_pose[0] + 3.0 == pytest.approx(0.0105 + 0.13, abs=HAND_TOL)
+    np.testing.assert_array_equal(scene.base_twist, [0.1, 0.0])
+    assert scene.rest_pose()[0] - r.base_pose[0] == pytest.approx(0.001 + 0.0095, abs=HAND_TOL)
+    duration, contacts = scene.brake()
+    assert duration == pytest.approx(21 * 0.01, abs=HAND_TOL) and contacts == []
+    assert scene.base_pose[0] - r.base_pose[0] == pytest.approx(0.0105, abs=HAND_TOL)
+    assert not np.any(scene.base_twist) and scene.brake() == (0.0, [])
+    # The default base stops at once.
+    instant = SteppedScene(station, PoseNoiseModel(0, 0))
+    instant.reset(base_pose=(-3.0, 0.0, 0.0))
+    assert instant.step(0.1, 0.0).base_pose[0] + 3.0 == pytest.approx(0.15, abs=HAND_TOL)
+    assert instant.brake() == (0.0, []) and instant.rest_pose()[0] == instant.base_pose[0]
 
 
 def test_braking_into_the_arm_itself_is_reported_where_it_happens():
@@ -160,7 +188,7 @@ def test_braking_into_the_arm_itself_is_reported_where_it_happens():
     r = scene.step(0.0, 0.0, [0, 0, 0, 0, -0.5, 0])  # a free step toward the upper arm...
     assert not r.collided
     q1, v1 = scene.q_arm.copy(), scene.arm_velocity.copy()
-    duration, contacts = scene.brake_arm()  # ... whose 0.28 rad overshoot is not
+    duration, contacts = scene.brake()  # ... whose 0.28 rad overshoot is not
     assert contacts and {c.category for c in contacts} == {"arm-self"}
     assert 0.0 < duration < abs(v1[4]) / 0.25
     # Where it stopped: the braking formula at that instant, and that configuration collides.

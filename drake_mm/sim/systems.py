@@ -22,7 +22,7 @@ from drake_mm.grasp_motion import GraspMotion
 from drake_mm.noise import PoseNoiseModel
 from drake_mm.se2 import relative, wrap_angle
 from drake_mm.station import Station
-from drake_mm.stepped import integrate_unicycle
+from drake_mm.stepped import integrate_unicycle, step_toward, stopping_path
 from drake_mm.timing import joint_motion_time, motion_progress
 
 COMMAND_SIZE = 10
@@ -68,10 +68,6 @@ def bits_reasons(bits: int) -> str:
     return ", ".join(n for i, n in enumerate(names) if bits >> i & 1)
 
 
-def _toward(value: np.ndarray, target: np.ndarray, step: np.ndarray) -> np.ndarray:
-    return value + np.clip(target - value, -step, step)
-
-
 def _base_step(pose: np.ndarray, v: float, omega: float, h: float) -> np.ndarray:
     """The reference base pose after one plant step ``h`` at (v, omega): the unicycle's exact
     arc, the heading kept unwrapped (the planar joint's angle)."""
@@ -84,21 +80,15 @@ def stopping_pose(
     pose: np.ndarray, twist: np.ndarray, accel_limits: np.ndarray, h: float, held_steps: int = 1
 ) -> np.ndarray:
     """Where the :class:`MotionReference` comes to rest after a stop decided at ``pose``
-    (x, y, theta in W) while moving at ``twist`` (v, omega): ``held_steps`` plant steps more
-    under the held twist (the reference sees a new command one plant step after the control
-    step decides it), then (v, omega) brought to zero by at most ``accel_limits * h`` (m/s^2,
-    rad/s^2; (2,)) per plant step of ``h`` s, as the reference's stopping mode does. Returns
-    (x, y, theta) with theta wrapped."""
-    pose = np.asarray(pose, float).copy()
-    vel = np.asarray(twist, float).copy()
-    for _ in range(held_steps):
-        pose = _base_step(pose, vel[0], vel[1], h)
-    step = np.asarray(accel_limits, float) * h
-    while np.any(vel):
-        vel = _toward(vel, np.zeros(2), step)
-        pose = _base_step(pose, vel[0], vel[1], h)
-    pose[2] = float(wrap_angle(pose[2]))
-    return pose
+    (x, y, theta in W) while moving at ``twist`` (v, omega): the end of
+    :func:`drake_mm.stepped.stopping_path` (``held_steps`` plant steps more under the held
+    twist, then (v, omega) brought to zero by at most ``accel_limits * h`` per plant step of
+    ``h`` s, as the reference's stopping mode does). Returns (x, y, theta) with theta
+    wrapped."""
+    _, poses = stopping_path(pose, twist, accel_limits, h, held_steps)
+    end = np.asarray(pose, float).copy() if len(poses) == 0 else poses[-1]
+    end[2] = float(wrap_angle(end[2]))
+    return end
 
 
 class MotionReference(LeafSystem):
@@ -201,8 +191,8 @@ class MotionReference(LeafSystem):
             else:
                 base_target, arm_target = np.zeros(2), np.zeros(6)
             old_base, old_arm = np.array([x[V], x[W]]), x[QDOT].copy()
-            base_vel = _toward(old_base, base_target, self._a_lim * h)
-            arm_vel = _toward(old_arm, arm_target, self._qddot_lim * h)
+            base_vel = step_toward(old_base, base_target, self._a_lim * h)
+            arm_vel = step_toward(old_arm, arm_target, self._qddot_lim * h)
             nxt = _base_step(x[POSE], base_vel[0], base_vel[1], h)
             q = x[Q] + arm_vel * h
             st = self._station
