@@ -68,6 +68,8 @@ def ramped_unicycle(pose, twist0, twist, accel, t: float, h: float) -> np.ndarra
     elapsed = 0.0
     while np.any(vel != twist) and elapsed + h <= t + 1e-12:
         vel = step_toward(vel, twist, step)
+        arrived = np.abs(twist - vel) <= 1e-12  # rounding would keep it one ulp short
+        vel[arrived] = twist[arrived]
         pose = integrate_unicycle(pose, vel[0], vel[1], h)
         elapsed += h
     if t > elapsed:

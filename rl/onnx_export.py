@@ -133,9 +133,10 @@ def composite_spec(folder: Path, scenario, n_arm: int) -> dict:
             f"{[float(a) for a in sc.arm.acceleration_limits()]} rad/s^2 and carried over "
             "between steps): qdot is scaled by the largest of "
             f"{sorted({1.0, *ex.servo_fractions}, reverse=True)} for which the step's path and "
-            "then braking every joint to rest at its acceleration limit, at the base pose the "
-            "step reaches, are collision free with the object at the estimate and at its "
-            "shifts; 0 where none is"
+            "then braking every joint to rest at its acceleration limit from the state the "
+            "step reaches (under control.base_dynamics accel_limited with the base coming to "
+            "rest from its twist at base.accel_max, alpha_max meanwhile) are collision free "
+            "with the object at the estimate and at its shifts; 0 where none is"
         ),
     }
 

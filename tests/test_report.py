@@ -135,3 +135,10 @@ def test_the_ground_truth_claim_covers_the_papers_fig7_methods_only():
     assert {c["quote"]: c["verdict"] for c in judge(n)}[quote] == "held"
     n["fig7"]["none"]["ours-3j"] = {"success": 0.995, "total": 29.0}  # the paper's own Ours
     assert {c["quote"]: c["verdict"] for c in judge(n)}[quote] == "not held"
+
+
+def test_the_sim2sim_correction_is_the_scenario_text_the_report_prints():
+    from drake_mm.config import Scenario, load_scenario
+    from rl.repro.report import SIM2SIM_CORRECTION, corrected_scenario
+
+    assert corrected_scenario(Scenario()) == load_scenario(scenario_text=SIM2SIM_CORRECTION)

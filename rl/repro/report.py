@@ -68,8 +68,12 @@ MNMM_RULE_STEPS: tuple[tuple[str, ...], ...] = (
     ("grasp_check", "final_servo"),
 )
 #: The stepped scene's time model made as the simulator's (issue 20): the grasp motion
-#: collision-checked along its pre-grasp path, the arm accelerating within its limits.
-SIM2SIM_CORRECTION = "{grasp_motion: {path: pregrasp}, control: {arm_dynamics: accel_limited}}"
+#: collision-checked along its pre-grasp path, the arm and the base accelerating within their
+#: limits (and coming to rest before the grasp).
+SIM2SIM_CORRECTION = (
+    "{grasp_motion: {path: pregrasp}, "
+    "control: {arm_dynamics: accel_limited, base_dynamics: accel_limited}}"
+)
 #: The runs of the sim-to-sim section, as labelled there.
 SIM2SIM_RUNS = ("Table I model", "corrected stepped", "simulator")
 #: The methods of the paper's Fig. 7 besides PBP (its "all the other methods"): the planners
@@ -562,7 +566,9 @@ def corrected_scenario(scenario: Scenario) -> Scenario:
     return dc.replace(
         scenario,
         grasp_motion=dc.replace(scenario.grasp_motion, path="pregrasp"),
-        control=dc.replace(scenario.control, arm_dynamics="accel_limited"),
+        control=dc.replace(
+            scenario.control, arm_dynamics="accel_limited", base_dynamics="accel_limited"
+        ),
     )
 
 
@@ -780,7 +786,8 @@ def _sim2sim_markdown(sim: dict) -> list[str]:
         "The first scenes of Table I, each method closed loop in Drake's `Simulator` (the base "
         "and arm tracking their commands within the velocity *and* acceleration limits, "
         "contacts at every plant step, the noisy sensor as a system) beside its Table I rows "
-        "and beside the stepped scene with the simulator's arm and a collision-checked grasp "
+        "and beside the stepped scene with the simulator's arm and base dynamics and a "
+        "collision-checked grasp "
         f'motion (`--scenario-text "{SIM2SIM_CORRECTION}"`, the *corrected* model). Total '
         "time: the mean over the scenes all three runs solve. Folders: `sim2sim/` "
         "(`table.md` has every failure category).",
