@@ -229,11 +229,14 @@ class Executor:
 
     def grasp_here(self, obs: np.ndarray, estimate: np.ndarray) -> bool:
         """The arrival check: commit the grasp here (True) or re-plan. Without rules: the IK
-        set for the fresh estimate is non-empty; with ``grasp_check``: also for its shifts."""
+        set for the fresh estimate is non-empty where the base comes to rest
+        (:meth:`~drake_mm.stepped.SteppedScene.rest_pose`: here under ``control.base_dynamics:
+        instant``); with ``grasp_check``: also for its shifts."""
         if self.rules.grasp_check:
             self.supervisor.observe(obs)
             return self.supervisor.grasp_is_robust()
-        return self.ctx.solver.compute(self.scene.base_pose, estimate, reasons=False).count > 0
+        rest = self.scene.rest_pose()  # where it grasps: here, or where the base comes to rest
+        return self.ctx.solver.compute(rest, estimate, reasons=False).count > 0
 
     def run(self, planner: Planner, scene: Scene, method: str | None = None) -> Episode:
         """One episode of ``planner`` on ``scene`` (``method``: the name the row carries,
