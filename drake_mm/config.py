@@ -343,16 +343,7 @@ class ExecutionConfig:
         lookahead_grid: Normalised (a_v, a_omega) grid sizes the base lookahead tries.
     """
 
-    rules: list[str] = dc.field(
-        default_factory=lambda: [
-            "grasp_check",
-            "stall_grasp",
-            "eager_grasp",
-            "final_servo",
-            "base_lookahead",
-            "arm_guard",
-        ]
-    )
+    rules: list[str] = dc.field(default_factory=lambda: list(RULES))  # every rule
     sigmas: float = 2.0
     stall_distance: float = 0.01
     servo_fractions: list[float] = dc.field(default_factory=lambda: [1.0, 0.75, 0.5, 0.25])
