@@ -33,9 +33,11 @@ through :class:`rl.execution.SupervisedEnv`, the planners through their executor
 * ``arm_guard`` (an acceleration-limited arm only, ``control.arm_dynamics: accel_limited``;
   nothing to guard where the arm stops the instant a step ends): the step's arm command is
   scaled by the largest of 1 and ``execution.servo_fractions`` for which the step's path and
-  then the arm's braking to rest at the pose the step reaches are collision free with the
-  object at the estimate and at each of its +-k sigma shifts (0, braking now, where none is):
-  the arm never commits to a velocity it could not stop from before a grasp.
+  then the robot's coming to rest from the state it reaches (the arm braking; under
+  ``control.base_dynamics: accel_limited`` the base stopping from its twist meanwhile) are
+  collision free with the object at the estimate and at each of its +-k sigma shifts (0,
+  braking now, where none is): the arm never commits to a velocity it could not stop from
+  before a grasp.
 
 No rule reads the true object pose: every decision is made on the estimate the caller hands in
 (:meth:`Supervisor.observe`).
