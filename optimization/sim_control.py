@@ -167,7 +167,8 @@ class PlannerDecider:
             return self._grasp(m)
         # Arrival: the check where the base comes to rest, on the fresh estimate.
         estimate = compose(model.base_pose, estimate_B)
-        model.base_pose = stopping_pose(model.base_pose, m.last_u, self.accel_limits, self.h)
+        measured, twist = model.base_pose.copy(), model.base_twist.copy()
+        model.base_pose = stopping_pose(measured, m.last_u, self.accel_limits, self.h)
         model.base_twist = np.zeros(2)  # the check is made where the base is at rest
         at_rest_B = relative(model.base_pose, estimate)
         if ex.grasp_here(at_rest_B, estimate):
@@ -178,7 +179,11 @@ class PlannerDecider:
                 return m, None
             return self._grasp(m)
         m.replans += 1
-        return self._start(m, self.planner.plan(model.base_pose.copy(), estimate), estimate)
+        # A re-plan starts where the base is, still moving, as the stepped executor's does:
+        # the new path's first command ramps from the twist it has (not from the rest pose
+        # it would have braked to, which it never does: it drives on).
+        model.base_pose, model.base_twist = measured, twist
+        return self._start(m, self.planner.plan(measured.copy(), estimate), estimate)
 
     def _drive(self, m: PlannerMemory, u: np.ndarray, qdot: np.ndarray):
         m.steps += 1

@@ -315,6 +315,34 @@ def test_the_stopping_pose_is_where_the_reference_comes_to_rest():
     assert travelled == pytest.approx(v * h + v * v / (2 * sc.base.accel_max), rel=0.1)
 
 
+def test_a_failed_arrival_check_replans_from_where_the_moving_base_is():
+    from drake_mm.methods import MethodContext
+    from optimization.sim_control import PlannerMemory, build_planner_decider
+
+    # The check is judged where the base comes to rest, but the robot does not brake for a
+    # re-plan: the new path starts where the base is, with the twist it has — as the stepped
+    # executor's re-plan does (planner.plan(sim.base_pose), the base's twist carried over).
+    sc = load_scenario(scenario_text="{control: {base_dynamics: accel_limited}}")
+    decider = build_planner_decider("mdi", MethodContext(scenario=sc, cache={}))
+    starts = []
+    plan = decider.planner.plan
+
+    def recorded(start, estimate):
+        starts.append(np.array(start, float))
+        return plan(start, estimate)
+
+    decider.planner.plan = recorded  # the real planner, its start poses recorded
+    twist = np.array([sc.base.v_max, 0.0])
+    memory = PlannerMemory(started=True, last_u=twist)  # the path driven, the base moving
+    base = np.array([-1.2, 0.0, 0.0])
+    far = np.array([2.0, 0.0, 0.0])  # the estimate out of reach: the check fails
+    memory, _ = decider.decide(memory, far, base, np.asarray(sc.arm.tucked, float))
+    assert memory.replans == 1
+    np.testing.assert_array_equal(starts[0], base)
+    # ... not the pose it would brake to, v^2 / (2 a) = 1 cm (and one plant step) ahead.
+    np.testing.assert_array_equal(decider.model.base_twist, twist)
+
+
 def test_the_sim2sim_table_pairs_scenes_and_sorts_failures(tmp_path):
     from drake_mm.cli import main
     from drake_mm.sim.compare import Sim2SimError, compare, order_agreement, time_order
