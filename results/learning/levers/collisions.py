@@ -1,0 +1,111 @@
+"""Where π_base's base–table collisions come from, for a layered policy without rules.
+
+    .venv/bin/python results/learning/levers/collisions.py POLICY_DIR [--seed 777] [--scenes 500]
+        [--out FILE.json]
+
+Scenes of ``--seed`` (default 777, the levers' measuring seed; never a training, validation or
+evaluation seed). Two measurements, printed and written to ``--out``:
+
+* ``base``: π_base alone in layer 1's reach environment (``BaseLayerEnv(reach_sigmas=k)``,
+  k = ``execution.sigmas``): how many scenes reach a base pose robust by k sigmas for the true
+  object, how many collide first, and the mean time to the robust pose.
+* ``composite``: the three layers, every decision carried out (``ours-nocheck``): each failed
+  episode with its categories, its step count, and the first step at which the base stood at a
+  robust pose (``null``: never) — a collision one step after it is π_grasp driving on from
+  where the grasp would have succeeded; one with ``null`` is π_base driving into the table on
+  its own approach.
+"""
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from drake_mm.config import load_scenario
+from drake_mm.scenes import sample_scenes
+from rl.layers import frozen
+from rl.policy import LayeredPolicy
+from rl.policy_io import load_layer_policy
+from rl.registration import make_env, make_layer_env
+
+
+def base_alone(folder: Path, scenes, sc) -> dict:
+    pi = frozen(load_layer_policy(folder / "layer1"))
+    env = make_layer_env(1, scenario=sc, execution="none", reach_sigmas=sc.execution.sigmas)
+    times, collided = [], 0
+    for scene in scenes:
+        obs, _ = env.reset(options={"scene": scene})
+        while True:
+            obs, _, term, trunc, info = env.step(pi(obs))
+            if term or trunc:
+                break
+        if info.get("reached"):
+            times.append(info["nav_time"])
+        elif info["collided"]:
+            collided += 1
+    return {
+        "scenes": len(scenes),
+        "reached": len(times),
+        "collided": collided,
+        "time_to_robust_pose": float(np.mean(times)) if times else None,
+    }
+
+
+def composite_failures(folder: Path, scenes, sc) -> dict:
+    env, policy = make_env(sc), LayeredPolicy(folder)
+    rows = []
+    for i, scene in enumerate(scenes):
+        obs, _ = env.reset(options={"scene": scene})
+        first_robust = None
+        while True:
+            if first_robust is None and env.robust_here(sc.execution.sigmas):
+                first_robust = env.scene.steps
+            obs, _, term, trunc, info = env.step(policy.act(obs))
+            if term or trunc:
+                break
+        if not info["success"]:
+            rows.append(
+                {
+                    "scene": i,
+                    "steps": env.scene.steps,
+                    "first_robust_step": first_robust,
+                    "categories": info.get("categories"),
+                    "grasp": bool(info.get("grasp")),
+                }
+            )
+    base_table = [r for r in rows if "base-table" in (r["categories"] or [])]
+    return {
+        "scenes": len(scenes),
+        "failures": len(rows),
+        "base_table": len(base_table),
+        "base_table_after_a_robust_pose": sum(r["first_robust_step"] is not None for r in base_table),
+        "rows": rows,
+    }
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("policy")
+    ap.add_argument("--seed", type=int, default=777)
+    ap.add_argument("--scenes", type=int, default=500)
+    ap.add_argument("--out")
+    args = ap.parse_args()
+    sc = load_scenario()
+    scenes = sample_scenes(sc.sampler, args.scenes, args.seed)
+    folder = Path(args.policy)
+    record = {
+        "policy": str(folder),
+        "seed": args.seed,
+        "base": base_alone(folder, scenes, sc),
+        "composite": composite_failures(folder, scenes, sc),
+    }
+    text = json.dumps(record, indent=2)
+    print(text)
+    if args.out:
+        Path(args.out).write_text(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
