@@ -1,7 +1,7 @@
 """Where π_base's base–table collisions come from, for a layered policy without rules.
 
     .venv/bin/python results/learning/levers/collisions.py POLICY_DIR [--seed 777] [--scenes 500]
-        [--out FILE.json]
+        [--out FILE.json] [--base-only]
 
 Scenes of ``--seed`` (default 777, the levers' measuring seed; never a training, validation or
 evaluation seed). Two measurements, printed and written to ``--out``:
@@ -79,7 +79,9 @@ def composite_failures(folder: Path, scenes, sc) -> dict:
         "scenes": len(scenes),
         "failures": len(rows),
         "base_table": len(base_table),
-        "base_table_after_a_robust_pose": sum(r["first_robust_step"] is not None for r in base_table),
+        "base_table_after_a_robust_pose": sum(
+            r["first_robust_step"] is not None for r in base_table
+        ),
         "rows": rows,
     }
 
@@ -90,6 +92,7 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=777)
     ap.add_argument("--scenes", type=int, default=500)
     ap.add_argument("--out")
+    ap.add_argument("--base-only", action="store_true", help="only π_base (a folder with layer1)")
     args = ap.parse_args()
     sc = load_scenario()
     scenes = sample_scenes(sc.sampler, args.scenes, args.seed)
@@ -98,12 +101,13 @@ def main() -> int:
         "policy": str(folder),
         "seed": args.seed,
         "base": base_alone(folder, scenes, sc),
-        "composite": composite_failures(folder, scenes, sc),
     }
+    if not args.base_only:
+        record["composite"] = composite_failures(folder, scenes, sc)
     text = json.dumps(record, indent=2)
-    print(text)
     if args.out:
         Path(args.out).write_text(text + "\n")
+    print(text)
     return 0
 
 
