@@ -20,35 +20,21 @@ import argparse
 import json
 from pathlib import Path
 
-import numpy as np
+from diagnose import base_reach  # this folder's script: pi_base alone in layer 1's env
 
 from drake_mm.config import load_scenario
 from drake_mm.scenes import sample_scenes
-from rl.layers import frozen
 from rl.policy import LayeredPolicy
-from rl.policy_io import load_layer_policy
-from rl.registration import make_env, make_layer_env
+from rl.registration import make_env
 
 
 def base_alone(folder: Path, scenes, sc) -> dict:
-    pi = frozen(load_layer_policy(folder / "layer1"))
-    env = make_layer_env(1, scenario=sc, execution="none", reach_sigmas=sc.execution.sigmas)
-    times, collided = [], 0
-    for scene in scenes:
-        obs, _ = env.reset(options={"scene": scene})
-        while True:
-            obs, _, term, trunc, info = env.step(pi(obs))
-            if term or trunc:
-                break
-        if info.get("reached"):
-            times.append(info["nav_time"])
-        elif info["collided"]:
-            collided += 1
+    r = base_reach(folder, scenes, sc)
     return {
         "scenes": len(scenes),
-        "reached": len(times),
-        "collided": collided,
-        "time_to_robust_pose": float(np.mean(times)) if times else None,
+        "reached": r["reached_scenes"],
+        "collided": r["collided_scenes"],
+        "time_to_robust_pose": r["time_to_robust_pose"],
     }
 
 

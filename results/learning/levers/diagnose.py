@@ -7,8 +7,9 @@ Scenes of ``--seed`` (default 4242: neither a training, validation nor evaluatio
 policy, three measurements, each printed and written to ``--out``:
 
 * ``base``: pi_base alone in layer 1's reach environment (``BaseLayerEnv(reach_sigmas=k)``):
-  the share of scenes where it reaches a base pose robust by k sigmas (``execution.sigmas``)
-  for the true object, and the mean time until it does.
+  the share (and count) of scenes where it reaches a base pose robust by k sigmas
+  (``execution.sigmas``) for the true object, the mean time until it does, and the count of
+  scenes where it collides first.
 * ``composite``: the three layers, every decision carried out: success, navigation and
   manipulation time of successful episodes, the mean time of the first base pose where the
   true IK set is non-empty, the control steps pi_grasp drives on after it, and pi_base's
@@ -38,7 +39,7 @@ from rl.registration import make_env, make_layer_env
 def base_reach(folder: Path, scenes, sc) -> dict:
     pi = frozen(load_layer_policy(folder / "layer1"))
     env = make_layer_env(1, scenario=sc, execution="none", reach_sigmas=sc.execution.sigmas)
-    times = []
+    times, collided = [], 0
     for scene in scenes:
         obs, _ = env.reset(options={"scene": scene})
         while True:
@@ -47,7 +48,14 @@ def base_reach(folder: Path, scenes, sc) -> dict:
                 break
         if info.get("reached"):
             times.append(info["nav_time"])
-    return {"reached": len(times) / len(scenes), "time_to_robust_pose": float(np.mean(times))}
+        elif info["collided"]:
+            collided += 1
+    return {
+        "reached": len(times) / len(scenes),
+        "time_to_robust_pose": float(np.mean(times)) if times else None,
+        "reached_scenes": len(times),
+        "collided_scenes": collided,
+    }
 
 
 def composite_and_arm(folder: Path, scenes, sc) -> tuple[dict, dict]:
