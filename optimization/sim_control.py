@@ -18,9 +18,10 @@ What the dynamics change, and how the decider meets it:
 
 * The base does not stop the instant a step ends: a decision taken while it moves at the last
   commanded (v, omega) is carried out once the reference has braked within ``base.accel_max``
-  and ``base.alpha_max``. The arrival check and a re-plan therefore use the base pose where
-  the robot comes to rest (:func:`drake_mm.sim.systems.stopping_pose`), not the pose measured
-  mid-brake, and the estimate re-expressed in that frame.
+  and ``base.alpha_max``. The arrival check therefore judges the base pose where the robot
+  comes to rest (:func:`drake_mm.sim.systems.stopping_pose`), not the pose measured mid-brake,
+  with the estimate re-expressed in that frame; a re-plan after a failed check starts where
+  the base is, with its twist (it drives on into the new path), as the stepped executor's.
 * The arm reaches a commanded joint velocity only within ``arm.acceleration_max``
   (0.25 rad/s^2: 2 s to full speed, longer than a 1.5 s step), so the executor's velocity
   command toward a pre-grasp waypoint, made for an arm that stops the instant a step ends,
