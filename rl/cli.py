@@ -79,6 +79,10 @@ def train_config(args):
             if value < (0 if flag == "learning_starts" else 1):
                 raise CliError(f"--{flag.replace('_', '-')} must be a positive integer")
             setattr(cfg, flag, value)
+    for flag in ("train_freq", "gradient_steps", "batch_size"):  # ranges: cfg.validate()
+        value = getattr(args, flag, None)
+        if value is not None:
+            setattr(cfg, flag, value)
     return cfg
 
 
@@ -195,6 +199,9 @@ def cmd_sweep(args) -> int:
         "eval_every",
         "eval_episodes",
         "learning_starts",
+        "train_freq",
+        "gradient_steps",
+        "batch_size",
     ):
         value = getattr(args, flag)
         if value is not None:
@@ -432,6 +439,18 @@ def add_budget_flags(p: argparse.ArgumentParser) -> None:
         help="steps of random exploration before SAC's first update (default 1000; "
         "layer 2 of ours starts at once)",
     )
+    p.add_argument(
+        "--train-freq",
+        type=int,
+        help="environment steps between SAC's rounds of gradient updates (default 1)",
+    )
+    p.add_argument(
+        "--gradient-steps",
+        type=int,
+        help="SAC gradient updates per round (default 1; per environment step: "
+        "gradient-steps / train-freq)",
+    )
+    p.add_argument("--batch-size", type=int, help="SAC's minibatch size (default 256)")
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:

@@ -379,6 +379,29 @@ def test_train_bpnet_samples_0_is_refused_before_any_training(tmp_path, capsys):
     assert not (out / "layer1").exists() and time.monotonic() - t0 < 60
 
 
+def test_train_sac_update_flags_reach_the_config_and_are_range_checked(tmp_path, capsys):
+    """``--train-freq``, ``--gradient-steps``, ``--batch-size`` set the SAC update schedule of
+    every layer (the throughput settings of benchmarks/train_throughput.py); out of range they
+    are refused before any training, naming the flag."""
+    import argparse
+
+    from rl.cli import add_budget_flags, train_config
+
+    p = argparse.ArgumentParser()
+    add_budget_flags(p)
+    args = p.parse_args(["--train-freq", "8", "--gradient-steps", "2", "--batch-size", "512"])
+    args.seed = 3
+    cfg = train_config(args)
+    assert (cfg.train_freq, cfg.gradient_steps, cfg.batch_size) == (8, 2, 512)
+    kwargs = cfg.sac_kwargs(learning_rate=1e-4, learning_starts=0, seed=3, out=tmp_path)
+    assert (kwargs["train_freq"], kwargs["gradient_steps"], kwargs["batch_size"]) == (8, 2, 512)
+    out = tmp_path / "run"
+    rc = main(["train", "--out", str(out), "--train-freq", "0", "--steps-per-layer", "300"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "train_freq (--train-freq) must be an integer of at least 1" in err, err
+    assert not (out / "layer1").exists()
+
+
 # -- BP-Net metadata errors are CheckpointErrors ---------------------------------------------------
 @pytest.fixture(scope="module")
 def saved_bpnet(tmp_path_factory):
