@@ -289,6 +289,7 @@ class RewardConfig:
 #: The execution rules, in the order they act in one step (see :mod:`drake_mm.execution`).
 RULES = (
     "grasp_check",
+    "veto_guard",
     "stall_grasp",
     "eager_grasp",
     "final_servo",
@@ -297,6 +298,7 @@ RULES = (
 )
 #: The rules a rule builds on.
 RULE_NEEDS = {
+    "veto_guard": "grasp_check",
     "stall_grasp": "grasp_check",
     "eager_grasp": "grasp_check",
     "base_lookahead": "final_servo",

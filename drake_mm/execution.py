@@ -12,6 +12,12 @@ through :class:`rl.execution.SupervisedEnv`, the planners through their executor
   standard deviations of the noise model along each of x, y and yaw of the base frame (seven
   IK sets: the IK the grasp motion needs anyway, made robust to the estimate's error);
   otherwise the step drives on with the same base command and the arm held still (vetoed).
+* ``veto_guard``: a vetoed step's base command, with the arm held, is scaled by the largest of
+  1 and ``execution.servo_fractions`` whose base path, sampled at the collision substeps, is
+  collision free with the object at the estimate and at each of its +-k sigma shifts (0, the
+  base stopping for the step, where none is): the drive-on of a veto comes where the method
+  meant to stop, often with the arm already servoed toward the grasp, and it must not carry
+  that arm into the table or the object.
 * ``stall_grasp``: a base that has stopped approaching (moved less than
   ``execution.stall_distance`` in its last step) grasps where the check passes.
 * ``eager_grasp``: the robot grasps at the first base pose where the check passes: driving on
@@ -73,6 +79,7 @@ class Rules:
     """Which execution rules are on (see the module docstring)."""
 
     grasp_check: bool = False
+    veto_guard: bool = False
     stall_grasp: bool = False
     eager_grasp: bool = False
     final_servo: bool = False
@@ -105,6 +112,7 @@ class Decision:
     """What the rules did to one step's command (the ``info`` keys of a supervised step)."""
 
     grasp_vetoed: bool = False
+    veto_guard: float = 1.0  # the fraction of a vetoed step's base command the guard kept
     grasp_on_stall: bool = False
     grasp_eager: bool = False
     arm_servo: float = 0.0  # the servo fraction used; 0: the method's own arm command
@@ -294,6 +302,17 @@ class Supervisor:
         return grasp_time(q_end, sols, self.v_arm, self.a_arm, st.arm_lower, st.arm_upper).time
 
     # -- the rules ---------------------------------------------------------------------------
+    def veto_command(self, v: float, omega: float) -> tuple[float, float, float]:
+        """The veto guard: (v, omega) of a vetoed step scaled by the largest fraction of 1 and
+        ``execution.servo_fractions`` whose path with the arm held is collision free for the
+        estimate and its shifts, and that fraction; (0, 0, 0) where none is."""
+        objects = self.estimate_and_shifts()
+        held = np.zeros(6)
+        for fraction in sorted({1.0, *self.config.servo_fractions}, reverse=True):
+            if not self.path_collides(fraction * v, fraction * omega, held, objects):
+                return fraction * v, fraction * omega, float(fraction)
+        return 0.0, 0.0, 0.0
+
     def lookahead_command(self, v: float, omega: float) -> tuple[float, float] | None:
         """The one-step base lookahead: the (v, omega) to take instead of the method's, or
         None to keep the method's."""
@@ -356,7 +375,9 @@ class Supervisor:
         if grasp:
             return Command(v, omega, qdot, True), d
         if d.grasp_vetoed:
-            # A vetoed grasp drives on with the base command and holds the arm.
+            # A vetoed grasp drives on with the base command (guarded) and holds the arm.
+            if r.veto_guard:
+                v, omega, d.veto_guard = self.veto_command(v, omega)
             return Command(v, omega, np.zeros(6), False), d
         if r.base_lookahead:
             base_command = self.lookahead_command(v, omega)

@@ -46,6 +46,7 @@ def _finish(env, action) -> dict:
 def test_rules_are_named_and_need_what_they_build_on():
     every = [
         "grasp_check",
+        "veto_guard",
         "stall_grasp",
         "eager_grasp",
         "final_servo",
@@ -58,6 +59,7 @@ def test_rules_are_named_and_need_what_they_build_on():
     assert Rules.of(EXEC.rules).for_planner() == planner
     for names, need in (
         (["eager_grasp"], "needs grasp_check"),
+        (["veto_guard"], "needs grasp_check"),
         (["stall_grasp"], "needs grasp_check"),
         (["base_lookahead"], "needs final_servo"),
         (["servo"], "unknown rule 'servo'"),
@@ -268,6 +270,35 @@ def test_the_arm_guard_leaves_an_arm_that_stops_at_once_alone():
     assert d.arm_guard == 1.0 and np.array_equal(command.qdot, qdot)
 
 
+def test_the_veto_guard_keeps_the_largest_free_fraction_of_a_vetoed_drive_on():
+    """Backed up to the table, facing away, turning in place at the full rate with a grasp
+    decided where the check fails: without the guard the vetoed step swings the base into the
+    table; with it the step turns by the largest fraction of 1 and ``servo_fractions`` whose
+    path (the arm held) an independent check finds free — the next larger one is not — and
+    touches nothing. A free drive-on is left whole."""
+    pose, a_w = (-0.93, 0.0, np.pi), 1.0  # v = 0 (a_v = -1), omega = omega_max
+    plain = _env_at(pose, grasp_check=True)
+    _, _, _, _, info = plain.step(_a(plain, -1.0, a_w, grasp=1.0))
+    assert info["grasp_vetoed"] and info["collided"] and "base-table" in info["categories"]
+    env = _env_at(pose, grasp_check=True, veto_guard=True)
+    w_max = env.scenario.base.omega_max
+    fractions = sorted({0.0, 1.0, *EXEC.servo_fractions})
+    free = [f for f in fractions if not _path_collides(env, 0.0, f * w_max, np.zeros(6))]
+    q0 = env.scene.q_arm.copy()
+    _, _, term, _, info = env.step(_a(env, -1.0, a_w, grasp=1.0))
+    assert info["grasp_vetoed"] and not info["collided"] and not term
+    assert info["veto_guard"] == max(free) < 1.0
+    assert fractions[fractions.index(max(free)) + 1] not in free
+    expected = integrate_unicycle(pose, 0.0, max(free) * w_max, env.scene.dt)
+    np.testing.assert_allclose(env.scene.base_pose, expected, atol=1e-12)
+    np.testing.assert_array_equal(env.scene.q_arm, q0)  # the arm held, as for any veto
+    far = _env_at((-3.0, 0.0, 0.0), grasp_check=True, veto_guard=True)
+    _, _, _, _, info = far.step(_a(far, 1.0, 0.0, grasp=1.0))
+    assert info["grasp_vetoed"] and info["veto_guard"] == 1.0
+    v_max = far.scenario.base.v_max
+    np.testing.assert_allclose(far.scene.base_pose, (-3.0 + v_max * far.scene.dt, 0, 0), atol=1e-12)
+
+
 def _left_after_servo(env, end):
     """Grasp time a full one-step servo toward ``end`` leaves (hand computation)."""
     st, sim = env.station, env.scene
@@ -465,7 +496,9 @@ def test_training_executions_and_the_rules_a_policy_is_deployed_with(tmp_path):
 
     scenario = Scenario()
     ours = training_rules("ours", scenario)
-    assert ours == Rules(grasp_check=True, final_servo=True, base_lookahead=True, arm_guard=True)
+    assert ours == Rules(
+        grasp_check=True, veto_guard=True, final_servo=True, base_lookahead=True, arm_guard=True
+    )
     assert training_rules("none", scenario) == NO_RULES
     custom = load_scenario(scenario_text="{execution: {rules: [grasp_check, eager_grasp]}}")
     assert training_rules("ours", custom) == Rules(grasp_check=True)

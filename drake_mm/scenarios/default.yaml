@@ -84,7 +84,8 @@ default:
   # Execution rules (drake_mm/execution.py): those of ours / train --execution ours; the
   # -servo planners take grasp_check, final_servo and arm_guard of them.
   execution:
-    rules: [grasp_check, stall_grasp, eager_grasp, final_servo, base_lookahead, arm_guard]
+    rules: [grasp_check, veto_guard, stall_grasp, eager_grasp, final_servo, base_lookahead,
+            arm_guard]
     sigmas: 2.0                 # grasp check margin, noise standard deviations
     stall_distance: 0.01        # m in one control step: the base has stopped
     servo_fractions: [1.0, 0.75, 0.5, 0.25]
