@@ -16,14 +16,12 @@ evaluation seed). Two measurements, printed and written to ``--out``:
   its own approach.
 """
 
-import argparse
 import json
 from pathlib import Path
 
+import scene_args  # this folder's command line
 from diagnose import base_reach  # this folder's script: pi_base alone in layer 1's env
 
-from drake_mm.config import load_scenario
-from drake_mm.scenes import sample_scenes
 from rl.policy import LayeredPolicy
 from rl.registration import make_env
 
@@ -73,15 +71,10 @@ def composite_failures(folder: Path, scenes, sc) -> dict:
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("policy")
-    ap.add_argument("--seed", type=int, default=777)
-    ap.add_argument("--scenes", type=int, default=500)
-    ap.add_argument("--out")
+    ap = scene_args.parser(__doc__, seed=777, scenes=500)
     ap.add_argument("--base-only", action="store_true", help="only π_base (a folder with layer1)")
     args = ap.parse_args()
-    sc = load_scenario()
-    scenes = sample_scenes(sc.sampler, args.scenes, args.seed)
+    sc, scenes = scene_args.scenario_and_scenes(args)
     folder = Path(args.policy)
     record = {
         "policy": str(folder),

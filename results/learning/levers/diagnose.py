@@ -20,14 +20,12 @@ policy, three measurements, each printed and written to ``--out``:
   asks of pi_arm.
 """
 
-import argparse
 import json
 from pathlib import Path
 
 import numpy as np
+import scene_args  # this folder's command line
 
-from drake_mm.config import load_scenario
-from drake_mm.scenes import sample_scenes
 from drake_mm.timing import grasp_time
 from rl.bpnet import BpNet
 from rl.layers import frozen
@@ -116,14 +114,9 @@ def composite_and_arm(folder: Path, scenes, sc) -> tuple[dict, dict]:
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("policy")
-    ap.add_argument("--seed", type=int, default=4242)
-    ap.add_argument("--scenes", type=int, default=150)
-    ap.add_argument("--out")
+    ap = scene_args.parser(__doc__, seed=4242, scenes=150)
     args = ap.parse_args()
-    sc = load_scenario()
-    scenes = sample_scenes(sc.sampler, args.scenes, args.seed)
+    sc, scenes = scene_args.scenario_and_scenes(args)
     folder = Path(args.policy)
     composite, arm = composite_and_arm(folder, scenes, sc)
     record = {

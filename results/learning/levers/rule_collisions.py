@@ -15,19 +15,17 @@ command, ``s`` the servo, ``-`` none). Summary: collisions by category, and of t
 came on a servo step.
 """
 
-import argparse
 import collections
 import json
 from pathlib import Path
 
 import numpy as np
+import scene_args  # this folder's command line
 
-from drake_mm.config import load_scenario
-from drake_mm.scenes import sample_scenes
+from drake_mm.execution import Rules
 from rl.envs import PreGraspEnv
 from rl.execution import SupervisedEnv
 from rl.policy import LayeredPolicy
-from drake_mm.execution import Rules
 
 
 def arm_distance(env: PreGraspEnv, object_pose) -> float:
@@ -40,14 +38,9 @@ def arm_distance(env: PreGraspEnv, object_pose) -> float:
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("policy")
-    ap.add_argument("--seed", type=int, default=777)
-    ap.add_argument("--scenes", type=int, default=500)
-    ap.add_argument("--out")
+    ap = scene_args.parser(__doc__, seed=777, scenes=500)
     args = ap.parse_args()
-    sc = load_scenario()
-    scenes = sample_scenes(sc.sampler, args.scenes, args.seed)
+    sc, scenes = scene_args.scenario_and_scenes(args)
     policy = LayeredPolicy(Path(args.policy))
     env = SupervisedEnv(PreGraspEnv(sc), Rules.of(sc.execution.rules))
     base: PreGraspEnv = env.env  # type: ignore[assignment]
