@@ -439,18 +439,12 @@ def add_budget_flags(p: argparse.ArgumentParser) -> None:
         help="steps of random exploration before SAC's first update (default 1000; "
         "layer 2 of ours starts at once)",
     )
-    p.add_argument(
-        "--train-freq",
-        type=int,
-        help="environment steps between SAC's rounds of gradient updates (default 1)",
-    )
-    p.add_argument(
-        "--gradient-steps",
-        type=int,
-        help="SAC gradient updates per round (default 1; per environment step: "
-        "gradient-steps / train-freq)",
-    )
-    p.add_argument("--batch-size", type=int, help="SAC's minibatch size (default 256)")
+    for flag, text in (
+        ("--train-freq", "environment steps between SAC's rounds of gradient updates (default 1)"),
+        ("--gradient-steps", "SAC gradient updates per round (default 1)"),
+        ("--batch-size", "SAC's minibatch size (default 256)"),
+    ):
+        p.add_argument(flag, type=int, help=text)
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
