@@ -290,6 +290,8 @@ def test_the_veto_guard_keeps_the_largest_free_fraction_of_a_vetoed_drive_on():
     assert info["veto_guard"] == max(free) < 1.0
     assert fractions[fractions.index(max(free)) + 1] not in free
     expected = integrate_unicycle(pose, 0.0, max(free) * w_max, env.scene.dt)
+    # The scene integrates the same closed form: poses of magnitude ~3 agree to a few ulps
+    # (~1e-15) on any CPU; 1e-12 leaves three orders of magnitude.
     np.testing.assert_allclose(env.scene.base_pose, expected, atol=1e-12)
     np.testing.assert_array_equal(env.scene.q_arm, q0)  # the arm held, as for any veto
     far = _env_at((-3.0, 0.0, 0.0), grasp_check=True, veto_guard=True)
