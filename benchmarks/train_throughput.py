@@ -52,7 +52,7 @@ class Learner:
         from rl.learn.pipeline import _load_lower_from, layer_spec
         from rl.learn.validation import eval_scenes
 
-        scenario = Scenario()
+        scenario = cfg.training_scenario(Scenario())  # as train_pipeline trains
         lower: dict = {}
         shipped = ROOT / "results" / "policy"
         for k in range(1, layer):

@@ -52,11 +52,14 @@ def train_config(args):
         shaping=not getattr(args, "no_shaping", False),
         method="ours" if method == "ours-3j" else method,
         execution=execution,
-        layer1_reach=bool(getattr(args, "layer1_reach", False)),
-        layer2_wait_robust=bool(getattr(args, "layer2_wait_robust", False)),
-        layer2_grasp_success=bool(getattr(args, "layer2_grasp_success", False)),
         layer3_pregrasp=bool(getattr(args, "layer3_pregrasp", False)),
     )
+    for lever in ("layer1_reach", "layer2_wait_robust", "layer2_grasp_success"):
+        value = getattr(args, lever, None)  # None: TrainConfig's default (on)
+        if value is not None:
+            setattr(cfg, lever, bool(value))
+    if getattr(args, "alpha2_scale", None) is not None:
+        cfg.alpha2_scale = args.alpha2_scale
     if args.steps_per_layer:
         try:
             steps = [int(x) for x in args.steps_per_layer.split(",")]
@@ -484,21 +487,31 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     )
     tr.add_argument(
         "--layer1-reach",
-        action="store_true",
+        action=argparse.BooleanOptionalAction,
+        default=None,
         help="layer 1's episode ends at the first robust grasp pose, |IK| paid there once "
-        "(default: the paper's eq. (2), |IK| paid every step)",
+        "(default on; --no-layer1-reach: the paper's eq. (2), |IK| paid every step)",
     )
     tr.add_argument(
         "--layer2-wait-robust",
-        action="store_true",
-        help="layer 2's wait penalty from the first robust grasp pose on (default: from the "
-        "second step inside the IK set)",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="layer 2's wait penalty from the first robust grasp pose on (default on; "
+        "--no-layer2-wait-robust: from the second step inside the IK set)",
     )
     tr.add_argument(
         "--layer2-grasp-success",
-        action="store_true",
+        action=argparse.BooleanOptionalAction,
+        default=None,
         help="layer 2's grasp reward +alpha4 for a grasp that succeeds, -alpha4 for one that "
-        "fails (default: eq. (4), alpha4 |IK|)",
+        "fails (default on; --no-layer2-grasp-success: eq. (4), alpha4 |IK|)",
+    )
+    tr.add_argument(
+        "--alpha2-scale",
+        type=float,
+        default=None,
+        help="the layers of ours train with the table-collision penalty rewards.alpha2 times "
+        "this (default 3; 1: the scenario's, the paper's -1e5, as it is)",
     )
     tr.add_argument(
         "--layer3-pregrasp",

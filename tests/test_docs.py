@@ -26,7 +26,16 @@ HELP_COLUMNS = 100
 #: ``<!-- help: NAME -->`` followed by a fenced text block: one subcommand's ``--help``.
 HELP_BLOCK = re.compile(r"<!-- help: (?P<name>[\w-]+) -->\n```text\n(?P<body>.*?)\n?```", re.S)
 #: An option line of argparse's help: its flags, e.g. ``  -h, --help`` or ``  --seed SEED``.
-OPTION_LINE = re.compile(r"^ {2}(?:-\w(?: \S+)?, )?(--[\w-]+)", re.M)
+#: An option line of argparse's help: its flags up to the help text ("  -q, --quiet  ...",
+#: "  --x, --no-x", "  --steps N  ..."); :func:`_options` takes each long flag of one.
+OPTION_LINE = re.compile(r"^ {2}(-[^\n]*?)(?: {2,}|$)", re.M)
+
+
+def _options(text: str) -> set[str]:
+    """Every long flag of the option lines of a rendered ``--help``."""
+    return {f for head in OPTION_LINE.findall(text) for f in re.findall(r"--[\w-]+", head)}
+
+
 LINK = re.compile(r"\]\((?!https?://|mailto:)(?P<path>[^)#\s]*)(?:#(?P<anchor>[^)\s]*))?\)")
 
 
@@ -130,7 +139,7 @@ def test_the_cli_reference_lists_every_subcommand_and_flag():
     blocks = {m["name"]: m["body"] for m in HELP_BLOCK.finditer(CLI_DOC.read_text())}
     assert sorted(blocks) == sorted(commands), "run: python tests/test_docs.py --write-cli"
     for name, parser in commands.items():
-        documented = set(OPTION_LINE.findall(blocks[name]))
+        documented = _options(blocks[name])
         actual = {s for a in parser._actions for s in a.option_strings if s.startswith("--")}
         assert documented == actual, (
             f"drake-mm {name}: docs/cli.md lacks {sorted(actual - documented)}, has stale "
@@ -144,7 +153,10 @@ def test_the_option_line_pattern_reads_argparse_help():
     p.add_argument("--alpha", help="a " * 80)
     p.add_argument("--beta-gamma", nargs=2, metavar=("A", "B"))
     p.add_argument("-q", "--quiet", action="store_true")
-    assert set(OPTION_LINE.findall(_help(p))) == {"--help", "--alpha", "--beta-gamma", "--quiet"}
+    p.add_argument("--delta", action=argparse.BooleanOptionalAction, help="d")
+    assert _options(_help(p)) == {
+        "--help", "--alpha", "--beta-gamma", "--quiet", "--delta", "--no-delta"
+    }  # fmt: skip
 
 
 def _layout_entries() -> list[str]:

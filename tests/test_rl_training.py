@@ -499,3 +499,49 @@ def test_a_key_added_after_the_record_counts_as_unchanged_at_its_default():
     faster = load_scenario(scenario_text="{base: {v_max: 0.3}}")
     assert scenario_difference(text, faster) == ("base.v_max", "(absent)", 0.3)
     assert scenario_difference(yaml_dump_typed(Scenario()), faster)[0] == "base.v_max"
+
+
+def test_train_s_default_is_the_lever_set_and_the_paper_s_is_one_flag_each(tmp_path, monkeypatch):
+    """``drake-mm train``'s defaults are the levers of results/learning/levers/ (layer 1 ends at
+    the first robust pose, layer 2's robust wait penalty and success-paid grasp, layer 3 at 100k
+    steps, alpha2 x 3 in training); ``--no-...`` and ``--alpha2-scale 1`` give the paper's.
+    The layers train in the scaled scenario while train.json records the one given, and a run
+    recorded before ``alpha2_scale`` existed resumes only at the scale it trained with (1)."""
+    import rl.learn.pipeline as pipeline
+    from drake_mm.cli import build_parser
+    from rl.cli import train_config
+
+    parser = build_parser()
+    cfg = train_config(parser.parse_args(["train", "--out", str(tmp_path)]))
+    assert (cfg.layer1_reach, cfg.layer2_wait_robust, cfg.layer2_grasp_success) == (1, 1, 1)
+    assert cfg.steps_per_layer == [20_000, 20_000, 100_000] and cfg.alpha2_scale == 3.0
+    paper_flags = "--no-layer1-reach --no-layer2-wait-robust --no-layer2-grasp-success"
+    paper = train_config(parser.parse_args(["train", *paper_flags.split(), "--alpha2-scale", "1"]))
+    assert not (paper.layer1_reach or paper.layer2_wait_robust or paper.layer2_grasp_success)
+    scenario = Scenario()
+    assert paper.training_scenario(scenario) is scenario
+    # alpha2 is the only reward that changes, by the factor asked for.
+    world = dc.replace(cfg, alpha2_scale=2.5).training_scenario(scenario)
+    assert world.rewards.alpha2 == 2.5 * scenario.rewards.alpha2 < 0
+    assert dc.replace(world.rewards, alpha2=scenario.rewards.alpha2) == scenario.rewards
+    assert scenario.rewards.alpha2 == Scenario().rewards.alpha2  # the caller's copy untouched
+
+    seen = []
+
+    def record_layer(layer, out, scenario, *args, **kwargs):
+        seen.append(scenario.rewards.alpha2)
+        return {}
+
+    monkeypatch.setattr(pipeline, "train_layer", record_layer)
+    monkeypatch.setattr(pipeline, "plot_curves", lambda out: None)
+    small = _small_cfg(alpha2_scale=3.0)
+    train_pipeline(tmp_path, scenario, small, layers=(1,), progress=False)
+    assert seen == [3.0 * scenario.rewards.alpha2]
+    recorded = json.loads((tmp_path / "train.json").read_text())
+    alpha2 = re.search(r"\balpha2: (\S+)", recorded["scenario"]["text"])
+    assert alpha2 and float(alpha2.group(1)) == scenario.rewards.alpha2  # as given
+    del recorded["config"]["alpha2_scale"]  # a run recorded before the field
+    (tmp_path / "train.json").write_text(json.dumps(recorded))
+    with pytest.raises(CheckpointError, match=r"alpha2_scale = 3.0 but .* alpha2_scale = 1.0"):
+        check_resume(tmp_path, small, None)
+    check_resume(tmp_path, dc.replace(small, alpha2_scale=1.0), None)

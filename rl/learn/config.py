@@ -11,10 +11,17 @@ Beyond the paper (the shipped six-joint ``ours``; each a ``TrainConfig`` field):
   validation scenes (seed :data:`EVAL_SEED`, never an evaluation seed) instead of the last one.
 * ``arm_learning_rate = 3e-4`` for layer 3 (layers 1-2 keep the paper's 1e-4).
 * ``shaping = False`` trains pi_arm without the BP-Net reward (Fig. 6 of the paper).
+* ``steps_per_layer = [20_000, 20_000, 100_000]``: layer 3 at 100k steps (the grasp motion
+  pi_arm leaves falls from 5.6 s at 10k steps to 2.9 s at 100k; ``results/learning/levers/``).
+* ``alpha2_scale = 3``: the layers of ``ours`` train with eq. (2)'s (and (5)'s) table-collision
+  penalty alpha2 three times the scenario's ``rewards.alpha2`` (the paper's -1e5 stays the
+  scenario's number; 1 trains with it as it is). A 1 % collision risk is otherwise worth a
+  faster last approach step to pi_base (the levers README's "Lever 5").
 * ``layer1_reach``: layer 1's episode ends at the first base pose where the true object's IK
   set is robustly non-empty (+-``execution.sigmas`` noise standard deviations), paying eq. (2)'s
   |IK| term there once instead of at every step (:class:`rl.layers.BaseLayerEnv`); the paper's
-  eq. (2) when False.
+  eq. (2) when False. On by default, as are the two below (``train --no-layer1-reach`` etc.
+  turn them off: the shipped ``results/policy`` was trained without them).
 * ``layer2_wait_robust``: layer 2's wait penalty is charged from the first base pose robust by
   ``execution.sigmas`` (where ``layer1_reach`` ends) instead of from the second step inside the
   IK set (:class:`rl.layers.GraspLayerEnv`).
@@ -34,7 +41,7 @@ Beyond the paper (the shipped six-joint ``ours``; each a ``TrainConfig`` field):
 import dataclasses as dc
 import math
 
-from drake_mm.config import EXECUTIONS, Range, first_out_of_range
+from drake_mm.config import EXECUTIONS, Range, Scenario, first_out_of_range
 
 #: Seed of the fixed validation scenes of the learning curves (never an evaluation seed).
 EVAL_SEED = 12345
@@ -71,22 +78,27 @@ RANGES: dict[str, tuple[Range, str]] = {
     "grasp_bias": (Range(-20.0, 20.0), ""),
     "layer2_learning_starts": (_int(0), ""),
     "workers": (_int(1, 1024), "--workers"),
+    "alpha2_scale": (Range(0.0, 1000.0), "--alpha2-scale"),
 }
+
+#: Fields added after runs were recorded, with the value those runs trained with: a
+#: ``--resume`` of a run whose ``train.json`` lacks one compares against this value.
+ADDED_FIELDS: dict[str, object] = {"alpha2_scale": 1.0}
 
 
 @dc.dataclass
 class TrainConfig:
     """Budget and hyper-parameters of a training run (see the module docstring)."""
 
-    steps_per_layer: list[int] = dc.field(default_factory=lambda: [20_000, 20_000, 25_000])
+    steps_per_layer: list[int] = dc.field(default_factory=lambda: [20_000, 20_000, 100_000])
     seed: int = 0
     method: str = "ours"
     arm_joints: int = 6
     shaping: bool = True
     layer2_wait_penalty: bool = True
-    layer1_reach: bool = False
-    layer2_wait_robust: bool = False
-    layer2_grasp_success: bool = False
+    layer1_reach: bool = True
+    layer2_wait_robust: bool = True
+    layer2_grasp_success: bool = True
     layer3_pregrasp: bool = False
     select_best: bool = True
     learning_rate: float = 1e-4
@@ -106,6 +118,7 @@ class TrainConfig:
     noise_scale: float = 1.0
     grasp_bias: float = -1.5
     layer2_learning_starts: int = 0
+    alpha2_scale: float = 3.0
     execution: str = ""  # "": the method's default (ours for the layered methods, none for hrl, cl)
     # Torch threads and BP-Net's data processes (``train --workers``). The data are the same
     # for any count; the networks are reproducible for a fixed count only (torch's CPU kernels
@@ -165,6 +178,15 @@ class TrainConfig:
             raise ValueError(f"train: net_arch must be positive layer widths, got {arch!r}")
         return self
 
+    def training_scenario(self, scenario: Scenario) -> Scenario:
+        """The scenario the layers of ``ours`` train in: ``scenario`` with ``rewards.alpha2``
+        times :attr:`alpha2_scale` (a copy; ``scenario`` itself is what ``train.json``
+        records and what the policy is evaluated in)."""
+        if self.alpha2_scale == 1.0:
+            return scenario
+        rewards = dc.replace(scenario.rewards, alpha2=scenario.rewards.alpha2 * self.alpha2_scale)
+        return dc.replace(scenario, rewards=rewards)
+
     def sac_kwargs(self, *, learning_rate: float, learning_starts: int, seed: int, out) -> dict:
         """Keyword arguments of an SB3 SAC (or HybridSAC) of this run, besides the
         environment and ``policy_kwargs``: one place for every trained policy."""
@@ -184,4 +206,4 @@ class TrainConfig:
         }
 
 
-__all__ = ["BPNET_MIN_SAMPLES", "EVAL_SEED", "RANGES", "TrainConfig"]
+__all__ = ["ADDED_FIELDS", "BPNET_MIN_SAMPLES", "EVAL_SEED", "RANGES", "TrainConfig"]

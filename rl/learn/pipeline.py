@@ -309,6 +309,7 @@ def train_pipeline(
         save_policy(pol, out / f"layer{k}" / "policy")  # ``out``: a complete policy folder
     records: dict = {}
     write_manifest(out, command, cfg, src, records, scenario)  # train.json describes what runs
+    world = cfg.training_scenario(scenario)  # the rewards the layers train with (alpha2_scale)
     for layer in sorted(set(layers)):
         if layer not in (1, 2, 3):
             raise ValueError(f"unknown layer {layer}; layers are 1, 2, 3")
@@ -327,10 +328,10 @@ def train_pipeline(
                 lower["bpnet"] = BpNet.load(src / "bpnet")
             else:
                 lower["bpnet"], records["bpnet"] = train_bpnet(
-                    out, scenario, cfg, lower, resume, progress
+                    out, world, cfg, lower, resume, progress
                 )
         records[f"layer{layer}"] = train_layer(
-            layer, out, scenario, cfg, lower, resume, progress, extend
+            layer, out, world, cfg, lower, resume, progress, extend
         )
         write_manifest(out, command, cfg, src, records, scenario)
         write_run_curve(out, "ours")  # every layer on one axis of environment steps

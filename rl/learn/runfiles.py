@@ -10,7 +10,7 @@ from pathlib import Path
 from drake_mm.config import Scenario
 from rl.errors import CheckpointError
 from rl.hrl_cl import stage_names
-from rl.learn.config import TrainConfig
+from rl.learn.config import ADDED_FIELDS, TrainConfig
 
 CURVE_FIELDS = ["steps", "success", "return", "manip_time", "wall_s"]
 
@@ -182,9 +182,10 @@ def check_resume(
         raise CheckpointError(f"corrupt {path}: {e}") from None
     new = dc.asdict(cfg)
     for key, value in new.items():
-        if key in RESUMABLE_CHANGES or key not in old:
+        if key in RESUMABLE_CHANGES or (key not in old and key not in ADDED_FIELDS):
             continue
-        a = list(old[key]) if isinstance(old[key], list | tuple) else old[key]
+        was = old.get(key, ADDED_FIELDS.get(key))
+        a = list(was) if isinstance(was, list | tuple) else was
         b = list(value) if isinstance(value, list | tuple) else value
         if extend and key == "steps_per_layer" and all(y >= x for x, y in zip(a, b)):
             continue
