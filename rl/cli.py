@@ -54,7 +54,8 @@ def train_config(args):
         execution=execution,
         layer3_pregrasp=bool(getattr(args, "layer3_pregrasp", False)),
     )
-    for lever in ("layer1_reach", "layer2_wait_robust", "layer2_grasp_success"):
+    levers = ("layer1_reach", "layer2_wait_robust", "layer2_grasp_success", "layer2_veto_penalty")
+    for lever in levers:
         value = getattr(args, lever, None)  # None: TrainConfig's default (on)
         if value is not None:
             setattr(cfg, lever, bool(value))
@@ -505,6 +506,13 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="layer 2's grasp reward +alpha4 for a grasp that succeeds, -alpha4 for one that "
         "fails (default on; --no-layer2-grasp-success: eq. (4), alpha4 |IK|)",
+    )
+    tr.add_argument(
+        "--layer2-veto-penalty",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="under --execution ours, layer 2 pays -alpha4 for a grasp decision the grasp check "
+        "vetoes, so pi_grasp decides where the grasp is robust itself (default on)",
     )
     tr.add_argument(
         "--alpha2-scale",

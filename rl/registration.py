@@ -4,8 +4,9 @@
 * ``drake_mm/PreGrasp-v0``: the whole task, :class:`~rl.envs.PreGraspEnv` (``execution="ours"``:
   under the execution rules ``ours`` trains with, :func:`rl.execution.training_rules`);
 * ``drake_mm/PreGraspBase-v0``, ``-Grasp-v0``, ``-Arm-v0``: the three layer environments of
-  :mod:`rl.layers` exactly as ``drake-mm train`` builds them (the same defaults: execution
-  ``ours``, layer 2's wait penalty, BP-Net's shaped reward when given), the frozen lower layers
+  :mod:`rl.layers` exactly as ``drake-mm train`` builds them (:func:`registered_layer_env`: its
+  defaults, ``TrainConfig()``'s lever set and training scenario, execution ``ours``, BP-Net's
+  shaped reward when given), the frozen lower layers
   given as callables (``pi_base=``, ``pi_grasp=``, ``bpnet=``) or read from a trained policy
   folder (``policy="results/policy"``).
 
@@ -64,6 +65,7 @@ def make_layer_env(
     wait_sigmas: float | None = None,
     grasp_success: bool = False,
     arm_pregrasp: bool = False,
+    veto_penalty: bool = False,
 ):
     """The environment layer ``layer`` trains in (see :mod:`rl.layers`): the one factory of
     ``drake-mm train`` and of the registered environments.
@@ -83,6 +85,8 @@ def make_layer_env(
             (:class:`GraspLayerEnv`); None: the environment's wait term.
         grasp_success: Layer 2's grasp term +-alpha4 for success / failure instead of
             alpha4 |IK| (:class:`GraspLayerEnv`).
+        veto_penalty: Layer 2 pays -alpha4 for a grasp decision the execution rules veto
+            (:class:`GraspLayerEnv`).
         arm_pregrasp: Layer 3's eqs. (6), (7) toward the pre-grasp configurations
             (:class:`ArmLayerEnv`'s ``pregrasp``).
 
@@ -105,6 +109,7 @@ def make_layer_env(
             wait_penalty=wait_penalty,
             wait_sigmas=wait_sigmas,
             grasp_success=grasp_success,
+            veto_penalty=veto_penalty,
         )
     assert pi_grasp is not None  # checked above, for layer 3
     return ArmLayerEnv(env, pi_base, pi_grasp, bpnet if shaping else None, arm_pregrasp)
@@ -123,6 +128,29 @@ def _lower_layers(folder: Path, layer: int, bpnet):
     return pi_base, pi_grasp, bpnet
 
 
+def registered_layer_env(
+    layer: int,
+    pi_base: Policy | None = None,
+    pi_grasp: Policy | None = None,
+    bpnet=None,
+    *,
+    policy: str | Path | None = None,
+    scenario: Scenario | None = None,
+    **overrides,
+):
+    """:func:`make_layer_env` with ``drake-mm train``'s defaults (``TrainConfig()``: the
+    lever set, and the scenario's ``rewards.alpha2`` times ``alpha2_scale``), the entry point
+    of the registered layer environments; ``overrides``: any of its keyword arguments."""
+    from rl.learn.config import TrainConfig
+
+    cfg = TrainConfig()
+    if "arm_joints" in overrides:
+        cfg.arm_joints = overrides["arm_joints"]
+    kwargs = cfg.layer_env_kwargs(cfg.training_scenario(scenario or load_scenario()))
+    kwargs.update(overrides)
+    return make_layer_env(layer, pi_base, pi_grasp, bpnet, policy=policy, **kwargs)
+
+
 def register_envs() -> None:
     """Registers ``drake_mm/PreGrasp-v0`` and the three layer environments with gymnasium
     (idempotent; call it explicitly, importing this module registers nothing)."""
@@ -131,5 +159,7 @@ def register_envs() -> None:
     for layer, env_id in LAYER_ENV_IDS.items():
         if env_id not in gym.registry:
             gym.register(
-                id=env_id, entry_point="rl.registration:make_layer_env", kwargs={"layer": layer}
+                id=env_id,
+                entry_point="rl.registration:registered_layer_env",
+                kwargs={"layer": layer},
             )

@@ -286,9 +286,13 @@ def test_registered_layer_envs_are_the_ones_training_builds():
     lower["bpnet"] = BpNet.load(DEFAULT_POLICY / "bpnet")
     for layer, env_id in LAYER_ENV_IDS.items():
         made = gym.make(env_id, policy=str(DEFAULT_POLICY)).unwrapped
-        trained = training_env(layer, Scenario(), cfg, lower)
+        trained = training_env(layer, cfg.training_scenario(Scenario()), cfg, lower)
         assert type(made) is type(trained)
-        assert made.terms == trained.terms  # layer 2: wait penalty as in training
+        assert made.terms == trained.terms  # layer 2: wait and veto penalties as in training
+        assert made.env.rw == trained.env.rw  # alpha2 x alpha2_scale as in training
+        assert made.env.rw.alpha2 == cfg.alpha2_scale * Scenario().rewards.alpha2
+        for lever in ("reach_sigmas", "wait_sigmas", "grasp_success", "veto_penalty"):
+            assert getattr(made, lever, None) == getattr(trained, lever, None), lever
         assert made.env.rules == trained.env.rules
         assert (getattr(made, "bpnet", None) is None) == (getattr(trained, "bpnet", None) is None)
         # The same episode: same observations and rewards under the same actions.

@@ -207,3 +207,41 @@ def test_layer3_pregrasp_targets_stand_back_along_the_approach_and_pay_eq6_there
         paid[pregrasp] = info["terms"]["arm_grasp"]
     assert paid[True] == sc.rewards.alpha5
     assert 0.0 < paid[False] < sc.rewards.alpha5
+
+
+def test_layer2_veto_penalty_charges_alpha4_for_each_vetoed_grasp_and_the_episode_goes_on():
+    """Under the execution rules, pi_grasp's grasp where the check refuses it is vetoed (the
+    robot drives on): with ``veto_penalty`` layer 2 pays -alpha4 for it. At the start pose
+    (2.5-3 m from the object, beyond the UR5e's reach) no IK set exists for any estimate, so
+    the first grasp is vetoed whatever the check computes; without the rules it is carried out
+    and the episode ends."""
+    from drake_mm.scenes import sample_scenes
+    from rl.layers import GraspLayerEnv
+    from rl.registration import make_env
+
+    sc = Scenario()
+    alpha4, scale = sc.rewards.alpha4, sc.rewards.scale
+    layer = GraspLayerEnv(
+        make_env(sc, execution="ours"), frozen(_shipped(1)), grasp_success=True, veto_penalty=True
+    )
+    assert "vetoed" in layer.terms
+    vetoes = 0
+    for scene in sample_scenes(sc.sampler, 2, 4242):
+        layer.reset(options={"scene": scene})
+        for step in range(sc.control.horizon):
+            _, reward, term, trunc, info = layer.step(np.array([1.0]))  # grasp at every step
+            assert info["grasp_vetoed"] or step > 0  # out of reach at the start
+            assert info["terms"]["vetoed"] == (-alpha4 if info["grasp_vetoed"] else 0.0)
+            assert not (info["grasp_vetoed"] and term)  # a vetoed grasp drives on
+            assert reward == pytest.approx(scale * sum(info["terms"][t] for t in layer.terms))
+            vetoes += info["grasp_vetoed"]
+            if term or trunc:
+                assert info["grasped"]  # the first grasp the check accepts ends it
+                break
+    assert vetoes >= 2
+    bare = GraspLayerEnv(PreGraspEnv(sc), frozen(_shipped(1)), veto_penalty=True)
+    bare.reset(options={"scene": sample_scenes(sc.sampler, 1, 4242)[0]})
+    _, _, term, _, info = bare.step(np.array([1.0]))
+    assert term and info["grasped"] and info["terms"]["vetoed"] == 0.0  # nothing vetoes
+    plain = GraspLayerEnv(make_env(sc, execution="ours"), frozen(_shipped(1)))
+    assert "vetoed" not in plain.terms

@@ -28,6 +28,10 @@ Beyond the paper (the shipped six-joint ``ours``; each a ``TrainConfig`` field):
 * ``layer2_grasp_success``: layer 2's grasp term is +alpha4 for a grasp that succeeds and
   -alpha4 for one that fails, instead of eq. (4)'s alpha4 |IK| (which pays for waiting while
   the IK set grows).
+* ``layer2_veto_penalty``: under ``execution = "ours"``, layer 2 pays -alpha4 for a grasp
+  decision the grasp check vetoes (:class:`rl.layers.GraspLayerEnv`), so that pi_grasp decides
+  where the grasp is robust itself rather than trying at every step and leaving it to the
+  check (no effect under ``"none"``, where nothing is vetoed).
 * ``layer3_pregrasp``: layer 3's eqs. (6), (7) measure the gap to the IK solutions' pre-grasp
   configurations (5 cm back along the approach axis) instead of to the solutions, for the
   collision-checked grasp motion (``grasp_motion.path: pregrasp``; :class:`rl.layers.ArmLayerEnv`).
@@ -83,7 +87,7 @@ RANGES: dict[str, tuple[Range, str]] = {
 
 #: Fields added after runs were recorded, with the value those runs trained with: a
 #: ``--resume`` of a run whose ``train.json`` lacks one compares against this value.
-ADDED_FIELDS: dict[str, object] = {"alpha2_scale": 1.0}
+ADDED_FIELDS: dict[str, object] = {"alpha2_scale": 1.0, "layer2_veto_penalty": False}
 
 
 @dc.dataclass
@@ -99,6 +103,7 @@ class TrainConfig:
     layer1_reach: bool = True
     layer2_wait_robust: bool = True
     layer2_grasp_success: bool = True
+    layer2_veto_penalty: bool = True
     layer3_pregrasp: bool = False
     select_best: bool = True
     learning_rate: float = 1e-4
@@ -186,6 +191,25 @@ class TrainConfig:
             return scenario
         rewards = dc.replace(scenario.rewards, alpha2=scenario.rewards.alpha2 * self.alpha2_scale)
         return dc.replace(scenario, rewards=rewards)
+
+    def layer_env_kwargs(self, scenario: Scenario) -> dict:
+        """The keyword arguments of :func:`rl.registration.make_layer_env` for this run's
+        layers, besides the layer and its frozen lower layers (``scenario``: the one they
+        train in, :meth:`training_scenario`)."""
+        sigmas = scenario.execution.sigmas
+        return {
+            "scenario": scenario,
+            "noise_scale": self.noise_scale,
+            "arm_joints": self.arm_joints,
+            "execution": self.execution,
+            "wait_penalty": self.layer2_wait_penalty,
+            "shaping": self.shaping,
+            "reach_sigmas": sigmas if self.layer1_reach else None,
+            "wait_sigmas": sigmas if self.layer2_wait_robust else None,
+            "grasp_success": self.layer2_grasp_success,
+            "veto_penalty": self.layer2_veto_penalty,
+            "arm_pregrasp": self.layer3_pregrasp,
+        }
 
     def sac_kwargs(self, *, learning_rate: float, learning_starts: int, seed: int, out) -> dict:
         """Keyword arguments of an SB3 SAC (or HybridSAC) of this run, besides the

@@ -51,16 +51,7 @@ def make_layer_env(layer: int, scenario: Scenario, cfg: TrainConfig, lower: dict
         frozen(lower[1]) if layer >= 2 else None,
         frozen(lower[2]) if layer >= 3 else None,
         lower.get("bpnet") if layer == 3 else None,
-        scenario=scenario,
-        noise_scale=cfg.noise_scale,
-        arm_joints=cfg.arm_joints,
-        execution=cfg.execution,
-        wait_penalty=cfg.layer2_wait_penalty,
-        shaping=cfg.shaping,
-        reach_sigmas=scenario.execution.sigmas if cfg.layer1_reach else None,
-        wait_sigmas=scenario.execution.sigmas if cfg.layer2_wait_robust else None,
-        grasp_success=cfg.layer2_grasp_success,
-        arm_pregrasp=cfg.layer3_pregrasp,
+        **cfg.layer_env_kwargs(scenario),
     )
 
 
