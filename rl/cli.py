@@ -512,7 +512,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         action=argparse.BooleanOptionalAction,
         default=None,
         help="under --execution ours, layer 2 pays -alpha4 for a grasp decision the grasp check "
-        "vetoes, so pi_grasp decides where the grasp is robust itself (default on)",
+        "vetoes, so pi_grasp decides where the grasp is robust itself (default off: the "
+        "levers README's lever 6)",
     )
     tr.add_argument(
         "--alpha2-scale",

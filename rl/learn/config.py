@@ -31,7 +31,8 @@ Beyond the paper (the shipped six-joint ``ours``; each a ``TrainConfig`` field):
 * ``layer2_veto_penalty``: under ``execution = "ours"``, layer 2 pays -alpha4 for a grasp
   decision the grasp check vetoes (:class:`rl.layers.GraspLayerEnv`), so that pi_grasp decides
   where the grasp is robust itself rather than trying at every step and leaving it to the
-  check (no effect under ``"none"``, where nothing is vetoed).
+  check (no effect under ``"none"``, where nothing is vetoed). Off by default: measured, it made
+  the hybrid slower and less reliable (the levers README's "Lever 6").
 * ``layer3_pregrasp``: layer 3's eqs. (6), (7) measure the gap to the IK solutions' pre-grasp
   configurations (5 cm back along the approach axis) instead of to the solutions, for the
   collision-checked grasp motion (``grasp_motion.path: pregrasp``; :class:`rl.layers.ArmLayerEnv`).
@@ -103,7 +104,7 @@ class TrainConfig:
     layer1_reach: bool = True
     layer2_wait_robust: bool = True
     layer2_grasp_success: bool = True
-    layer2_veto_penalty: bool = True
+    layer2_veto_penalty: bool = False
     layer3_pregrasp: bool = False
     select_best: bool = True
     learning_rate: float = 1e-4
