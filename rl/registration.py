@@ -128,19 +128,10 @@ def _lower_layers(folder: Path, layer: int, bpnet):
     return pi_base, pi_grasp, bpnet
 
 
-def registered_layer_env(
-    layer: int,
-    pi_base: Policy | None = None,
-    pi_grasp: Policy | None = None,
-    bpnet=None,
-    *,
-    policy: str | Path | None = None,
-    scenario: Scenario | None = None,
-    **overrides,
-):
+def registered_layer_env(layer: int, *lower, scenario: Scenario | None = None, **overrides):
     """:func:`make_layer_env` with ``drake-mm train``'s defaults (``TrainConfig()``: the
     lever set, and the scenario's ``rewards.alpha2`` times ``alpha2_scale``), the entry point
-    of the registered layer environments; ``overrides``: any of its keyword arguments."""
+    of the registered layer environments; ``lower`` and ``overrides``: its other arguments."""
     from rl.learn.config import TrainConfig
 
     cfg = TrainConfig()
@@ -148,7 +139,7 @@ def registered_layer_env(
         cfg.arm_joints = overrides["arm_joints"]
     kwargs = cfg.layer_env_kwargs(cfg.training_scenario(scenario or load_scenario()))
     kwargs.update(overrides)
-    return make_layer_env(layer, pi_base, pi_grasp, bpnet, policy=policy, **kwargs)
+    return make_layer_env(layer, *lower, **kwargs)
 
 
 def register_envs() -> None:
