@@ -56,7 +56,7 @@ def train_config(args):
     )
     levers = ("layer1_reach", "layer2_wait_robust", "layer2_grasp_success", "layer2_veto_penalty")
     for lever in levers:
-        value = getattr(args, lever, None)  # None: TrainConfig's default (on)
+        value = getattr(args, lever, None)  # None: TrainConfig's default
         if value is not None:
             setattr(cfg, lever, bool(value))
     if getattr(args, "alpha2_scale", None) is not None:
