@@ -135,8 +135,6 @@ def registered_layer_env(layer: int, *lower, scenario: Scenario | None = None, *
     from rl.learn.config import TrainConfig
 
     cfg = TrainConfig()
-    if "arm_joints" in overrides:
-        cfg.arm_joints = overrides["arm_joints"]
     kwargs = cfg.layer_env_kwargs(cfg.training_scenario(scenario or load_scenario()))
     kwargs.update(overrides)
     return make_layer_env(layer, *lower, **kwargs)

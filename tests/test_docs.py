@@ -25,7 +25,6 @@ LAYOUT_DOC = DOCS / "layout.md"
 HELP_COLUMNS = 100
 #: ``<!-- help: NAME -->`` followed by a fenced text block: one subcommand's ``--help``.
 HELP_BLOCK = re.compile(r"<!-- help: (?P<name>[\w-]+) -->\n```text\n(?P<body>.*?)\n?```", re.S)
-#: An option line of argparse's help: its flags, e.g. ``  -h, --help`` or ``  --seed SEED``.
 #: An option line of argparse's help: its flags up to the help text ("  -q, --quiet  ...",
 #: "  --x, --no-x", "  --steps N  ..."); :func:`_options` takes each long flag of one.
 OPTION_LINE = re.compile(r"^ {2}(-[^\n]*?)(?: {2,}|$)", re.M)
