@@ -61,6 +61,8 @@ def train_config(args):
             setattr(cfg, lever, bool(value))
     if getattr(args, "alpha2_scale", None) is not None:
         cfg.alpha2_scale = args.alpha2_scale
+    if getattr(args, "ent_coef_init", None) is not None:
+        cfg.ent_coef_init = args.ent_coef_init
     if args.steps_per_layer:
         try:
             steps = [int(x) for x in args.steps_per_layer.split(",")]
@@ -521,6 +523,13 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="the layers of ours train with the table-collision penalty rewards.alpha2 times "
         "this (default 3; 1: the scenario's, the paper's -1e5, as it is)",
+    )
+    tr.add_argument(
+        "--ent-coef-init",
+        type=float,
+        default=None,
+        help="initial value of SAC's automatically tuned entropy coefficient, every layer "
+        "(default 1, SB3's)",
     )
     tr.add_argument(
         "--layer3-pregrasp",

@@ -84,11 +84,16 @@ RANGES: dict[str, tuple[Range, str]] = {
     "layer2_learning_starts": (_int(0), ""),
     "workers": (_int(1, 1024), "--workers"),
     "alpha2_scale": (Range(0.0, 1000.0), "--alpha2-scale"),
+    "ent_coef_init": (Range(1e-6, 100.0), "--ent-coef-init"),
 }
 
 #: Fields added after runs were recorded, with the value those runs trained with: a
 #: ``--resume`` of a run whose ``train.json`` lacks one compares against this value.
-ADDED_FIELDS: dict[str, object] = {"alpha2_scale": 1.0, "layer2_veto_penalty": False}
+ADDED_FIELDS: dict[str, object] = {
+    "alpha2_scale": 1.0,
+    "layer2_veto_penalty": False,
+    "ent_coef_init": 1.0,
+}
 
 
 @dc.dataclass
@@ -125,6 +130,7 @@ class TrainConfig:
     grasp_bias: float = -1.5
     layer2_learning_starts: int = 0
     alpha2_scale: float = 3.0
+    ent_coef_init: float = 1.0
     execution: str = ""  # "": the method's default (ours for the layered methods, none for hrl, cl)
     # Torch threads and BP-Net's data processes (``train --workers``). The data are the same
     # for any count; the networks are reproducible for a fixed count only (torch's CPU kernels
@@ -221,6 +227,8 @@ class TrainConfig:
             "gamma": self.gamma,
             "batch_size": self.batch_size,
             "learning_starts": learning_starts,
+            # SB3's automatic entropy coefficient, starting from ent_coef_init
+            "ent_coef": f"auto_{self.ent_coef_init!r}",
             "train_freq": self.train_freq,
             "gradient_steps": self.gradient_steps,
             "buffer_size": self.buffer_size,
