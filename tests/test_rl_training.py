@@ -12,7 +12,7 @@ from rl.bpnet import BpNet, collect_pairs, collect_pairs_parallel
 from rl.envs import PreGraspEnv
 from rl.errors import CheckpointError
 from rl.layers import BaseLayerEnv, frozen
-from rl.learn.config import TrainConfig
+from rl.learn.config import ADDED_FIELDS, TrainConfig
 from rl.learn.pipeline import FrozenLayers, train_layer, train_pipeline
 from rl.learn.runfiles import check_resume, read_curve
 from rl.learn.validation import eval_scenes, evaluate_layer
@@ -545,3 +545,34 @@ def test_train_s_default_is_the_lever_set_and_the_paper_s_is_one_flag_each(tmp_p
     with pytest.raises(CheckpointError, match=r"alpha2_scale = 3.0 but .* alpha2_scale = 1.0"):
         check_resume(tmp_path, small, None)
     check_resume(tmp_path, dc.replace(small, alpha2_scale=1.0), None)
+
+
+def test_ent_coef_init_is_the_starting_value_of_sb3_s_automatic_entropy_coefficient(tmp_path):
+    """``--ent-coef-init X`` starts SB3's automatically tuned entropy coefficient at X (default
+    1, SB3's own ``"auto"``), and it is still tuned from there; a run recorded before the field
+    resumes only at 1."""
+    import gymnasium as gym
+    from stable_baselines3 import SAC
+
+    from drake_mm.cli import build_parser
+    from rl.cli import train_config
+
+    parser = build_parser()
+    default = train_config(parser.parse_args(["train", "--out", str(tmp_path)]))
+    low = train_config(parser.parse_args(["train", "--ent-coef-init", "0.1"]))
+    assert (default.ent_coef_init, low.ent_coef_init) == (1.0, 0.1)
+    assert ADDED_FIELDS["ent_coef_init"] == default.ent_coef_init
+    with pytest.raises(ValueError, match="ent_coef_init"):
+        dc.replace(default, ent_coef_init=0.0).validate()
+
+    def start(cfg) -> SAC:
+        kw = cfg.sac_kwargs(learning_rate=1e-4, learning_starts=0, seed=0, out=tmp_path)
+        return SAC(env=gym.make("Pendulum-v1"), **kw)
+
+    sb3 = SAC("MlpPolicy", gym.make("Pendulum-v1"), seed=0, device="cpu")  # SB3's "auto"
+    for cfg, value in ((default, 1.0), (low, 0.1)):
+        model = start(cfg)
+        assert model.ent_coef_optimizer is not None  # tuned, not fixed
+        # exp(log(x)) in float32: a few ulp of x
+        assert float(model.log_ent_coef.detach().exp()) == pytest.approx(value, rel=1e-6)
+    assert float(start(default).log_ent_coef.detach()) == float(sb3.log_ent_coef.detach())
