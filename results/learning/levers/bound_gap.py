@@ -1,7 +1,7 @@
 """Where `ours` loses its time against the per-scene bound: navigation steps and grasp time.
 
     .venv/bin/python results/learning/levers/bound_gap.py POLICY_DIR [--seed 777] [--scenes 100]
-        [--out FILE.json]
+        [--out FILE.json] [--speed-boost X]
 
 `ours` as `drake-mm evaluate` runs it (the policy under the rules it is deployed with,
 :func:`rl.execution.policy_rules`), on scenes of ``--seed`` (default 777, a lever seed). For
@@ -19,6 +19,10 @@ And at the grasp: the grasp time left, the same for the fastest IK solution of t
 (what the robot could have aimed at), the largest joint gap left, and the arm servo's fraction
 on the step before (``execution.servo_fractions``; 0 on a vetoed step, null without a servo).
 Printed and written to ``--out``: the histograms of the step differences and the means.
+
+``--speed-boost X`` (a diagnostic, not a method): pi_base's normalised speed action is raised
+by X (at most to 1) wherever it exceeds 0.5, the layers above seeing the raised action; the
+record then also has the success rate and the mean times of every scene.
 """
 
 import collections
@@ -71,14 +75,27 @@ def episode(env, policy, scene) -> dict | None:
 
 
 def main() -> int:
-    args = scene_args.parser(__doc__, seed=777, scenes=100).parse_args()
+    ap = scene_args.parser(__doc__, seed=777, scenes=100)
+    ap.add_argument("--speed-boost", type=float, default=0.0)
+    args = ap.parse_args()
     sc, scenes = scene_args.scenario_and_scenes(args)
     folder = Path(args.policy)
     env = supervised(make_env(sc), policy_rules(folder, sc))
     policy, bound = LayeredPolicy(folder), build_bound(sc)
-    rows = []
+    if args.speed_boost:
+        pi_base = policy.pi_base
+
+        def boosted(s_obj):
+            a = np.array(pi_base(s_obj), dtype=float)
+            if a[0] > 0.5:
+                a[0] = min(1.0, a[0] + args.speed_boost)
+            return a
+
+        policy.pi_base = boosted
+    rows, totals = [], []
     for scene in scenes:
         row = episode(env, policy, scene)
+        totals.append(None if row is None else env.scene.time + row["manip_time"])
         if row is not None:
             row["bound"] = round(bound(scene)["bound_nav_time"] / sc.control.dt)
             rows.append(row)
@@ -95,7 +112,9 @@ def main() -> int:
         "policy": str(folder),
         "seed": args.seed,
         "scenes": args.scenes,
+        "speed_boost": args.speed_boost,
         "successful": len(rows),
+        "total_time": float(np.mean([t for t in totals if t is not None])),
         "steps": {k: mean(k) for k in ("bound", "first_true_ik", "first_robust", "grasp")},
         "first_true_ik_minus_bound": hist("first_true_ik", "bound"),
         "first_robust_minus_first_true_ik": hist("first_robust", "first_true_ik"),

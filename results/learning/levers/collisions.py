@@ -33,6 +33,7 @@ def base_alone(folder: Path, scenes, sc) -> dict:
         "reached": r["reached_scenes"],
         "collided": r["collided_scenes"],
         "time_to_robust_pose": r["time_to_robust_pose"],
+        "mean_speed": r["mean_speed"],
     }
 
 

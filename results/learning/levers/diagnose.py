@@ -8,8 +8,8 @@ policy, three measurements, each printed and written to ``--out``:
 
 * ``base``: pi_base alone in layer 1's reach environment (``BaseLayerEnv(reach_sigmas=k)``):
   the share (and count) of scenes where it reaches a base pose robust by k sigmas
-  (``execution.sigmas``) for the true object, the mean time until it does, and the count of
-  scenes where it collides first.
+  (``execution.sigmas``) for the true object, the mean time until it does, the count of
+  scenes where it collides first, and its mean speed v / v_max over every step.
 * ``composite``: the three layers, every decision carried out: success, navigation and
   manipulation time of successful episodes, the mean time of the first base pose where the
   true IK set is non-empty, the control steps pi_grasp drives on after it, and pi_base's
@@ -37,11 +37,13 @@ from rl.registration import make_env, make_layer_env
 def base_reach(folder: Path, scenes, sc) -> dict:
     pi = frozen(load_layer_policy(folder / "layer1"))
     env = make_layer_env(1, scenario=sc, execution="none", reach_sigmas=sc.execution.sigmas)
-    times, collided = [], 0
+    times, collided, speeds = [], 0, []
     for scene in scenes:
         obs, _ = env.reset(options={"scene": scene})
         while True:
-            obs, _, term, trunc, info = env.step(pi(obs))
+            action = pi(obs)
+            speeds.append((float(np.clip(action[0], -1, 1)) + 1.0) / 2.0)  # v / v_max
+            obs, _, term, trunc, info = env.step(action)
             if term or trunc:
                 break
         if info.get("reached"):
@@ -53,6 +55,7 @@ def base_reach(folder: Path, scenes, sc) -> dict:
         "time_to_robust_pose": float(np.mean(times)) if times else None,
         "reached_scenes": len(times),
         "collided_scenes": collided,
+        "mean_speed": float(np.mean(speeds)),  # v / v_max over every step
     }
 
 
