@@ -2,12 +2,14 @@
 decoded action through the :class:`~drake_mm.execution.Supervisor` (the rules themselves live in
 :mod:`drake_mm.execution`, shared with the planners' executor)."""
 
+import dataclasses as dc
 import json
 from pathlib import Path
 
 import gymnasium as gym
+import yaml
 
-from drake_mm.config import EXECUTIONS, Scenario
+from drake_mm.config import EXECUTIONS, Scenario, check_rules
 from drake_mm.execution import NO_RULES, Decision, Rules, Supervisor
 from rl.envs import PreGraspEnv
 from rl.errors import CheckpointError
@@ -29,18 +31,31 @@ def training_rules(execution: str, scenario: Scenario) -> Rules:
 
 def policy_rules(folder: Path, scenario: Scenario) -> Rules:
     """The rules ``ours`` executes the policy of ``folder`` with: those it was trained under
-    (its ``train.json``, ``config.execution``) for a policy trained under rules; the scenario's
-    ``execution.rules`` for one trained as the paper (``none``, or no record: the shipped
-    ``results/policy``)."""
+    for a policy trained under rules (its ``train.json``: ``config.execution``, and the rule
+    names of the scenario it recorded, less :data:`GRASP_FIRING`; the rules' settings, such as
+    ``execution.sigmas``, are ``scenario``'s); ``scenario``'s ``execution.rules`` for one
+    trained as the paper (``none``, or no record: the shipped ``results/policy``)."""
     path = Path(folder) / "train.json"
-    execution = "none"
+    execution, trained_rules = "none", None
     if path.exists():
         try:
-            execution = json.loads(path.read_text())["config"].get("execution", "none")
-        except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
+            record = json.loads(path.read_text())
+            execution = record["config"].get("execution", "none")
+            text = record.get("scenario", {}).get("text")
+            if text is not None:
+                trained_rules = (yaml.safe_load(text).get("execution") or {}).get("rules")
+        except (OSError, ValueError, KeyError, TypeError, AttributeError, yaml.YAMLError) as e:
             raise CheckpointError(f"corrupt {path}: {e}") from None
     if execution == "none":
         return Rules.of(scenario.execution.rules)
+    if trained_rules is not None:
+        try:
+            check_rules(trained_rules)
+        except ValueError as e:
+            raise CheckpointError(f"{path}: scenario execution.rules: {e}") from None
+        scenario = dc.replace(
+            scenario, execution=dc.replace(scenario.execution, rules=list(trained_rules))
+        )
     try:
         return training_rules(execution, scenario)
     except ValueError as e:

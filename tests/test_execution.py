@@ -488,13 +488,16 @@ def test_command_is_what_decode_returns():
 
 def test_training_executions_and_the_rules_a_policy_is_deployed_with(tmp_path):
     """``train --execution ours`` trains (and ``ours`` then executes) a policy under the
-    scenario's rules without those that fire a grasp; a policy trained as the paper (or the
-    shipped one, without a record) is executed with the scenario's rules."""
+    scenario's rules without those that fire a grasp — the rule names of the scenario it was
+    trained in, which train.json records; a policy trained as the paper (or the shipped one,
+    without a record) is executed with the evaluation scenario's rules."""
     import json
 
+    from rl.errors import CheckpointError
     from rl.execution import policy_rules
     from rl.learn.config import TrainConfig
     from rl.learn.pipeline import make_layer_env
+    from rl.learn.runfiles import scenario_record
 
     scenario = Scenario()
     ours = training_rules("ours", scenario)
@@ -516,6 +519,21 @@ def test_training_executions_and_the_rules_a_policy_is_deployed_with(tmp_path):
     for execution, expected in (("ours", ours), ("none", Rules.of(EXEC.rules))):
         (tmp_path / "train.json").write_text(json.dumps({"config": {"execution": execution}}))
         assert policy_rules(tmp_path, scenario) == expected
+    # A policy trained under other rules than the evaluation scenario's is deployed with the
+    # rule names its recorded scenario had (less the grasp-firing ones).
+    trained = load_scenario(
+        scenario_text="{execution: {rules: [grasp_check, eager_grasp, final_servo]}}"
+    )
+    record = {"config": {"execution": "ours"}, "scenario": scenario_record(trained)}
+    (tmp_path / "train.json").write_text(json.dumps(record))
+    assert policy_rules(tmp_path, scenario) == Rules(grasp_check=True, final_servo=True)
+    record["config"]["execution"] = "none"  # as the paper: the evaluation scenario's rules
+    (tmp_path / "train.json").write_text(json.dumps(record))
+    assert policy_rules(tmp_path, scenario) == Rules.of(EXEC.rules)
+    record = {"config": {"execution": "ours"}, "scenario": {"text": "execution: {rules: [fly]}"}}
+    (tmp_path / "train.json").write_text(json.dumps(record))
+    with pytest.raises(CheckpointError, match="unknown rule 'fly'"):
+        policy_rules(tmp_path, scenario)
     (tmp_path / "train.json").unlink()
     assert policy_rules(tmp_path, scenario) == Rules.of(EXEC.rules)  # no record
     with pytest.raises(ValueError, match=r"execution \(--execution\) must be one of ours, none"):
