@@ -63,6 +63,9 @@ def train_config(args):
         cfg.alpha2_scale = args.alpha2_scale
     if getattr(args, "ent_coef_init", None) is not None:
         cfg.ent_coef_init = args.ent_coef_init
+    if getattr(args, "train_without", None) is not None:
+        text = args.train_without.strip()
+        cfg.train_without = [] if text == "none" else [r.strip() for r in text.split(",")]
     if args.steps_per_layer:
         try:
             steps = [int(x) for x in args.steps_per_layer.split(",")]
@@ -514,8 +517,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         action=argparse.BooleanOptionalAction,
         default=None,
         help="under --execution ours, layer 2 pays -alpha4 for a grasp decision the grasp check "
-        "vetoes, so pi_grasp decides where the grasp is robust itself (default off: the "
-        "levers README's lever 6)",
+        "vetoes, so pi_grasp decides where the grasp is robust itself (default on; the "
+        "levers README's levers 6 and 7)",
     )
     tr.add_argument(
         "--alpha2-scale",
@@ -523,6 +526,14 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="the layers of ours train with the table-collision penalty rewards.alpha2 times "
         "this (default 3; 1: the scenario's, the paper's -1e5, as it is)",
+    )
+    tr.add_argument(
+        "--train-without",
+        metavar="RULES",
+        default=None,
+        help="under --execution ours, the scenario's execution rules the layers train (and ours "
+        "then executes them) without, comma-separated, or none (default base_lookahead: the "
+        "levers README's lever 7)",
     )
     tr.add_argument(
         "--ent-coef-init",

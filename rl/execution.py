@@ -31,16 +31,18 @@ def training_rules(execution: str, scenario: Scenario) -> Rules:
 
 def policy_rules(folder: Path, scenario: Scenario) -> Rules:
     """The rules ``ours`` executes the policy of ``folder`` with: those it was trained under
-    for a policy trained under rules (its ``train.json``: ``config.execution``, and the rule
-    names of the scenario it recorded, less :data:`GRASP_FIRING`; the rules' settings, such as
-    ``execution.sigmas``, are ``scenario``'s); ``scenario``'s ``execution.rules`` for one
-    trained as the paper (``none``, or no record: the shipped ``results/policy``)."""
+    for a policy trained under rules (its ``train.json``: ``config.execution``, the rule names
+    of the scenario it recorded less :data:`GRASP_FIRING` and less ``config.train_without``;
+    the rules' settings, such as ``execution.sigmas``, are ``scenario``'s); ``scenario``'s
+    ``execution.rules`` for one trained as the paper (``none``, or no record: the shipped
+    ``results/policy``)."""
     path = Path(folder) / "train.json"
-    execution, trained_rules = "none", None
+    execution, trained_rules, without = "none", None, []
     if path.exists():
         try:
             record = json.loads(path.read_text())
             execution = record["config"].get("execution", "none")
+            without = list(record["config"].get("train_without", []))  # [] before the field
             text = record.get("scenario", {}).get("text")
             if text is not None:
                 trained_rules = (yaml.safe_load(text).get("execution") or {}).get("rules")
@@ -48,7 +50,10 @@ def policy_rules(folder: Path, scenario: Scenario) -> Rules:
             raise CheckpointError(f"corrupt {path}: {e}") from None
     if execution == "none":
         return Rules.of(scenario.execution.rules)
-    if trained_rules is not None:
+    if trained_rules is None:
+        trained_rules = list(scenario.execution.rules)
+    trained_rules = [r for r in trained_rules if r not in without]
+    if trained_rules != list(scenario.execution.rules):
         try:
             check_rules(trained_rules)
         except ValueError as e:

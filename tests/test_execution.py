@@ -488,9 +488,11 @@ def test_command_is_what_decode_returns():
 
 def test_training_executions_and_the_rules_a_policy_is_deployed_with(tmp_path):
     """``train --execution ours`` trains (and ``ours`` then executes) a policy under the
-    scenario's rules without those that fire a grasp — the rule names of the scenario it was
-    trained in, which train.json records; a policy trained as the paper (or the shipped one,
-    without a record) is executed with the evaluation scenario's rules."""
+    scenario's rules without those that fire a grasp and without ``train_without`` (default:
+    the base lookahead) — the rule names of the scenario it was trained in, which train.json
+    records; a policy trained as the paper (or the shipped one, without a record) is executed
+    with the evaluation scenario's rules."""
+    import dataclasses as dc
     import json
 
     from rl.errors import CheckpointError
@@ -510,15 +512,28 @@ def test_training_executions_and_the_rules_a_policy_is_deployed_with(tmp_path):
     from rl.policy import DEFAULT_POLICY
     from rl.policy_io import load_layer_policy
 
+    # train's default leaves the base lookahead out too (TrainConfig.train_without).
+    cfg = TrainConfig()
+    assert cfg.train_without == ["base_lookahead"]
+    trains = dc.replace(ours, base_lookahead=False)
     lower = {k: load_layer_policy(DEFAULT_POLICY / f"layer{k}") for k in (1, 2)}
     for layer in (1, 2, 3):
-        env = make_layer_env(layer, scenario, TrainConfig(), lower).env
-        assert isinstance(env, SupervisedEnv) and env.rules == ours
-        bare = make_layer_env(layer, scenario, TrainConfig(execution="none"), lower).env
+        env = make_layer_env(layer, cfg.training_scenario(scenario), cfg, lower).env
+        assert isinstance(env, SupervisedEnv) and env.rules == trains
+        none = TrainConfig(execution="none")
+        bare = make_layer_env(layer, none.training_scenario(scenario), none, lower).env
         assert isinstance(bare, PreGraspEnv)
     for execution, expected in (("ours", ours), ("none", Rules.of(EXEC.rules))):
+        # a record from before train_without: every rule but the grasp-firing ones
         (tmp_path / "train.json").write_text(json.dumps({"config": {"execution": execution}}))
         assert policy_rules(tmp_path, scenario) == expected
+    record = {"config": dc.asdict(cfg), "scenario": scenario_record(scenario)}
+    (tmp_path / "train.json").write_text(json.dumps(record))
+    assert policy_rules(tmp_path, scenario) == trains  # deployed as trained
+    with pytest.raises(ValueError, match="base_lookahead needs final_servo"):
+        dc.replace(cfg, train_without=["final_servo"]).training_scenario(scenario)
+    with pytest.raises(ValueError, match=r"train_without \(--train-without\) must name rules"):
+        dc.replace(cfg, train_without=["fly"]).validate()
     # A policy trained under other rules than the evaluation scenario's is deployed with the
     # rule names its recorded scenario had (less the grasp-firing ones).
     trained = load_scenario(

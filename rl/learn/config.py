@@ -31,8 +31,14 @@ Beyond the paper (the shipped six-joint ``ours``; each a ``TrainConfig`` field):
 * ``layer2_veto_penalty``: under ``execution = "ours"``, layer 2 pays -alpha4 for a grasp
   decision the grasp check vetoes (:class:`rl.layers.GraspLayerEnv`), so that pi_grasp decides
   where the grasp is robust itself rather than trying at every step and leaving it to the
-  check (no effect under ``"none"``, where nothing is vetoed). Off by default: measured, it made
-  the hybrid slower and less reliable (the levers README's "Lever 6").
+  check (no effect under ``"none"``, where nothing is vetoed). On by default since lever 7
+  (below); alone (with the lookahead in training) it made the hybrid slower and less reliable
+  (the levers README's "Lever 6").
+* ``train_without = ["base_lookahead"]``: under ``execution = "ours"`` the layers train (and
+  ``ours`` then executes them) without these rules of the scenario: the base lookahead replaces
+  pi_base's command wherever it finds a better one, so a pi_base trained under it never learns
+  its own last approach and drives into the table without it (the levers README's "Lever 7":
+  with the veto penalty, 99.6 % both with and without the rules).
 * ``layer3_pregrasp``: layer 3's eqs. (6), (7) measure the gap to the IK solutions' pre-grasp
   configurations (5 cm back along the approach axis) instead of to the solutions, for the
   collision-checked grasp motion (``grasp_motion.path: pregrasp``; :class:`rl.layers.ArmLayerEnv`).
@@ -46,7 +52,7 @@ Beyond the paper (the shipped six-joint ``ours``; each a ``TrainConfig`` field):
 import dataclasses as dc
 import math
 
-from drake_mm.config import EXECUTIONS, Range, Scenario, first_out_of_range
+from drake_mm.config import EXECUTIONS, RULES, Range, Scenario, check_rules, first_out_of_range
 
 #: Seed of the fixed validation scenes of the learning curves (never an evaluation seed).
 EVAL_SEED = 12345
@@ -93,7 +99,13 @@ ADDED_FIELDS: dict[str, object] = {
     "alpha2_scale": 1.0,
     "layer2_veto_penalty": False,
     "ent_coef_init": 1.0,
+    "train_without": [],
 }
+
+#: The rules ``train --execution ours`` leaves out by default (:attr:`TrainConfig.train_without`):
+#: the base lookahead replaces pi_base's own command wherever it finds a better one, so a pi_base
+#: trained under it never learns its last approach (the levers README's lever 7).
+TRAIN_WITHOUT = ("base_lookahead",)
 
 
 @dc.dataclass
@@ -109,7 +121,7 @@ class TrainConfig:
     layer1_reach: bool = True
     layer2_wait_robust: bool = True
     layer2_grasp_success: bool = True
-    layer2_veto_penalty: bool = False
+    layer2_veto_penalty: bool = True
     layer3_pregrasp: bool = False
     select_best: bool = True
     learning_rate: float = 1e-4
@@ -131,6 +143,7 @@ class TrainConfig:
     layer2_learning_starts: int = 0
     alpha2_scale: float = 3.0
     ent_coef_init: float = 1.0
+    train_without: list[str] = dc.field(default_factory=lambda: list(TRAIN_WITHOUT))
     execution: str = ""  # "": the method's default (ours for the layered methods, none for hrl, cl)
     # Torch threads and BP-Net's data processes (``train --workers``). The data are the same
     # for any count; the networks are reproducible for a fixed count only (torch's CPU kernels
@@ -167,6 +180,12 @@ class TrainConfig:
                 "train: steps_per_layer (--steps-per-layer) must be three positive integers, "
                 f"got {steps!r}"
             )
+        without = self.train_without
+        if not isinstance(without, list | tuple) or any(r not in RULES for r in without):
+            raise ValueError(
+                f"train: train_without (--train-without) must name rules of {', '.join(RULES)}, "
+                f"got {without!r}"
+            )
         if self.execution not in EXECUTIONS:
             raise ValueError(
                 f"train: execution (--execution) must be one of {', '.join(EXECUTIONS)}, got "
@@ -192,12 +211,29 @@ class TrainConfig:
 
     def training_scenario(self, scenario: Scenario) -> Scenario:
         """The scenario the layers of ``ours`` train in: ``scenario`` with ``rewards.alpha2``
-        times :attr:`alpha2_scale` (a copy; ``scenario`` itself is what ``train.json``
-        records and what the policy is evaluated in)."""
-        if self.alpha2_scale == 1.0:
-            return scenario
-        rewards = dc.replace(scenario.rewards, alpha2=scenario.rewards.alpha2 * self.alpha2_scale)
-        return dc.replace(scenario, rewards=rewards)
+        times :attr:`alpha2_scale` and, under ``execution = "ours"``, without the rules of
+        :attr:`train_without` (a copy; ``scenario`` itself is what ``train.json`` records and
+        what the policy is evaluated in; ``ours`` leaves the same rules out,
+        :func:`rl.execution.policy_rules`).
+
+        Raises:
+            ValueError: a rule left out that another rule of the scenario needs.
+        """
+        if self.alpha2_scale != 1.0:
+            rewards = dc.replace(
+                scenario.rewards, alpha2=scenario.rewards.alpha2 * self.alpha2_scale
+            )
+            scenario = dc.replace(scenario, rewards=rewards)
+        kept = [r for r in scenario.execution.rules if r not in self.train_without]
+        if self.execution == "ours" and len(kept) != len(scenario.execution.rules):
+            try:
+                check_rules(kept)
+            except ValueError as e:
+                raise ValueError(
+                    f"train: --train-without {','.join(self.train_without)}: {e}"
+                ) from None
+            scenario = dc.replace(scenario, execution=dc.replace(scenario.execution, rules=kept))
+        return scenario
 
     def layer_env_kwargs(self, scenario: Scenario) -> dict:
         """The keyword arguments of :func:`rl.registration.make_layer_env` for this run's

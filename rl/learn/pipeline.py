@@ -300,7 +300,7 @@ def train_pipeline(
         save_policy(pol, out / f"layer{k}" / "policy")  # ``out``: a complete policy folder
     records: dict = {}
     write_manifest(out, command, cfg, src, records, scenario)  # train.json describes what runs
-    world = cfg.training_scenario(scenario)  # the rewards the layers train with (alpha2_scale)
+    world = cfg.training_scenario(scenario)  # the world the layers train in (alpha2, rules)
     for layer in sorted(set(layers)):
         if layer not in (1, 2, 3):
             raise ValueError(f"unknown layer {layer}; layers are 1, 2, 3")
