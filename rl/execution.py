@@ -2,14 +2,12 @@
 decoded action through the :class:`~drake_mm.execution.Supervisor` (the rules themselves live in
 :mod:`drake_mm.execution`, shared with the planners' executor)."""
 
-import dataclasses as dc
 import json
 from pathlib import Path
 
 import gymnasium as gym
-import yaml
 
-from drake_mm.config import EXECUTIONS, Scenario, check_rules
+from drake_mm.config import EXECUTIONS, Scenario
 from drake_mm.execution import NO_RULES, Decision, Rules, Supervisor
 from rl.envs import PreGraspEnv
 from rl.errors import CheckpointError
@@ -30,37 +28,22 @@ def training_rules(execution: str, scenario: Scenario) -> Rules:
 
 
 def policy_rules(folder: Path, scenario: Scenario) -> Rules:
-    """The rules ``ours`` executes the policy of ``folder`` with: those it was trained under
-    for a policy trained under rules (its ``train.json``: ``config.execution``, the rule names
-    of the scenario it recorded less :data:`GRASP_FIRING` and less ``config.train_without``;
-    the rules' settings, such as ``execution.sigmas``, are ``scenario``'s); ``scenario``'s
-    ``execution.rules`` for one trained as the paper (``none``, or no record: the shipped
-    ``results/policy``)."""
+    """The rules ``ours`` executes the policy of ``folder`` with: for a policy trained under
+    rules (its ``train.json``'s ``config.execution`` is ``ours``), ``scenario``'s
+    ``execution.rules`` less :data:`GRASP_FIRING` (pi_grasp decides every grasp, as in
+    training) — with the rules training left out (``config.train_without``, e.g. the base
+    lookahead): those replace a layer's decision, so the layer learns that decision without
+    them and they act on top of it here; ``scenario``'s ``execution.rules`` for a policy
+    trained as the paper (``none``, or no record: the shipped ``results/policy``)."""
     path = Path(folder) / "train.json"
-    execution, trained_rules, without = "none", None, []
+    execution = "none"
     if path.exists():
         try:
-            record = json.loads(path.read_text())
-            execution = record["config"].get("execution", "none")
-            without = list(record["config"].get("train_without", []))  # [] before the field
-            text = record.get("scenario", {}).get("text")
-            if text is not None:
-                trained_rules = (yaml.safe_load(text).get("execution") or {}).get("rules")
-        except (OSError, ValueError, KeyError, TypeError, AttributeError, yaml.YAMLError) as e:
+            execution = json.loads(path.read_text())["config"].get("execution", "none")
+        except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
             raise CheckpointError(f"corrupt {path}: {e}") from None
     if execution == "none":
         return Rules.of(scenario.execution.rules)
-    if trained_rules is None:
-        trained_rules = list(scenario.execution.rules)
-    trained_rules = [r for r in trained_rules if r not in without]
-    if trained_rules != list(scenario.execution.rules):
-        try:
-            check_rules(trained_rules)
-        except ValueError as e:
-            raise CheckpointError(f"{path}: scenario execution.rules: {e}") from None
-        scenario = dc.replace(
-            scenario, execution=dc.replace(scenario.execution, rules=list(trained_rules))
-        )
     try:
         return training_rules(execution, scenario)
     except ValueError as e:

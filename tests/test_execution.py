@@ -487,11 +487,11 @@ def test_command_is_what_decode_returns():
 
 
 def test_training_executions_and_the_rules_a_policy_is_deployed_with(tmp_path):
-    """``train --execution ours`` trains (and ``ours`` then executes) a policy under the
-    scenario's rules without those that fire a grasp and without ``train_without`` (default:
-    the base lookahead) — the rule names of the scenario it was trained in, which train.json
-    records; a policy trained as the paper (or the shipped one, without a record) is executed
-    with the evaluation scenario's rules."""
+    """``train --execution ours`` trains a policy under the scenario's rules without those
+    that fire a grasp and without ``train_without`` (default: the base lookahead), and ``ours``
+    executes it with the evaluation scenario's rules without those that fire a grasp (the
+    left-out ones act on top of it); a policy trained as the paper (or the shipped one,
+    without a record) is executed with every rule of the scenario."""
     import dataclasses as dc
     import json
 
@@ -524,30 +524,20 @@ def test_training_executions_and_the_rules_a_policy_is_deployed_with(tmp_path):
         bare = make_layer_env(layer, none.training_scenario(scenario), none, lower).env
         assert isinstance(bare, PreGraspEnv)
     for execution, expected in (("ours", ours), ("none", Rules.of(EXEC.rules))):
-        # a record from before train_without: every rule but the grasp-firing ones
         (tmp_path / "train.json").write_text(json.dumps({"config": {"execution": execution}}))
         assert policy_rules(tmp_path, scenario) == expected
+    # The rules training leaves out act on top of the policy at execution.
     record = {"config": dc.asdict(cfg), "scenario": scenario_record(scenario)}
     (tmp_path / "train.json").write_text(json.dumps(record))
-    assert policy_rules(tmp_path, scenario) == trains  # deployed as trained
+    assert policy_rules(tmp_path, scenario) == ours
+    custom = load_scenario(scenario_text="{execution: {rules: [grasp_check, eager_grasp]}}")
+    assert policy_rules(tmp_path, custom) == Rules(grasp_check=True)  # the scenario's rules
     with pytest.raises(ValueError, match="base_lookahead needs final_servo"):
         dc.replace(cfg, train_without=["final_servo"]).training_scenario(scenario)
     with pytest.raises(ValueError, match=r"train_without \(--train-without\) must name rules"):
         dc.replace(cfg, train_without=["fly"]).validate()
-    # A policy trained under other rules than the evaluation scenario's is deployed with the
-    # rule names its recorded scenario had (less the grasp-firing ones).
-    trained = load_scenario(
-        scenario_text="{execution: {rules: [grasp_check, eager_grasp, final_servo]}}"
-    )
-    record = {"config": {"execution": "ours"}, "scenario": scenario_record(trained)}
-    (tmp_path / "train.json").write_text(json.dumps(record))
-    assert policy_rules(tmp_path, scenario) == Rules(grasp_check=True, final_servo=True)
-    record["config"]["execution"] = "none"  # as the paper: the evaluation scenario's rules
-    (tmp_path / "train.json").write_text(json.dumps(record))
-    assert policy_rules(tmp_path, scenario) == Rules.of(EXEC.rules)
-    record = {"config": {"execution": "ours"}, "scenario": {"text": "execution: {rules: [fly]}"}}
-    (tmp_path / "train.json").write_text(json.dumps(record))
-    with pytest.raises(CheckpointError, match="unknown rule 'fly'"):
+    (tmp_path / "train.json").write_text("{not json")
+    with pytest.raises(CheckpointError, match="corrupt"):
         policy_rules(tmp_path, scenario)
     (tmp_path / "train.json").unlink()
     assert policy_rules(tmp_path, scenario) == Rules.of(EXEC.rules)  # no record
