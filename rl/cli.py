@@ -531,9 +531,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "--train-without",
         metavar="RULES",
         default=None,
-        help="under --execution ours, the scenario's execution rules the layers train (and ours "
-        "then executes them) without, comma-separated, or none (default base_lookahead: the "
-        "levers README's lever 7)",
+        help="under --execution ours, the scenario's execution rules the layers train without "
+        "(ours adds them on top at execution), comma-separated, or none (default "
+        "final_servo,base_lookahead: the levers README's lever 7)",
     )
     tr.add_argument(
         "--ent-coef-init",

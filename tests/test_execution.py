@@ -488,9 +488,9 @@ def test_command_is_what_decode_returns():
 
 def test_training_executions_and_the_rules_a_policy_is_deployed_with(tmp_path):
     """``train --execution ours`` trains a policy under the scenario's rules without those
-    that fire a grasp and without ``train_without`` (default: the base lookahead), and ``ours``
-    executes it with the evaluation scenario's rules without those that fire a grasp (the
-    left-out ones act on top of it); a policy trained as the paper (or the shipped one,
+    that fire a grasp and without ``train_without`` (default: the servo and the lookahead),
+    and ``ours`` executes it with the evaluation scenario's rules without those that fire a
+    grasp (the left-out ones act on top of it); a policy trained as the paper (or the shipped one,
     without a record) is executed with every rule of the scenario."""
     import dataclasses as dc
     import json
@@ -512,10 +512,10 @@ def test_training_executions_and_the_rules_a_policy_is_deployed_with(tmp_path):
     from rl.policy import DEFAULT_POLICY
     from rl.policy_io import load_layer_policy
 
-    # train's default leaves the base lookahead out too (TrainConfig.train_without).
+    # train's default leaves the servo and the lookahead out too (TrainConfig.train_without).
     cfg = TrainConfig()
-    assert cfg.train_without == ["base_lookahead"]
-    trains = dc.replace(ours, base_lookahead=False)
+    assert cfg.train_without == ["final_servo", "base_lookahead"]
+    trains = dc.replace(ours, final_servo=False, base_lookahead=False)
     lower = {k: load_layer_policy(DEFAULT_POLICY / f"layer{k}") for k in (1, 2)}
     for layer in (1, 2, 3):
         env = make_layer_env(layer, cfg.training_scenario(scenario), cfg, lower).env
@@ -534,6 +534,8 @@ def test_training_executions_and_the_rules_a_policy_is_deployed_with(tmp_path):
     assert policy_rules(tmp_path, custom) == Rules(grasp_check=True)  # the scenario's rules
     with pytest.raises(ValueError, match="base_lookahead needs final_servo"):
         dc.replace(cfg, train_without=["final_servo"]).training_scenario(scenario)
+    lookahead_only = dc.replace(cfg, train_without=["base_lookahead"]).training_scenario(scenario)
+    assert training_rules("ours", lookahead_only) == dc.replace(ours, base_lookahead=False)
     with pytest.raises(ValueError, match=r"train_without \(--train-without\) must name rules"):
         dc.replace(cfg, train_without=["fly"]).validate()
     (tmp_path / "train.json").write_text("{not json")

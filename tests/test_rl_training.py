@@ -504,7 +504,7 @@ def test_a_key_added_after_the_record_counts_as_unchanged_at_its_default():
 def test_train_s_default_is_the_lever_set_and_the_paper_s_is_one_flag_each(tmp_path, monkeypatch):
     """``drake-mm train``'s defaults are the levers of results/learning/levers/ (layer 1 ends at
     the first robust pose, layer 2's robust wait penalty and success-paid grasp, layer 3 at 100k
-    steps, alpha2 x 3 and no base lookahead in training, the veto penalty); ``--no-...``,
+    steps, alpha2 x 3 and neither servo nor lookahead in training, the veto penalty); ``--no-...``,
     ``--alpha2-scale 1`` and ``--train-without none`` give the paper's.
     The layers train in the scaled scenario while train.json records the one given, and a run
     recorded before ``alpha2_scale`` existed resumes only at the scale it trained with (1)."""
@@ -516,7 +516,7 @@ def test_train_s_default_is_the_lever_set_and_the_paper_s_is_one_flag_each(tmp_p
     cfg = train_config(parser.parse_args(["train", "--out", str(tmp_path)]))
     assert (cfg.layer1_reach, cfg.layer2_wait_robust, cfg.layer2_grasp_success) == (1, 1, 1)
     assert cfg.steps_per_layer == [20_000, 20_000, 100_000] and cfg.alpha2_scale == 3.0
-    assert cfg.layer2_veto_penalty and cfg.train_without == ["base_lookahead"]
+    assert cfg.layer2_veto_penalty and cfg.train_without == ["final_servo", "base_lookahead"]
     paper_flags = "--no-layer1-reach --no-layer2-wait-robust --no-layer2-grasp-success"
     paper_flags += " --no-layer2-veto-penalty --alpha2-scale 1 --train-without none"
     paper = train_config(parser.parse_args(["train", *paper_flags.split()]))
@@ -525,11 +525,12 @@ def test_train_s_default_is_the_lever_set_and_the_paper_s_is_one_flag_each(tmp_p
     scenario = Scenario()
     assert paper.training_scenario(scenario) is scenario
     # alpha2 is the only reward that changes, by the factor asked for, and the default leaves
-    # the base lookahead out of the rules (the rules' settings unchanged).
+    # the servo and the lookahead out of the rules (the rules' settings unchanged).
     world = dc.replace(cfg, alpha2_scale=2.5).training_scenario(scenario)
     assert world.rewards.alpha2 == 2.5 * scenario.rewards.alpha2 < 0
     assert dc.replace(world.rewards, alpha2=scenario.rewards.alpha2) == scenario.rewards
-    assert world.execution.rules == [r for r in scenario.execution.rules if r != "base_lookahead"]
+    left_out = ("final_servo", "base_lookahead")
+    assert world.execution.rules == [r for r in scenario.execution.rules if r not in left_out]
     assert dc.replace(world.execution, rules=scenario.execution.rules) == scenario.execution
     assert scenario.rewards.alpha2 == Scenario().rewards.alpha2  # the caller's copy untouched
 
