@@ -26,7 +26,6 @@ record then also has the success rate and the mean times of every scene.
 """
 
 import collections
-import json
 from pathlib import Path
 
 import numpy as np
@@ -124,11 +123,7 @@ def main() -> int:
         "largest_joint_gap": mean("largest_joint_gap"),
         "servo_fraction_before_grasp": dict(sorted(servo.items())),
     }
-    text = json.dumps(record, indent=2)
-    print(text)
-    if args.out:
-        Path(args.out).write_text(text + "\n")
-    return 0
+    return scene_args.write_record(record, args.out)
 
 
 if __name__ == "__main__":

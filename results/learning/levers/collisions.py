@@ -16,7 +16,6 @@ evaluation seed). Two measurements, printed and written to ``--out``:
   its own approach.
 """
 
-import json
 from pathlib import Path
 
 import scene_args  # this folder's command line
@@ -84,11 +83,7 @@ def main() -> int:
     }
     if not args.base_only:
         record["composite"] = composite_failures(folder, scenes, sc)
-    text = json.dumps(record, indent=2)
-    if args.out:
-        Path(args.out).write_text(text + "\n")
-    print(text)
-    return 0
+    return scene_args.write_record(record, args.out)
 
 
 if __name__ == "__main__":

@@ -20,7 +20,6 @@ policy, three measurements, each printed and written to ``--out``:
   asks of pi_arm.
 """
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -130,11 +129,7 @@ def main() -> int:
         "composite": composite,
         "arm": arm,
     }
-    text = json.dumps(record, indent=2)
-    print(text)
-    if args.out:
-        Path(args.out).write_text(text + "\n")
-    return 0
+    return scene_args.write_record(record, args.out)
 
 
 if __name__ == "__main__":
