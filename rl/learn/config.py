@@ -215,7 +215,7 @@ class TrainConfig:
         """The scenario the layers of ``ours`` train in: ``scenario`` with ``rewards.alpha2``
         times :attr:`alpha2_scale` and, under ``execution = "ours"``, without the rules of
         :attr:`train_without` (a copy; ``scenario`` itself is what ``train.json`` records and
-        what the policy is evaluated in; ``ours`` leaves the same rules out,
+        what the policy is evaluated in, where ``ours`` adds the left-out rules on top,
         :func:`rl.execution.policy_rules`).
 
         Raises:
