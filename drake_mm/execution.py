@@ -31,6 +31,14 @@ through :class:`rl.execution.SupervisedEnv`, the planners through their executor
   along the base's path, is collision free with the object at the estimate and at each of its
   +-k sigma shifts (0 where none is free). The arm was pre-positioned during the drive; on the
   last step the robot knows where it will stop, so the arm can head for the grasp itself.
+  The servo is undone where its prediction fails: a later step that neither grasps nor
+  servos (the new estimate did not confirm the grasp) moves the arm straight back toward
+  where the method left it (within the velocity limits), the base command scaled by the
+  largest of 1 and ``execution.servo_fractions`` (then 0) whose path with the arm moving back
+  is free for the estimate and its shifts — the arm held and the base guarded as a veto's
+  where none is —, and the method's arm commands are carried out again once the arm is back:
+  the method never commanded the arm from a servoed pose (a policy trained without the servo
+  drove it into the object from there).
 * ``base_lookahead``: a step from which some command of the ``execution.lookahead_grid`` or the
   method's own (v, omega) reaches a base pose where the check passes (a grid command also along
   a base path that is collision free with the arm held, for the estimate and its shifts) takes,
@@ -117,6 +125,9 @@ class Decision:
     grasp_eager: bool = False
     arm_servo: float = 0.0  # the servo fraction used; 0: the method's own arm command
     base_lookahead: bool = False
+    servo_undo: bool = False  # final_servo's undo: the arm heads back to the method's
+    undo_held: bool = False  # ... held instead, no path back being free
+    undo_guard: float = 1.0  # the fraction of the base command the undo kept
     arm_guard: float = 1.0  # the fraction of the arm command the guard kept
 
     @property
@@ -154,6 +165,7 @@ class Supervisor:
         self.v_arm, self.a_arm = arm.velocity_limits(), arm.acceleration_limits()
         self.estimate = np.zeros(3)  # the latest object estimate, in the base frame
         self._stalled = False
+        self._handed_arm: np.ndarray | None = None  # the method's arm, taken by the servo
         self._shifts_cache: tuple | None = None
         self._ik_memo: dict[tuple, np.ndarray] = {}
         self._nonempty_memo: dict[tuple, bool] = {}
@@ -161,7 +173,7 @@ class Supervisor:
     # -- state ------------------------------------------------------------------------------
     def reset(self, estimate_B: np.ndarray) -> None:
         """A new episode, with its first object estimate (base frame)."""
-        self._stalled = False
+        self._stalled, self._handed_arm = False, None
         self.observe(estimate_B)
 
     def observe(self, estimate_B: np.ndarray, moved: np.ndarray | None = None) -> None:
@@ -237,14 +249,20 @@ class Supervisor:
 
     def servo_velocity(self, sols: np.ndarray) -> np.ndarray:
         """Joint velocities (6,) of the full one-step servo from the current arm toward the
-        fastest of the IK solutions ``sols`` (within the velocity limits; only the moved
-        joints). An acceleration-limited arm (``control.arm_dynamics: accel_limited``) gets
-        them scaled down together until every joint, ramping from its velocity and braking
-        after the step, still stops short of the solution (:func:`drake_mm.timing.braking_cap`,
-        as the planners' executor does for its waypoints)."""
+        fastest of the IK solutions ``sols`` (:meth:`velocity_toward` its target)."""
         sim, st = self.scene, self.station
+        target = grasp_time(sim.q_arm, sols, self.v_arm, self.a_arm, st.arm_lower, st.arm_upper)
+        return self.velocity_toward(target.target)
+
+    def velocity_toward(self, target: np.ndarray) -> np.ndarray:
+        """Joint velocities (6,) that move the current arm straight toward ``target`` in one
+        step, within the velocity limits (only the moved joints). An acceleration-limited arm
+        (``control.arm_dynamics: accel_limited``) gets them scaled down together until every
+        joint, ramping from its velocity and braking after the step, still stops short of the
+        target (:func:`drake_mm.timing.braking_cap`, as the planners' executor does for its
+        waypoints)."""
+        sim = self.scene
         q = sim.q_arm
-        target = grasp_time(q, sols, self.v_arm, self.a_arm, st.arm_lower, st.arm_upper).target
         j = list(self.arm_joints)
         qdot = np.zeros(6)
         qdot[j] = np.clip((target - q)[j] / sim.dt, -self.v_arm[j], self.v_arm[j])
@@ -303,15 +321,32 @@ class Supervisor:
 
     # -- the rules ---------------------------------------------------------------------------
     def veto_command(self, v: float, omega: float) -> tuple[float, float, float]:
-        """The veto guard: (v, omega) of a vetoed step scaled by the largest fraction of 1 and
-        ``execution.servo_fractions`` whose path with the arm held is collision free for the
-        estimate and its shifts, and that fraction; (0, 0, 0) where none is."""
+        """The veto guard: (v, omega) of a step with the arm held scaled by the largest
+        fraction of 1 and ``execution.servo_fractions`` whose path with the arm held is
+        collision free for the estimate and its shifts, and that fraction; (0, 0, 0) where
+        none is."""
         objects = self.estimate_and_shifts()
         held = np.zeros(6)
         for fraction in sorted({1.0, *self.config.servo_fractions}, reverse=True):
             if not self.path_collides(fraction * v, fraction * omega, held, objects):
                 return fraction * v, fraction * omega, float(fraction)
         return 0.0, 0.0, 0.0
+
+    def undo_command(
+        self, v: float, omega: float, handed: np.ndarray
+    ) -> tuple[float, float, np.ndarray, float, bool]:
+        """The servo's undo: (v, omega, qdot, fraction, held), the arm heading back to
+        ``handed`` (:meth:`velocity_toward`) and the base command scaled by the largest
+        fraction of 1, ``execution.servo_fractions`` and 0 whose path is collision free for
+        the estimate and its shifts; where none is, the arm held (``held``) and the base as
+        :meth:`veto_command`."""
+        back = self.velocity_toward(handed)
+        objects = self.estimate_and_shifts()
+        for fraction in (*sorted({1.0, *self.config.servo_fractions}, reverse=True), 0.0):
+            if not self.path_collides(fraction * v, fraction * omega, back, objects):
+                return fraction * v, fraction * omega, back, float(fraction), False
+        v, omega, fraction = self.veto_command(v, omega)
+        return v, omega, np.zeros(6), fraction, True
 
     def lookahead_command(self, v: float, omega: float) -> tuple[float, float] | None:
         """The one-step base lookahead: the (v, omega) to take instead of the method's, or
@@ -384,9 +419,18 @@ class Supervisor:
             if base_command is not None:
                 (v, omega), d.base_lookahead = base_command, True
         if r.final_servo:
+            handed = self._handed_arm
+            if handed is not None and np.allclose(self.scene.q_arm, handed, rtol=0, atol=1e-9):
+                self._handed_arm = handed = None  # back where the method left it: its arm again
             servo = self.servo_command(v, omega)
             if servo is not None:
+                if handed is None:
+                    self._handed_arm = self.scene.q_arm.copy()
                 qdot, d.arm_servo = servo
+            elif handed is not None:
+                # The servo's prediction failed: the arm heads back to the method's.
+                v, omega, qdot, d.undo_guard, d.undo_held = self.undo_command(v, omega, handed)
+                d.servo_undo = True
         if r.arm_guard:
             qdot, d.arm_guard = self.guard_command(v, omega, qdot)
         return Command(v, omega, qdot, False), d

@@ -117,7 +117,11 @@ def composite_spec(folder: Path, scenario, n_arm: int) -> dict:
             "for the estimate at that pose with the shortest grasp time (nearest 2 pi-"
             f"equivalent), f the largest of {list(ex.servo_fractions)} whose straight joint path "
             "is collision free along the base path with the object at the estimate and at "
-            "its shifts; the arm's other commands are kept where none is"
+            "its shifts; the arm's other commands are kept where none is; once it has moved "
+            "the arm, a later step that neither grasps nor servos moves the arm straight back "
+            "toward where the policy left it (v, omega scaled by the largest free fraction of "
+            "1, those fractions and 0; else qdot = 0 and v, omega as a vetoed step's) and the "
+            "policy's qdot is carried out again once it is back"
         ),
         "base_lookahead": (
             "method 'ours', on a step whose (v, omega) does not reach a base pose where that "

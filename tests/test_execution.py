@@ -227,6 +227,52 @@ def test_final_servo_heads_for_the_grasp_on_the_predicted_last_step(noise):
     assert info["manip_time"] < plain_info["manip_time"]
 
 
+
+def test_a_servo_whose_prediction_fails_is_undone():
+    """After the servo has moved the arm, a step that neither grasps nor servos (pi_grasp says
+    no and the base turns away, so the check is not predicted to pass) does not carry out
+    pi_arm's command: the arm heads straight back to where pi_arm left it (within the velocity
+    limits), the base turning by the largest fraction whose path an independent check finds
+    free; once the arm is back, pi_arm's commands are carried out again."""
+    env = _env_at((-1.9, 0.0, 0.0), grasp_check=True, final_servo=True)
+    sim, v_arm = env.scene, env.v_arm
+    arm = np.full(6, 0.2)
+    q0 = sim.q_arm.copy()
+    _, _, _, _, info = env.step(_a(env, 0.0, 0.0, arm=arm))
+    assert info["arm_servo"] == 0.0 and not info["servo_undo"]
+    assert not np.array_equal(sim.q_arm, q0)  # pi_arm's own command, carried out
+    for _ in range(env.horizon):
+        handed = sim.q_arm.copy()
+        _, _, term, _, info = env.step(_a(env, 0.0, 0.0))
+        assert not term
+        if info["arm_servo"] > 0:
+            break
+    assert info["arm_servo"] > 0, "the drive must reach a servoed last step"
+    w_max = env.scenario.base.omega_max
+    q, start = sim.q_arm.copy(), sim.base_pose.copy()
+    assert not env.supervisor.grasp_is_robust(base_pose=integrate_unicycle(start, 0, w_max, sim.dt))
+    back = np.clip((handed - q) / sim.dt, -v_arm, v_arm)
+    assert np.any(np.abs(handed - q) > 0)
+    fractions = sorted({0.0, 1.0, *EXEC.servo_fractions})
+    free = [f for f in fractions if not _path_collides(env, 0.0, f * w_max, back)]
+    assert free, "the way back must be free for the scene to test the undo"
+    _, _, term, _, info = env.step(_a(env, -1.0, 1.0, arm=arm))
+    assert info["servo_undo"] and not info["undo_held"] and info["arm_servo"] == 0.0
+    assert info["undo_guard"] == max(free) and not info["collided"]
+    # The arm integrates q + qdot dt, clipped to the joint limits: joint values of magnitude
+    # ~3 agree to a few ulps (~1e-15) on any CPU; 1e-12 leaves three orders of magnitude.
+    np.testing.assert_allclose(sim.q_arm, q + back * sim.dt, atol=1e-12)
+    # The scene integrates the same closed form (see the veto guard's test for the tolerance).
+    expected = integrate_unicycle(start, 0.0, max(free) * w_max, sim.dt)
+    np.testing.assert_allclose(sim.base_pose, expected, atol=1e-12)
+    while info["servo_undo"]:
+        q = sim.q_arm.copy()
+        _, _, term, _, info = env.step(_a(env, -1.0, 0.0, arm=arm))
+        assert not term
+    np.testing.assert_allclose(q, handed, atol=1e-12)  # back, and pi_arm's again
+    assert info["arm_servo"] == 0.0 and not np.array_equal(sim.q_arm, q)
+
+
 def _guarded_env(dynamics: str, base_pose=(3.0, 0.0, 0.0)) -> SupervisedEnv:
     """A ground-truth env under the arm guard alone, the arm moving as ``dynamics`` says."""
     sc = load_scenario(scenario_text=f"{{control: {{arm_dynamics: {dynamics}}}}}")
