@@ -227,7 +227,6 @@ def test_final_servo_heads_for_the_grasp_on_the_predicted_last_step(noise):
     assert info["manip_time"] < plain_info["manip_time"]
 
 
-
 def test_a_servo_whose_prediction_fails_is_undone():
     """After the servo has moved the arm, a step that neither grasps nor servos (pi_grasp says
     no and the base turns away, so the check is not predicted to pass) does not carry out
