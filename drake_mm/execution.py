@@ -420,6 +420,8 @@ class Supervisor:
                 (v, omega), d.base_lookahead = base_command, True
         if r.final_servo:
             handed = self._handed_arm
+            # The undo's last step lands on ``handed`` to rounding (~1e-15 rad); 1e-9 is far
+            # above that and far below any motion a step commands.
             if handed is not None and np.allclose(self.scene.q_arm, handed, rtol=0, atol=1e-9):
                 self._handed_arm = handed = None  # back where the method left it: its arm again
             servo = self.servo_command(v, omega)

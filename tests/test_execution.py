@@ -268,6 +268,7 @@ def test_a_servo_whose_prediction_fails_is_undone():
         q = sim.q_arm.copy()
         _, _, term, _, info = env.step(_a(env, -1.0, 0.0, arm=arm))
         assert not term
+    # The last undo step adds (handed - q) / dt * dt to q: handed to a few ulps, as above.
     np.testing.assert_allclose(q, handed, atol=1e-12)  # back, and pi_arm's again
     assert info["arm_servo"] == 0.0 and not np.array_equal(sim.q_arm, q)
 
