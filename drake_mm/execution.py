@@ -44,14 +44,15 @@ through :class:`rl.execution.SupervisedEnv`, the planners through their executor
   a base path that is collision free with the arm held, for the estimate and its shifts) takes,
   of those, the command that leaves the least grasp time after a full one-step servo toward
   that pose (the method's own on ties): a one-step model-based planner on top of the method.
-* ``arm_guard`` (an acceleration-limited arm only, ``control.arm_dynamics: accel_limited``;
-  nothing to guard where the arm stops the instant a step ends): the step's arm command is
-  scaled by the largest of 1 and ``execution.servo_fractions`` for which the step's path and
-  then the robot's coming to rest from the state it reaches (the arm braking; under
-  ``control.base_dynamics: accel_limited`` the base stopping from its twist meanwhile) are
-  collision free with the object at the estimate and at each of its +-k sigma shifts (0,
-  braking now, where none is): the arm never commits to a velocity it could not stop from
-  before a grasp.
+* ``arm_guard``: the step's arm command is scaled by the largest of 1 and
+  ``execution.servo_fractions`` for which the step's path — and, for an acceleration-limited
+  arm (``control.arm_dynamics: accel_limited``), then the robot's coming to rest from the state
+  it reaches (the arm braking; under ``control.base_dynamics: accel_limited`` the base stopping
+  from its twist meanwhile) — is collision free with the object at the estimate and at each of
+  its +-k sigma shifts (0, the arm held or braking now, where none is): the arm never drives
+  into the object the estimate shows, nor commits to a velocity it could not stop from before
+  a grasp. (Until 2026-12-21 it guarded an accelerating arm only; an arm that stops at once
+  was left alone, and pi_arm's own command then drove it into the object in 4 of 500 scenes.)
 
 No rule reads the true object pose: every decision is made on the estimate the caller hands in
 (:meth:`Supervisor.observe`).
@@ -295,11 +296,12 @@ class Supervisor:
 
     def guard_command(self, v: float, omega: float, qdot: np.ndarray) -> tuple[np.ndarray, float]:
         """The arm guard: (qdot scaled, fraction), the largest fraction of 1 and
-        ``execution.servo_fractions`` whose step the arm can stop from
-        (:meth:`arm_can_stop`), 0 where none; (qdot, 1.0) for an arm that stops at once."""
+        ``execution.servo_fractions`` whose step is collision free and the arm can stop from
+        (:meth:`arm_can_stop`; an arm that stops at once: the step's path alone), 0 where
+        none; (qdot, 1.0) for an arm at rest and commanded to stay so."""
         sim = self.scene
         qdot = np.asarray(qdot, float)
-        if not sim.accel_limited or (not np.any(qdot) and not np.any(sim.arm_velocity)):
+        if not np.any(qdot) and not np.any(sim.arm_velocity):
             return qdot, 1.0
         objects = self.estimate_and_shifts()
         est = self.estimate

@@ -533,7 +533,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="under --execution ours, the scenario's execution rules the layers train without "
         "(ours adds them on top at execution), comma-separated, or none (default "
-        "final_servo,base_lookahead: the levers README's lever 7)",
+        "final_servo,base_lookahead,arm_guard: the levers README's lever 7)",
     )
     tr.add_argument(
         "--ent-coef-init",

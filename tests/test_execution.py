@@ -309,11 +309,32 @@ def test_the_arm_guard_keeps_the_largest_fraction_the_arm_can_brake_from():
     assert _brakes_free_after(1.0, slow)
 
 
-def test_the_arm_guard_leaves_an_arm_that_stops_at_once_alone():
-    qdot = np.array([0.0, 0.0, 0.0, 0.0, -0.5, 0.0])
+def _steps_free(fraction: float, qdot) -> bool:
+    """Replayed on a fresh ``instant`` scene without rules: whether the step under
+    ``fraction * qdot`` is collision free (the scene's own collision check)."""
     env = _guarded_env("instant")
+    return not env.scene.step(0.0, 0.0, fraction * np.asarray(qdot)).collided
+
+
+def test_the_arm_guard_keeps_the_largest_free_fraction_of_an_arm_that_stops_at_once():
+    """Under ``instant`` there is no braking to guard, but the step itself can drive the arm
+    into something: wrist 2 swung toward the upper arm at full speed for a whole step collides
+    (replayed without rules), the guard keeps the largest fraction whose step the scene finds
+    free — the next larger one collides — and a command whose step is free whole."""
+    env = _guarded_env("instant")
+    qdot = np.zeros(6)
+    qdot[4] = -env.env.v_arm[4]
+    assert not _steps_free(1.0, qdot)
     command, d = env.supervisor.supervise(Command(0.0, 0.0, qdot, False))
-    assert d.arm_guard == 1.0 and np.array_equal(command.qdot, qdot)
+    fractions = sorted({1.0, 0.0, *EXEC.servo_fractions})
+    assert d.arm_guard in fractions and d.arm_guard < 1.0
+    np.testing.assert_array_equal(command.qdot, d.arm_guard * qdot)
+    assert _steps_free(d.arm_guard, qdot)
+    assert not _steps_free(fractions[fractions.index(d.arm_guard) + 1], qdot)
+    free = np.array([0.0, 0.0, 0.0, 0.0, -0.05, 0.0])  # 0.075 rad in the step
+    assert _steps_free(1.0, free)
+    command, d = _guarded_env("instant").supervisor.supervise(Command(0.0, 0.0, free, False))
+    assert d.arm_guard == 1.0 and np.array_equal(command.qdot, free)
 
 
 def test_the_veto_guard_keeps_the_largest_free_fraction_of_a_vetoed_drive_on():
@@ -558,10 +579,11 @@ def test_training_executions_and_the_rules_a_policy_is_deployed_with(tmp_path):
     from rl.policy import DEFAULT_POLICY
     from rl.policy_io import load_layer_policy
 
-    # train's default leaves the servo and the lookahead out too (TrainConfig.train_without).
+    # train's default leaves the servo, the lookahead and the arm guard out too
+    # (TrainConfig.train_without).
     cfg = TrainConfig()
-    assert cfg.train_without == ["final_servo", "base_lookahead"]
-    trains = dc.replace(ours, final_servo=False, base_lookahead=False)
+    assert cfg.train_without == ["final_servo", "base_lookahead", "arm_guard"]
+    trains = dc.replace(ours, final_servo=False, base_lookahead=False, arm_guard=False)
     lower = {k: load_layer_policy(DEFAULT_POLICY / f"layer{k}") for k in (1, 2)}
     for layer in (1, 2, 3):
         env = make_layer_env(layer, cfg.training_scenario(scenario), cfg, lower).env

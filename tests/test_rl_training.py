@@ -7,7 +7,7 @@ import re
 import numpy as np
 import pytest
 
-from drake_mm.config import Scenario
+from drake_mm.config import Scenario, load_scenario
 from rl.bpnet import BpNet, collect_pairs, collect_pairs_parallel
 from rl.envs import PreGraspEnv
 from rl.errors import CheckpointError
@@ -381,6 +381,22 @@ def test_resume_refuses_another_configuration_and_skips_a_damaged_checkpoint(tmp
     assert "sac_700_steps.zip is damaged" in out and "checkpoint at step 600" in out
 
 
+def test_resume_of_a_run_recorded_before_the_arm_guard_left_training(tmp_path):
+    """A run recorded with ``train_without = [final_servo, base_lookahead]`` trained as one
+    with the arm guard left out too where the arm stops at once (the guard did nothing to such
+    an arm then): it resumes with today's default; with an accelerating arm (where the guard
+    acted in that run's training) or any other difference it is refused."""
+    cfg = TrainConfig()
+    recorded = dc.replace(cfg, train_without=["final_servo", "base_lookahead"])
+    (tmp_path / "train.json").write_text(json.dumps({"config": dc.asdict(recorded)}))
+    check_resume(tmp_path, cfg, None, scenario=Scenario())
+    accel = load_scenario(scenario_text="{control: {arm_dynamics: accel_limited}}")
+    with pytest.raises(CheckpointError, match=r"train_without = \['final_servo', 'base_look"):
+        check_resume(tmp_path, cfg, None, scenario=accel)
+    with pytest.raises(CheckpointError, match="train_without"):
+        check_resume(tmp_path, dc.replace(cfg, train_without=["arm_guard"]), None, Scenario())
+
+
 def test_a_damaged_curve_is_read_without_its_damaged_rows(tmp_path, capsys):
     p = tmp_path / "curve.csv"
     p.write_text("steps,success,return,manip_time,wall_s\n2000,0.5,1.0,,3.0\n4000,0.6,1.")
@@ -516,7 +532,8 @@ def test_train_s_default_is_the_lever_set_and_the_paper_s_is_one_flag_each(tmp_p
     cfg = train_config(parser.parse_args(["train", "--out", str(tmp_path)]))
     assert (cfg.layer1_reach, cfg.layer2_wait_robust, cfg.layer2_grasp_success) == (1, 1, 1)
     assert cfg.steps_per_layer == [20_000, 20_000, 100_000] and cfg.alpha2_scale == 3.0
-    assert cfg.layer2_veto_penalty and cfg.train_without == ["final_servo", "base_lookahead"]
+    assert cfg.layer2_veto_penalty
+    assert cfg.train_without == ["final_servo", "base_lookahead", "arm_guard"]
     paper_flags = "--no-layer1-reach --no-layer2-wait-robust --no-layer2-grasp-success"
     paper_flags += " --no-layer2-veto-penalty --alpha2-scale 1 --train-without none"
     paper = train_config(parser.parse_args(["train", *paper_flags.split()]))
@@ -529,7 +546,7 @@ def test_train_s_default_is_the_lever_set_and_the_paper_s_is_one_flag_each(tmp_p
     world = dc.replace(cfg, alpha2_scale=2.5).training_scenario(scenario)
     assert world.rewards.alpha2 == 2.5 * scenario.rewards.alpha2 < 0
     assert dc.replace(world.rewards, alpha2=scenario.rewards.alpha2) == scenario.rewards
-    left_out = ("final_servo", "base_lookahead")
+    left_out = ("final_servo", "base_lookahead", "arm_guard")
     assert world.execution.rules == [r for r in scenario.execution.rules if r not in left_out]
     assert dc.replace(world.execution, rules=scenario.execution.rules) == scenario.execution
     assert scenario.rewards.alpha2 == Scenario().rewards.alpha2  # the caller's copy untouched

@@ -34,12 +34,15 @@ Beyond the paper (the shipped six-joint ``ours``; each a ``TrainConfig`` field):
   check (no effect under ``"none"``, where nothing is vetoed). On by default since lever 7
   (below); alone (with the lookahead in training) it made the hybrid slower and less reliable
   (the levers README's "Lever 6").
-* ``train_without = ["final_servo", "base_lookahead"]``: under ``execution = "ours"`` the
-  layers train without these rules of the scenario (``ours`` adds them at execution, on top of
-  the policy): the lookahead replaces pi_base's command and the servo pi_arm's wherever they
-  find a better one, so a layer trained under them never learns its last approach or its
-  last arm motion and fails without them (the levers README's "Lever 7": with the veto
-  penalty, 99.2 % and 0.861 x MNMM without any rule on the lever seed).
+* ``train_without = ["final_servo", "base_lookahead", "arm_guard"]``: under ``execution =
+  "ours"`` the layers train without these rules of the scenario (``ours`` adds them at
+  execution, on top of the policy): the lookahead replaces pi_base's command and the servo
+  pi_arm's wherever they find a better one, so a layer trained under them never learns its
+  last approach or its last arm motion and fails without them (the levers README's "Lever 7":
+  with the veto penalty, 99.2 % and 0.861 x MNMM without any rule on the lever seed); the arm
+  guard scales pi_arm's command wherever the estimate shows it colliding, so under it pi_arm
+  would not learn to keep the arm clear. (The guard joined the list when it began to guard an
+  arm that stops at once, which it had left alone: for such an arm, training is what it was.)
 * ``layer3_pregrasp``: layer 3's eqs. (6), (7) measure the gap to the IK solutions' pre-grasp
   configurations (5 cm back along the approach axis) instead of to the solutions, for the
   collision-checked grasp motion (``grasp_motion.path: pregrasp``; :class:`rl.layers.ArmLayerEnv`).
@@ -106,8 +109,9 @@ ADDED_FIELDS: dict[str, object] = {
 #: The rules ``train --execution ours`` leaves out by default (:attr:`TrainConfig.train_without`):
 #: those that replace a layer's command. The base lookahead takes over pi_base's command, the
 #: last-step servo pi_arm's, wherever they find a better one, so a layer trained under them
-#: never learns that part of its task and fails without them (the levers README's lever 7).
-TRAIN_WITHOUT = ("final_servo", "base_lookahead")
+#: never learns that part of its task and fails without them (the levers README's lever 7);
+#: the arm guard scales pi_arm's command wherever the estimate shows a collision.
+TRAIN_WITHOUT = ("final_servo", "base_lookahead", "arm_guard")
 
 
 @dc.dataclass

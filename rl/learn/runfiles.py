@@ -189,6 +189,8 @@ def check_resume(
         b = list(value) if isinstance(value, list | tuple) else value
         if extend and key == "steps_per_layer" and all(y >= x for x, y in zip(a, b)):
             continue
+        if key == "train_without" and _guard_was_idle(a, b, scenario):
+            continue
         if a != b:
             raise CheckpointError(
                 f"--resume with {key} = {b} but {out} was trained with {key} = {a}; use the "
@@ -213,6 +215,14 @@ def check_resume(
         raise CheckpointError(
             f"--resume with --lower-from {lower_from} but {out} was trained on {old_lower}"
         )
+
+
+def _guard_was_idle(old: list, new: list, scenario: Scenario | None) -> bool:
+    """Whether ``train_without`` ``old`` (recorded) and ``new`` differ only by ``arm_guard``
+    for an arm that stops at once: the guard did nothing to such an arm before it joined
+    :data:`~rl.learn.config.TRAIN_WITHOUT`, so the run trained as one without it does."""
+    instant = scenario is not None and scenario.control.arm_dynamics == "instant"
+    return instant and sorted({*old, "arm_guard"}) == sorted(new) and "arm_guard" not in old
 
 
 def check_extend(out: Path, cfg: TrainConfig, layers) -> None:
