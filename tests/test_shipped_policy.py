@@ -6,10 +6,10 @@ import pytest
 
 from drake_mm.config import Scenario
 from drake_mm.evaluation import EvaluationConfig, evaluate
-from drake_mm.execution import Rules
+from drake_mm.execution import NO_RULES
 from drake_mm.scenes import sample_scenes
 from rl.envs import PreGraspEnv
-from rl.execution import supervised
+from rl.execution import policy_rules, supervised
 from rl.learn.config import EVAL_SEED
 from rl.policy import DEFAULT_POLICY, DEFAULT_POLICY_3J, LayeredPolicy, run_policy_episode
 
@@ -27,9 +27,10 @@ def test_shipped_policies_succeed_on_fresh_scenes(shipped):
     assert policy.arm_joints == n
     scenario = Scenario()
     scenes = sample_scenes(scenario.sampler, 150, FRESH_SEED)
-    # As registered: ``ours`` (six joints) with the eager grasp check, ``ours-3j`` as in the paper.
-    check = n == 6
-    rules = Rules(grasp_check=check, stall_grasp=check, eager_grasp=check)
+    # As registered: ``ours`` (six joints) under the rules of its training record (pi_grasp
+    # decides every grasp, the check may veto it), ``ours-3j`` as in the paper.
+    rules = policy_rules(policy.folder, scenario) if n == 6 else NO_RULES
+    assert n == 3 or not (rules.eager_grasp or rules.stall_grasp)
     env = supervised(PreGraspEnv(scenario, 1.0, arm_joints=n), rules)
     rows = [run_policy_episode(env, policy, s) for s in scenes]
     success = np.mean([r["success"] for r in rows])

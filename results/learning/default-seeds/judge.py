@@ -4,8 +4,11 @@
     .venv/bin/python results/learning/default-seeds/judge.py [--runs out/sweep-default/ours]
         [--seeds 60-64] [--fresh 3141] [--out table.md]
 
-For each training seed K it reads ``seedK-FRESH/summary.json`` (``ours`` and ``ours-nocheck``)
-and, where the training folder ``RUNS/seedK/train.json`` is there, the kept checkpoints'
+For each training seed K it reads ``seedK-FRESH/summary.json`` (``ours`` and ``ours-nocheck``;
+the methods of ``seedK-FRESH-undo/`` and then ``seedK-FRESH-guard/summary.json`` in their place
+where they are there: ``ours`` evaluated again after the servo's undo, and after the arm guard
+began to guard an arm that stops at once — rules ``ours-nocheck`` does not run under; a seed
+whose rows the guard left identical has no ``-guard`` folder) and, where the training folder ``RUNS/seedK/train.json`` is there, the kept checkpoints'
 validation (layer-2 and layer-3 success, layer-3 grasp time: what ``results/policy`` is chosen
 by); MNMM's mean total time comes from ``planners-FRESH/summary.json``. The target: every seed's
 ``ours`` at >= 98 % success and <= 0.92 x MNMM; ``ours-nocheck`` is reported beside it. A seed
@@ -28,6 +31,17 @@ def _seeds(text: str) -> list[int]:
 def _methods(folder: Path) -> dict | None:
     path = folder / "summary.json"
     return json.loads(path.read_text())["methods"] if path.exists() else None
+
+
+def _newest(folder: Path) -> dict | None:
+    """The methods of ``folder``, those evaluated again in ``folder-undo`` and then
+    ``folder-guard`` replacing them."""
+    methods = _methods(folder)
+    if methods is None:
+        return None
+    for suffix in ("-undo", "-guard"):
+        methods.update(_methods(folder.with_name(folder.name + suffix)) or {})
+    return methods
 
 
 def _validation(run: Path) -> str:
@@ -72,7 +86,7 @@ def main(argv=None) -> int:
     met = evaluated = 0
     for k in _seeds(args.seeds):
         val = _validation(Path(args.runs) / f"seed{k}")
-        methods = _methods(HERE / f"seed{k}-{args.fresh}")
+        methods = _newest(HERE / f"seed{k}-{args.fresh}")
         if methods is None:
             lines.append(f"| {k} | {val} | not evaluated | | | |")
             continue
