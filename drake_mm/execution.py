@@ -39,13 +39,11 @@ through :class:`rl.execution.SupervisedEnv`, the planners through their executor
   where none is —, and the method's arm commands are carried out again once the arm is back:
   the method never commanded the arm from a servoed pose (a policy trained without the servo
   drove it into the object from there).
-* ``base_lookahead``: a step from a base pose where the check does not pass yet, from which some
-  command of the ``execution.lookahead_grid`` or the method's own (v, omega) reaches a base
-  pose where it passes (a grid command also along a base path that is collision free with the
-  arm held, for the estimate and its shifts), takes, of those, the command that leaves the
-  least grasp time after a full one-step servo toward that pose (the method's own on ties): a
-  one-step model-based planner on top of the method. Where the check passes already, the
-  method's command stands: the grasp decision there is the method's.
+* ``base_lookahead``: a step from which some command of the ``execution.lookahead_grid`` or the
+  method's own (v, omega) reaches a base pose where the check passes (a grid command also along
+  a base path that is collision free with the arm held, for the estimate and its shifts) takes,
+  of those, the command that leaves the least grasp time after a full one-step servo toward
+  that pose (the method's own on ties): a one-step model-based planner on top of the method.
 * ``arm_guard``: the step's arm command is scaled by the largest of 1 and
   ``execution.servo_fractions`` for which the step's path — and, for an acceleration-limited
   arm (``control.arm_dynamics: accel_limited``), then the robot's coming to rest from the state
@@ -358,11 +356,6 @@ class Supervisor:
         sim, sc = self.scene, self.station.scenario
         est = self.estimate
         if np.hypot(est[0], est[1]) > REACH + sc.base.v_max * sim.dt:
-            return None
-        if self.grasp_is_robust():
-            # Here the check passes: the grasp decision is the method's, and so is the base
-            # command. (Held here, a deterministic policy whose ground-truth observation no
-            # longer changed waited at every step, to the horizon.)
             return None
         n_v, n_w = self.config.lookahead_grid
         grid = np.array([(a, b) for a in np.linspace(-1, 1, n_v) for b in np.linspace(-1, 1, n_w)])

@@ -410,24 +410,6 @@ def test_base_lookahead_takes_the_command_leaving_the_least_grasp_time():
     np.testing.assert_allclose(env.scene.base_pose, (-3.5, 0.0, 0.0), atol=1e-12)
 
 
-def test_base_lookahead_leaves_a_base_where_the_check_passes_to_the_method():
-    """Once the base stands where the check passes, the grasp decision is the method's and so
-    is the base command: the lookahead, which drove there, no longer replaces it (holding the
-    base there, a deterministic policy on a ground-truth observation that no longer changed
-    waited at every step, to the horizon)."""
-    env = _env_at((-1.3, 0.0, 0.0), noise=0.0, grasp_check=True, final_servo=True,
-                  base_lookahead=True)  # fmt: skip
-    sim, sup = env.scene, env.supervisor
-    _, _, term, _, info = env.step(_a(env, -1.0, 0.0, grasp=-1.0))  # "stop": none robust
-    assert info["base_lookahead"] and not term and sup.grasp_is_robust()
-    here = sim.base_pose.copy()
-    assert sup.lookahead_command(0.0, 0.0) is None
-    _, _, term, _, info = env.step(_a(env, -1.0, 0.5, grasp=-1.0))  # waits, turning in place
-    assert not info["base_lookahead"] and not info["collided"] and not term
-    omega = 0.5 * env.scenario.base.omega_max
-    np.testing.assert_allclose(sim.base_pose, integrate_unicycle(here, 0.0, omega, sim.dt), atol=1e-12)
-
-
 def test_base_lookahead_keeps_the_methods_command_when_it_is_best():
     """The method's own command is kept when no grid command leaves less grasp time (ties
     included): driving on at the command the lookahead itself chose is not changed."""
