@@ -216,12 +216,15 @@ def _close(shown: str, measured: str) -> bool:
 
 
 def test_the_readme_headline_table_is_the_committed_table_i():
+    """The README's Table I is the committed report's (`results/report/table1/`), row for row;
+    of the `-servo` planners it shows MNMM's and leaves PBP's and MNI's to the report."""
     shown = _table(README.read_text())
-    measured = _table((ROOT / "results/comparison/table.md").read_text())
-    assert set(shown) == set(measured)
+    measured = _table((ROOT / "results/report/table1/table.md").read_text())
+    assert set(shown) <= set(measured)
+    assert set(measured) - set(shown) == {"PBP-SERVO", "MNI-SERVO"}
     for method, cells in shown.items():
         for s, m in zip(cells, measured[method], strict=True):
-            assert _close(s, m), f"README's {method}: {s} against results/comparison: {m}"
+            assert _close(s, m), f"README's {method}: {s} against results/report/table1: {m}"
 
 
 if __name__ == "__main__":
