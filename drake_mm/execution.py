@@ -52,7 +52,8 @@ through :class:`rl.execution.SupervisedEnv`, the planners through their executor
   its +-k sigma shifts (0, the arm held or braking now, where none is): the arm never drives
   into the object the estimate shows, nor commits to a velocity it could not stop from before
   a grasp. (Until 2026-12-21 it guarded an accelerating arm only; an arm that stops at once
-  was left alone, and pi_arm's own command then drove it into the object in 4 of 500 scenes.)
+  was left alone, and pi_arm's own command then drove it into the object: 3 of 500 scenes
+  of seed 777 for training seed 62 of the default.)
 
 No rule reads the true object pose: every decision is made on the estimate the caller hands in
 (:meth:`Supervisor.observe`).
