@@ -12,8 +12,16 @@ from drake_mm.execution import NO_RULES, Decision, Rules, Supervisor
 from rl.envs import PreGraspEnv
 from rl.errors import CheckpointError
 
-#: Rules that fire a grasp on their own: a policy trained under rules decides its grasps.
+#: Rules that fire a grasp on their own: a policy trains under rules without them (pi_grasp
+#: learns to decide its grasps; the check may only veto).
 GRASP_FIRING = ("stall_grasp", "eager_grasp")
+#: Of those, the one a policy trained under rules is deployed with: ``stall_grasp`` grasps only
+#: where the base has stopped at a pose where the check passes. Without noise the observation of
+#: a stopped robot no longer changes and the deterministic pi_grasp scores the same below
+#: tau_grasp at every step to the horizon (the base lookahead holds the base at the robust
+#: pose): 23 of 200 ground-truth scenes of the report ended without a grasp. The rule breaks
+#: that standstill; ``policy_grasp_share`` counts the grasps it fires.
+DEPLOYED_GRASP_FIRING = ("stall_grasp",)
 
 
 def training_rules(execution: str, scenario: Scenario) -> Rules:
@@ -30,11 +38,13 @@ def training_rules(execution: str, scenario: Scenario) -> Rules:
 def policy_rules(folder: Path, scenario: Scenario) -> Rules:
     """The rules ``ours`` executes the policy of ``folder`` with: for a policy trained under
     rules (its ``train.json``'s ``config.execution`` is ``ours``), ``scenario``'s
-    ``execution.rules`` less :data:`GRASP_FIRING` (pi_grasp decides every grasp, as in
-    training) — with the rules training left out (``config.train_without``, e.g. the base
-    lookahead): those replace a layer's decision, so the layer learns that decision without
-    them and they act on top of it here; ``scenario``'s ``execution.rules`` for a policy
-    trained as the paper (``none``, or no record: the shipped ``results/policy``)."""
+    ``execution.rules`` less the :data:`GRASP_FIRING` rules not in
+    :data:`DEPLOYED_GRASP_FIRING` (pi_grasp decides the grasps, as in training; a base that
+    stopped where the check passes grasps) — with the rules training left out
+    (``config.train_without``, e.g. the base lookahead): those replace a layer's decision, so
+    the layer learns that decision without them and they act on top of it here;
+    ``scenario``'s ``execution.rules`` for a policy trained as the paper (``none``, or no
+    record)."""
     path = Path(folder) / "train.json"
     execution = "none"
     if path.exists():
@@ -45,9 +55,11 @@ def policy_rules(folder: Path, scenario: Scenario) -> Rules:
     if execution == "none":
         return Rules.of(scenario.execution.rules)
     try:
-        return training_rules(execution, scenario)
+        trained = training_rules(execution, scenario)
     except ValueError as e:
         raise CheckpointError(f"{path}: {e}") from None
+    on_top = [r for r in DEPLOYED_GRASP_FIRING if r in scenario.execution.rules]
+    return Rules.of([*trained.names(), *on_top])
 
 
 class SupervisedEnv(gym.Wrapper):
@@ -107,6 +119,7 @@ def supervised(env: PreGraspEnv, rules: Rules) -> PreGraspEnv | SupervisedEnv:
 
 __all__ = [
     "EXECUTIONS",
+    "DEPLOYED_GRASP_FIRING",
     "GRASP_FIRING",
     "SupervisedEnv",
     "policy_rules",

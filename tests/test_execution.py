@@ -555,9 +555,9 @@ def test_command_is_what_decode_returns():
 
 def test_training_executions_and_the_rules_a_policy_is_deployed_with(tmp_path):
     """``train --execution ours`` trains a policy under the scenario's rules without those
-    that fire a grasp and without ``train_without`` (default: the servo and the lookahead),
-    and ``ours`` executes it with the evaluation scenario's rules without those that fire a
-    grasp (the left-out ones act on top of it); a policy trained as the paper (or the shipped one,
+    that fire a grasp and without ``train_without`` (default: the servo, the lookahead and the
+    arm guard), and ``ours`` executes it with the evaluation scenario's rules without
+    ``eager_grasp`` (the left-out ones and ``stall_grasp`` act on top of it); a policy trained as the paper (or the shipped one,
     without a record) is executed with every rule of the scenario."""
     import dataclasses as dc
     import json
@@ -591,13 +591,16 @@ def test_training_executions_and_the_rules_a_policy_is_deployed_with(tmp_path):
         none = TrainConfig(execution="none")
         bare = make_layer_env(layer, none.training_scenario(scenario), none, lower).env
         assert isinstance(bare, PreGraspEnv)
-    for execution, expected in (("ours", ours), ("none", Rules.of(EXEC.rules))):
+    # Deployed, a policy trained under rules keeps stall_grasp (the standstill breaker), never
+    # eager_grasp.
+    deployed = dc.replace(ours, stall_grasp=True)
+    for execution, expected in (("ours", deployed), ("none", Rules.of(EXEC.rules))):
         (tmp_path / "train.json").write_text(json.dumps({"config": {"execution": execution}}))
         assert policy_rules(tmp_path, scenario) == expected
     # The rules training leaves out act on top of the policy at execution.
     record = {"config": dc.asdict(cfg), "scenario": scenario_record(scenario)}
     (tmp_path / "train.json").write_text(json.dumps(record))
-    assert policy_rules(tmp_path, scenario) == ours
+    assert policy_rules(tmp_path, scenario) == deployed
     custom = load_scenario(scenario_text="{execution: {rules: [grasp_check, eager_grasp]}}")
     assert policy_rules(tmp_path, custom) == Rules(grasp_check=True)  # the scenario's rules
     with pytest.raises(ValueError, match="base_lookahead needs final_servo"):

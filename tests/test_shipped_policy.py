@@ -28,9 +28,10 @@ def test_shipped_policies_succeed_on_fresh_scenes(shipped):
     scenario = Scenario()
     scenes = sample_scenes(scenario.sampler, 150, FRESH_SEED)
     # As registered: ``ours`` (six joints) under the rules of its training record (pi_grasp
-    # decides every grasp, the check may veto it), ``ours-3j`` as in the paper.
+    # decides the grasps, the check may veto one, a base stopped where it passes grasps),
+    # ``ours-3j`` as in the paper.
     rules = policy_rules(policy.folder, scenario) if n == 6 else NO_RULES
-    assert n == 3 or not (rules.eager_grasp or rules.stall_grasp)
+    assert n == 3 or (rules.stall_grasp and not rules.eager_grasp)
     env = supervised(PreGraspEnv(scenario, 1.0, arm_joints=n), rules)
     rows = [run_policy_episode(env, policy, s) for s in scenes]
     success = np.mean([r["success"] for r in rows])
@@ -39,6 +40,36 @@ def test_shipped_policies_succeed_on_fresh_scenes(shipped):
     assert success >= (0.97 if n == 6 else 0.9), [r["failure"] for r in rows if not r["success"]]
     ok = [r for r in rows if r["success"]]
     assert all(r["nav_time"] > 0 and r["manip_time"] >= 0 for r in ok)
+
+
+def test_ours_grasps_every_object_with_ground_truth():
+    """Sec. VI-D: with ground truth every method grasps every object. ``ours`` once ended 23 of
+    the report's 200 ground-truth scenes without a grasp: the base lookahead held the base at a
+    pose where the check passes, and the deterministic pi_grasp, on an observation that no
+    longer changed, scored the same below tau_grasp to the horizon. ``stall_grasp`` (deployed
+    on top of a policy trained under rules) ends that standstill in a grasp."""
+    import dataclasses as dc
+
+    scenario = Scenario()
+    policy = LayeredPolicy(DEFAULT_POLICY)
+    rules = policy_rules(policy.folder, scenario)
+    # The first 50 scenes of the report's seed hold three of its standstills (scenes 5, 41, 42).
+    scenes = sample_scenes(scenario.sampler, 50, 0)
+    rows = {}
+    for stall in (False, True):
+        env = PreGraspEnv(scenario, 0.0, arm_joints=6)
+        env = supervised(env, dc.replace(rules, stall_grasp=stall))
+        rows[stall] = [run_policy_episode(env, policy, s) for s in scenes]
+    assert all(r["success"] for r in rows[True]), [r["failure"] for r in rows[True]]
+    stood = [i for i, r in enumerate(rows[False]) if not r["success"]]
+    # Measured with the shipped seed-61 policy: without the rule scenes 5, 41, 42 and 47 end at
+    # the horizon; with it each of them is a grasp the rule fired. It fires once more (scene
+    # 30: a step before pi_grasp would have, 2.25 s slower); every other episode is the same.
+    fired = {i for i, r in enumerate(rows[True]) if r["grasp_by"] == "rule"}
+    assert set(stood) <= fired and len(fired) <= len(scenes) // 10
+    keys = ("success", "steps", "total_time", "grasp_by", "final_x", "final_y", "final_theta")
+    for i in set(range(len(scenes))) - fired:  # the same episode, step for step
+        assert [rows[True][i][k] for k in keys] == [rows[False][i][k] for k in keys], i
 
 
 def test_composite_policy_actions_are_in_range(shipped):

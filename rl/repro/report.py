@@ -61,14 +61,16 @@ BASELINES = ("pbp", "mdi", "mni", "mnmm")
 SERVO_BASELINES = ("pbp-servo", "mni-servo", "mnmm-servo")
 #: The attribution study: rule sets added one after the other, for ``ours`` and for MNMM
 #: (``mnmm-servo`` takes the rules of a set that apply to a planner).
-#: The shipped policy trained with ``--execution ours``: pi_grasp decides every grasp, so the
-#: rules that fire one (``stall_grasp``, ``eager_grasp``) are not among its steps.
+#: The shipped policy trained with ``--execution ours``: pi_grasp decides the grasps, so
+#: ``eager_grasp`` is not among its steps; ``stall_grasp`` (a stopped base grasps where the
+#: check passes, :data:`rl.execution.DEPLOYED_GRASP_FIRING`) is its last.
 OURS_RULE_STEPS: tuple[tuple[str, ...], ...] = (
     (),
     ("grasp_check", "veto_guard"),
     ("grasp_check", "veto_guard", "final_servo"),
     ("grasp_check", "veto_guard", "final_servo", "base_lookahead"),
     ("grasp_check", "veto_guard", "final_servo", "base_lookahead", "arm_guard"),
+    ("grasp_check", "veto_guard", "final_servo", "base_lookahead", "arm_guard", "stall_grasp"),
 )
 MNMM_RULE_STEPS: tuple[tuple[str, ...], ...] = (
     (),
@@ -716,8 +718,9 @@ def _attribution_markdown(attribution: dict, episodes: int) -> list[str]:
         '--scenario-text "{execution: {rules: [...]}}"`): `ours` with the shipped policy, MNMM '
         "as `mnmm-servo` (the rules that apply to a plan). Δ: the mean change of total time "
         "against no rule on the scenes both succeed on (negative: faster). A policy trained "
-        "with `--execution ours` (the shipped one) decides every grasp itself: the rules that "
-        "fire a grasp (`stall_grasp`, `eager_grasp`) do not apply to it.",
+        "with `--execution ours` (the shipped one) decides its grasps itself: `eager_grasp` "
+        "does not apply to it, and `stall_grasp` fires only where its base has stopped at a "
+        "pose where the check passes (the grasp share counts those grasps).",
         "",
         "| method | rules | success (%) | total (s) | Δ total vs no rule (s) |",
         "|---|---|---|---|---|",
