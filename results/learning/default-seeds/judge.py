@@ -2,13 +2,15 @@
 ``drake-mm evaluate`` and ``drake-mm train`` wrote.
 
     .venv/bin/python results/learning/default-seeds/judge.py [--runs out/sweep-default/ours]
-        [--seeds 60-64] [--fresh 3141] [--out table.md]
+        [--seeds 60-64] [--fresh 3141] [--until guard] [--out table.md]
 
 For each training seed K it reads ``seedK-FRESH/summary.json`` (``ours`` and ``ours-nocheck``;
 the methods of ``seedK-FRESH-undo/`` and then ``seedK-FRESH-guard/summary.json`` in their place
-where they are there: ``ours`` evaluated again after the servo's undo, and after the arm guard
-began to guard an arm that stops at once — rules ``ours-nocheck`` does not run under; a seed
-whose rows the guard left identical has no ``-guard`` folder) and, where the training folder ``RUNS/seedK/train.json`` is there, the kept checkpoints'
+where they are there: ``ours`` evaluated again after the servo's undo, after the arm guard
+began to guard an arm that stops at once, and then ``-stall`` after ``ours`` was deployed with
+``stall_grasp`` — rules ``ours-nocheck`` does not run under; a seed whose rows the guard left
+identical has no ``-guard`` folder; ``--until undo|guard|stall`` stops after that one, the table of
+before) and, where the training folder ``RUNS/seedK/train.json`` is there, the kept checkpoints'
 validation (layer-2 and layer-3 success, layer-3 grasp time: what ``results/policy`` is chosen
 by); MNMM's mean total time comes from ``planners-FRESH/summary.json``. The target: every seed's
 ``ours`` at >= 98 % success and <= 0.92 x MNMM; ``ours-nocheck`` is reported beside it. A seed
@@ -33,14 +35,17 @@ def _methods(folder: Path) -> dict | None:
     return json.loads(path.read_text())["methods"] if path.exists() else None
 
 
-def _newest(folder: Path) -> dict | None:
-    """The methods of ``folder``, those evaluated again in ``folder-undo`` and then
-    ``folder-guard`` replacing them."""
+SUFFIXES = ("undo", "guard", "stall")
+
+
+def _newest(folder: Path, until: str = SUFFIXES[-1]) -> dict | None:
+    """The methods of ``folder``, those evaluated again in ``folder-undo``, ``folder-guard``
+    and then ``folder-stall`` (up to ``until``) replacing them."""
     methods = _methods(folder)
     if methods is None:
         return None
-    for suffix in ("-undo", "-guard"):
-        methods.update(_methods(folder.with_name(folder.name + suffix)) or {})
+    for suffix in SUFFIXES[: SUFFIXES.index(until) + 1]:
+        methods.update(_methods(folder.with_name(f"{folder.name}-{suffix}")) or {})
     return methods
 
 
@@ -69,6 +74,7 @@ def main(argv=None) -> int:
     ap.add_argument("--runs", default="out/sweep-default/ours")
     ap.add_argument("--seeds", default="60-64")
     ap.add_argument("--fresh", type=int, default=3141)
+    ap.add_argument("--until", choices=SUFFIXES, default=SUFFIXES[-1])
     ap.add_argument("--out")
     args = ap.parse_args(argv)
     planners = _methods(HERE / f"planners-{args.fresh}")
@@ -86,7 +92,7 @@ def main(argv=None) -> int:
     met = evaluated = 0
     for k in _seeds(args.seeds):
         val = _validation(Path(args.runs) / f"seed{k}")
-        methods = _newest(HERE / f"seed{k}-{args.fresh}")
+        methods = _newest(HERE / f"seed{k}-{args.fresh}", args.until)
         if methods is None:
             lines.append(f"| {k} | {val} | not evaluated | | | |")
             continue
