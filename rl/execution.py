@@ -118,8 +118,8 @@ def supervised(env: PreGraspEnv, rules: Rules) -> PreGraspEnv | SupervisedEnv:
 
 
 __all__ = [
-    "EXECUTIONS",
     "DEPLOYED_GRASP_FIRING",
+    "EXECUTIONS",
     "GRASP_FIRING",
     "SupervisedEnv",
     "policy_rules",

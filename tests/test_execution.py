@@ -557,8 +557,8 @@ def test_training_executions_and_the_rules_a_policy_is_deployed_with(tmp_path):
     """``train --execution ours`` trains a policy under the scenario's rules without those
     that fire a grasp and without ``train_without`` (default: the servo, the lookahead and the
     arm guard), and ``ours`` executes it with the evaluation scenario's rules without
-    ``eager_grasp`` (the left-out ones and ``stall_grasp`` act on top of it); a policy trained as the paper (or the shipped one,
-    without a record) is executed with every rule of the scenario."""
+    ``eager_grasp`` (the left-out ones and ``stall_grasp`` act on top of it); a policy trained
+    as the paper (or one without a record) is executed with every rule of the scenario."""
     import dataclasses as dc
     import json
 
