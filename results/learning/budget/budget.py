@@ -114,10 +114,11 @@ def plot(rows: list[dict], planners: dict, path: Path) -> None:
             ax_s.axhline(100 * s["success_rate"], color=color, ls=":", label=name)
     for r, x in zip(rows, steps):
         ax_t.annotate(
-            r["label"], (x, r["ours"]["total_time"]), textcoords="offset points", xytext=(4, -12)
+            r["label"], (x, r["ours"]["total_time"]), textcoords="offset points", xytext=(-6, -16)
         )
     for ax, ylabel in ((ax_t, "mean total time (s)"), (ax_s, "success (%)")):
         ax.set_xscale("log")
+        ax.margins(x=0.12, y=0.12)  # the labels of the end points inside the axes
         ax.set_xlabel("training budget: env steps, three layers (thousands)")
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3)
