@@ -173,7 +173,8 @@ def check_ours_3j(mc: MethodContext) -> None:
 OURS = MethodSpec(
     "ours",
     "layered RL, pi_arm pre-positions all six joints, under execution rules (a policy trained "
-    "--execution ours: those it trained with; else the scenario's: grasps where IK on the "
+    "--execution ours: those it trained with, those it left out and the stall grasp on top; "
+    "else the scenario's: grasps where IK on the "
     "estimate is robust, last-step arm servo, one-step base lookahead; shipped: results/policy)",
     build_ours,
     check_ours,
