@@ -49,7 +49,9 @@ through :class:`rl.execution.SupervisedEnv`, the planners through their executor
   arm (``control.arm_dynamics: accel_limited``), then the robot's coming to rest from the state
   it reaches (the arm braking; under ``control.base_dynamics: accel_limited`` the base stopping
   from its twist meanwhile) — is collision free with the object at the estimate and at each of
-  its +-k sigma shifts (0, the arm held or braking now, where none is): the arm never drives
+  its +-k sigma shifts (0, the arm held or braking now, where none is; the base command is then
+  scaled as a vetoed step's, ``veto_command``, so that the base does not carry the held arm
+  into the object): the arm never drives
   into the object the estimate shows, nor commits to a velocity it could not stop from before
   a grasp. (Until 2026-12-21 it guarded an accelerating arm only; an arm that stops at once
   was left alone, and pi_arm's own command then drove it into the object: 3 of 500 scenes
@@ -131,6 +133,7 @@ class Decision:
     undo_held: bool = False  # ... held instead, no path back being free
     undo_guard: float = 1.0  # the fraction of the base command the undo kept
     arm_guard: float = 1.0  # the fraction of the arm command the guard kept
+    guard_base: float = 1.0  # the fraction of the base command kept where the guard held the arm
 
     @property
     def grasp_by_rule(self) -> bool:
@@ -438,4 +441,8 @@ class Supervisor:
                 d.servo_undo = True
         if r.arm_guard:
             qdot, d.arm_guard = self.guard_command(v, omega, qdot)
+            if d.arm_guard == 0.0 and (v or omega):
+                # No fraction of the arm command is free, so the arm is held: the base must not
+                # carry the held arm into the object either (guarded as a veto's drive-on).
+                v, omega, d.guard_base = self.veto_command(v, omega)
         return Command(v, omega, qdot, False), d

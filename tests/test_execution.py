@@ -337,6 +337,29 @@ def test_the_arm_guard_keeps_the_largest_free_fraction_of_an_arm_that_stops_at_o
     assert d.arm_guard == 1.0 and np.array_equal(command.qdot, free)
 
 
+def test_an_arm_guard_that_holds_the_arm_guards_the_base_too():
+    """Backed up to the table, facing away, turning in place at the full rate with the arm
+    commanded: no fraction of the arm command is free (the base's turn alone swings it into
+    the table), so the guard holds the arm — and, as the veto guard does, keeps the largest
+    fraction of the base command whose path with the arm held an independent check finds free.
+    Before, the held arm was carried on by the base (3x budget policy, seed 777: 4 of 500
+    scenes ended in arm–object collisions so)."""
+    pose, a_w = (-0.93, 0.0, np.pi), 1.0  # v = 0 (a_v = -1), omega = omega_max
+    plain = _env_at(pose)
+    qdot_a = np.full(6, 0.2)
+    _, _, _, _, info = plain.step(_a(plain, -1.0, a_w, arm=qdot_a))
+    assert info["collided"]
+    env = _env_at(pose, arm_guard=True)
+    w_max = env.scenario.base.omega_max
+    fractions = sorted({0.0, 1.0, *EXEC.servo_fractions})
+    free = [f for f in fractions if not _path_collides(env, 0.0, f * w_max, np.zeros(6))]
+    q0 = env.scene.q_arm.copy()
+    _, _, _, _, info = env.step(_a(env, -1.0, a_w, arm=qdot_a))
+    assert info["arm_guard"] == 0.0 and not info["collided"]
+    assert info["guard_base"] == max(free) < 1.0
+    np.testing.assert_array_equal(env.scene.q_arm, q0)
+
+
 def test_the_veto_guard_keeps_the_largest_free_fraction_of_a_vetoed_drive_on():
     """Backed up to the table, facing away, turning in place at the full rate with a grasp
     decided where the check fails: without the guard the vetoed step swings the base into the

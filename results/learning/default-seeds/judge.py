@@ -7,9 +7,9 @@
 For each training seed K it reads ``seedK-FRESH/summary.json`` (``ours`` and ``ours-nocheck``;
 the methods of ``seedK-FRESH-undo/`` and then ``seedK-FRESH-guard/summary.json`` in their place
 where they are there: ``ours`` evaluated again after the servo's undo, after the arm guard
-began to guard an arm that stops at once, and then ``-stall`` after ``ours`` was deployed with
-``stall_grasp`` — rules ``ours-nocheck`` does not run under; a seed whose rows the guard left
-identical has no ``-guard`` folder; ``--until undo|guard|stall`` stops after that one, the table of
+began to guard an arm that stops at once, then ``-stall`` after ``ours`` was deployed with
+``stall_grasp`` and ``-guardbase`` after the arm guard's fallback began to guard the base — rules ``ours-nocheck`` does not run under; a seed whose rows the guard left
+identical has no ``-guard`` folder; ``--until undo|guard|stall|guardbase`` stops after that one, the table of
 before) and, where the training folder ``RUNS/seedK/train.json`` is there, the kept checkpoints'
 validation (layer-2 and layer-3 success, layer-3 grasp time: what ``results/policy`` is chosen
 by); MNMM's mean total time comes from ``planners-FRESH/summary.json``. The target: every seed's
@@ -35,7 +35,7 @@ def _methods(folder: Path) -> dict | None:
     return json.loads(path.read_text())["methods"] if path.exists() else None
 
 
-SUFFIXES = ("undo", "guard", "stall")
+SUFFIXES = ("undo", "guard", "stall", "guardbase")
 
 
 def _newest(folder: Path, until: str = SUFFIXES[-1]) -> dict | None:
