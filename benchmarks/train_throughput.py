@@ -23,6 +23,7 @@ success with the validation curve (return and, for layers 2-3, the mean grasp ti
 import argparse
 import dataclasses as dc
 import json
+import re
 import sys
 import time
 from pathlib import Path
@@ -35,7 +36,8 @@ def _parse_candidate(text: str) -> dict:
 
     fields = {f.name: f for f in dc.fields(TrainConfig)}
     out = {}
-    for item in filter(None, (t.strip() for t in text.split(","))):
+    # Commas inside brackets belong to a list value (net_arch=[64,64,64]).
+    for item in filter(None, (t.strip() for t in re.split(r",(?![^\[]*\])", text))):
         key, sep, value = item.partition("=")
         if not sep or key not in fields:
             raise SystemExit(f"--candidate: {item!r} is not FIELD=VALUE of a TrainConfig field")
@@ -141,8 +143,9 @@ def main(argv=None) -> int:
             learner.train(n)
             row = learner.validate()
             rate = learner.steps / learner.wall
+            grasp = "" if row["manip_time"] is None else f", grasp time {row['manip_time']:.2f} s"
             print(f"  {learner.name:>9}: step {learner.steps}, validation success "
-                  f"{row['success']:.2f}, return {row['return']:.2f}, {rate:.1f} steps/s",
+                  f"{row['success']:.2f}, return {row['return']:.2f}{grasp}, {rate:.1f} steps/s",
                   flush=True)  # fmt: skip
         done += n
     results = {learner.name: learner.result() for learner in learners}
@@ -164,6 +167,7 @@ def main(argv=None) -> int:
         "steps_per_cpu_s_ratio": round(cpu_ratio, 3),
     }
     path = Path(args.record)
+    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp")
     tmp.write_text(json.dumps(record, indent=2) + "\n")
     tmp.replace(path)

@@ -5,11 +5,14 @@ training budget, as a table (``table.md``) and a plot (``budget.png``).
         LABEL=TRAIN_DIR:EVAL_DIR [LABEL=TRAIN_DIR:EVAL_DIR ...] [--out results/learning/budget]
 
 Each ``LABEL=TRAIN_DIR:EVAL_DIR`` is one budget: the training folder of ``drake-mm train``
-(its ``train.json``: the steps per layer, the step each layer kept, the training time) and the
+(its ``train.json``: the steps per layer, the step each layer kept, the training time; or that
+``train.json`` itself, as committed here beside the evaluations) and the
 folder of ``drake-mm evaluate --methods ours,ours-nocheck`` of that policy. ``--planners`` is
 the ``drake-mm evaluate --methods mnmm,mnmm-servo`` folder of the same scenes (same ``--seed``
 and ``--episodes``, checked), which gives the ratio to MNMM. Nothing here trains or evaluates:
-it reads what the project's commands wrote.
+it reads what the project's commands wrote. A training folder that is gone (``out/`` is not
+kept between machines) is read from the row of the same label in the ``budget.json`` this
+script wrote before, and said so.
 """
 
 import argparse
@@ -33,23 +36,21 @@ def _scenes(summary: dict) -> tuple:
     return c.get("seed"), c.get("episodes")
 
 
-def budget_row(label: str, train_dir: Path, eval_dir: Path, mnmm: float, scenes) -> dict:
-    """One budget: what it trained and how its policy did on the evaluation scenes."""
+def _training(label: str, train_dir: Path, recorded: dict) -> dict:
+    """The steps per layer, the steps kept and the hours of one budget's training run."""
+    path = train_dir if train_dir.suffix == ".json" else train_dir / "train.json"
+    if not path.exists() and label in recorded:
+        print(f"{label}: {path} is gone; its training as budget.json recorded it")
+        keys = ("train_dir", "steps_per_layer", "selected_steps", "train_hours")
+        return {k: recorded[label][k] for k in keys}
     try:
-        record = json.loads((train_dir / "train.json").read_text())
+        record = json.loads(path.read_text())
     except (OSError, ValueError) as e:
-        raise SystemExit(f"{train_dir / 'train.json'}: {e}") from None
-    summary = _summary(eval_dir)
-    if _scenes(summary) != scenes:
-        raise SystemExit(
-            f"{eval_dir}: scenes {_scenes(summary)} differ from the planners' {scenes}"
-        )
+        raise SystemExit(f"{path}: {e}") from None
     results = record["results"]
     layers = [results[f"layer{k}"] for k in (1, 2, 3)]
-    row = {
-        "label": label,
+    return {
         "train_dir": str(train_dir),
-        "eval_dir": str(eval_dir),
         "steps_per_layer": [r["steps"] for r in layers],
         "selected_steps": [r["selected_step"] for r in layers],
         # the layers' SAC training and BP-Net's data and fit (validation runs included)
@@ -59,6 +60,20 @@ def budget_row(label: str, train_dir: Path, eval_dir: Path, mnmm: float, scenes)
         )
         / 3600.0,
     }
+
+
+def budget_row(
+    label: str, train_dir: Path, eval_dir: Path, mnmm: float, scenes, recorded: dict
+) -> dict:
+    """One budget: what it trained and how its policy did on the evaluation scenes."""
+    summary = _summary(eval_dir)
+    if _scenes(summary) != scenes:
+        raise SystemExit(
+            f"{eval_dir}: scenes {_scenes(summary)} differ from the planners' {scenes}"
+        )
+    training = _training(label, train_dir, recorded)
+    row = {"label": label, "train_dir": training.pop("train_dir"), "eval_dir": str(eval_dir)}
+    row.update(training)
     for m in METHODS:
         s = summary["methods"][m]
         row[m] = {
@@ -141,13 +156,21 @@ def main(argv=None) -> None:
     a = p.parse_args(argv)
     planners = _summary(a.planners)
     mnmm = planners["methods"]["mnmm"]["total_time"]["mean"]
+    try:
+        recorded = {r["label"]: r for r in json.loads((a.out / "budget.json").read_text())}
+    except (OSError, ValueError):
+        recorded = {}
     rows = []
     for item in a.budgets:
         label, sep, dirs = item.partition("=")
         train_dir, sep2, eval_dir = dirs.partition(":")
         if not (sep and sep2):
             raise SystemExit(f"{item!r} is not LABEL=TRAIN_DIR:EVAL_DIR")
-        rows.append(budget_row(label, Path(train_dir), Path(eval_dir), mnmm, _scenes(planners)))
+        rows.append(
+            budget_row(
+                label, Path(train_dir), Path(eval_dir), mnmm, _scenes(planners), recorded
+            )
+        )
     a.out.mkdir(parents=True, exist_ok=True)
     (a.out / "budget.json").write_text(json.dumps(rows, indent=1) + "\n")
     text = table(rows, planners)
