@@ -262,7 +262,9 @@ def test_no_more_ray_actors_or_trial_cpus_than_the_cluster_has(tmp_path):
         env=env,
         capture_output=True,
         text=True,
-        timeout=120,
+        # A hang detector, not a speed check: two Ray clusters started on one pinned CPU take
+        # ~20 s beside one training run and passed 120 s beside four processes; a hang never ends.
+        timeout=600,
         preexec_fn=lambda: os.sched_setaffinity(0, {one_cpu}),
     )
     assert "RC 0 0" in r.stdout, r.stdout + r.stderr
