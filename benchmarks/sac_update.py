@@ -21,7 +21,6 @@ env, which is the bound on any such option (Amdahl's law). Written to
 """
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -62,7 +61,7 @@ def main(argv=None) -> int:
         raise SystemExit("--updates and --env-steps must be positive")
 
     import torch
-    from train_throughput import Learner
+    from train_throughput import Learner, write_record
 
     from rl.learn.config import TrainConfig
 
@@ -100,12 +99,7 @@ def main(argv=None) -> int:
     for key, value in result.items():
         if key != "command":
             print(f"{key:>28}: {value}")
-    path = Path(args.record or ROOT / f"sac_update_layer{args.layer}.json")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(result, indent=2) + "\n")
-    tmp.replace(path)
-    print(f"wrote {path}")
+    write_record(Path(args.record or ROOT / f"sac_update_layer{args.layer}.json"), result)
     return 0
 
 

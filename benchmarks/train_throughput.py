@@ -108,6 +108,15 @@ class Learner:
         }
 
 
+def write_record(path: Path, record: dict) -> None:
+    """A benchmark's JSON record, written through a temporary file (its folder made)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(record, indent=2) + "\n")
+    tmp.replace(path)
+    print(f"wrote {path}")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--layer", type=int, choices=[1, 2, 3], default=1)
@@ -166,12 +175,7 @@ def main(argv=None) -> int:
         "steps_per_s_ratio": round(ratio, 3),
         "steps_per_cpu_s_ratio": round(cpu_ratio, 3),
     }
-    path = Path(args.record)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(record, indent=2) + "\n")
-    tmp.replace(path)
-    print(f"wrote {path}")
+    write_record(Path(args.record), record)
     return 0
 
 
