@@ -361,7 +361,9 @@ def cmd_fig6(args) -> int:
         "without r_arm^s": Path(args.no_shaping_policy or RESULTS / "policy-noshaping"),
         "with r_arm^s": Path(args.policy or RESULTS / "policy"),
     }
-    rec = fig6(policies, scenario, Path(args.out), args.episodes, args.seed)
+    rec = fig6(
+        policies, scenario, Path(args.out), args.episodes, args.seed, progress=not args.quiet
+    )
     for label, s in rec["policies"].items():
         print(
             f"{label}: {s['used']} of {s['episodes']} episodes; TCP to target (m) at "
@@ -670,6 +672,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     f6.add_argument("--episodes", type=episodes_int, default=500)
     f6.add_argument("--seed", type=seed_int, default=2, help="scene seed (not an evaluation seed)")
     f6.add_argument("--out", required=True)
+    f6.add_argument("--quiet", action="store_true", help="no progress bars")
     _add_scenario_flags(f6)
     f6.set_defaults(func=cmd_fig6)
 

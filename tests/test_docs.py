@@ -70,9 +70,15 @@ def write_cli_reference() -> None:
 
 
 def _slug(heading: str) -> str:
-    """GitHub's anchor of a Markdown heading."""
-    text = re.sub(r"[`*_]", "", heading.strip().lower())
-    return re.sub(r"[^\w\- ]", "", text).replace(" ", "-")
+    """GitHub's anchor of a Markdown heading: of the rendered text, lower case, punctuation but
+    ``-`` and ``_`` dropped, spaces as ``-``. Code spans keep their underscores; outside them an
+    underscore or asterisk that opens or closes emphasis is markup, not text."""
+    parts = re.split(r"(`[^`]*`)", heading.strip())
+    text = "".join(
+        part[1:-1] if part.startswith("`") else re.sub(r"\*|(?<!\w)_+|_+(?!\w)", "", part)
+        for part in parts
+    )
+    return re.sub(r"[^\w\- ]", "", text.lower()).replace(" ", "-")
 
 
 def _anchors(page: Path) -> set[str]:
@@ -89,6 +95,22 @@ def _tracked() -> list[str]:
     if done.returncode != 0:
         pytest.skip("not a git checkout")
     return done.stdout.split()
+
+
+@pytest.mark.parametrize(
+    ("heading", "anchor"),
+    [  # by hand, from GitHub's rule above (the first two are headings of README and learning.md)
+        (
+            "The scene (defaults, `drake_mm/scenarios/default.yaml`)",
+            "the-scene-defaults-drake_mmscenariosdefaultyaml",
+        ),
+        ("The default training: issue 19's lever set", "the-default-training-issue-19s-lever-set"),
+        ("*Why* the _servo_ runs", "why-the-servo-runs"),
+        ("snake_case outside code", "snake_case-outside-code"),
+    ],
+)
+def test_heading_anchors_are_githubs(heading, anchor):
+    assert _slug(heading) == anchor
 
 
 def test_readme_fits_on_a_screen_and_links_every_docs_page():

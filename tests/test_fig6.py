@@ -2,6 +2,7 @@
 with Drake's forward kinematics."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -58,6 +59,9 @@ def test_fig6_writes_the_png_and_its_numbers(policy, tmp_path):
     saved = json.loads((tmp_path / "fig6.json").read_text())
     assert saved == json.loads(json.dumps(rec))
     assert saved["policies"]["a"]["grasp_time_s"] == saved["policies"]["b"]["grasp_time_s"]
+    # The shipped policy is named as the project names it, not by this machine's path to it.
+    expected = DEFAULT_POLICY_3J.resolve().relative_to(Path(__file__).resolve().parents[1])
+    assert saved["policies"]["a"]["folder"] == str(expected)
 
 
 def test_progress_in_a_log_is_plain_lines(policy, capsys):

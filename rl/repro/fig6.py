@@ -208,6 +208,7 @@ def fig6(
             before the first episode).
     """
     from drake_mm.evaluation import check_out_dir
+    from drake_mm.viz.recording import display_path
 
     out = check_out_dir(Path(out))
     loaded = {label: LayeredPolicy(folder) for label, folder in policies.items()}
@@ -218,7 +219,7 @@ def fig6(
             raise ValueError(
                 f"fig6: policy {folder} had no successful episode of >= {BACK + 1} steps"
             )
-        results[label] = {"data": data, "summary": summarise(data), "policy": str(folder)}
+        results[label] = {"data": data, "summary": summarise(data), "policy": display_path(folder)}
     out.mkdir(parents=True, exist_ok=True)
     plot(results, out / "fig6.png")
     record = {
