@@ -330,11 +330,14 @@ class Supervisor:
         """The veto guard: (v, omega) of a step with the arm held scaled by the largest
         fraction of 1 and ``execution.servo_fractions`` whose path with the arm held is
         collision free for the estimate and its shifts, and that fraction; (0, 0, 0) where
-        none is."""
+        none is. Under ``accel_limited`` a held arm that is moving brakes, within the step and
+        after it: the path is the step's and then the robot's coming to rest
+        (:meth:`arm_can_stop`); where the robot is at rest at the step's end (``instant``
+        dynamics) that is the step's path alone."""
         objects = self.estimate_and_shifts()
         held = np.zeros(6)
         for fraction in sorted({1.0, *self.config.servo_fractions}, reverse=True):
-            if not self.path_collides(fraction * v, fraction * omega, held, objects):
+            if self.arm_can_stop(fraction * v, fraction * omega, held, objects):
                 return fraction * v, fraction * omega, float(fraction)
         return 0.0, 0.0, 0.0
 

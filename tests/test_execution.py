@@ -360,6 +360,42 @@ def test_an_arm_guard_that_holds_the_arm_guards_the_base_too():
     np.testing.assert_array_equal(env.scene.q_arm, q0)
 
 
+def test_the_base_guard_of_a_held_arm_brakes_it_under_accel_limited():
+    """Under ``accel_limited`` an arm swinging at 0.5 rad/s needs 2 s to stop (0.25 rad/s^2),
+    longer than the 1.5 s step. Beside the table, turning, the shoulder swinging: no fraction of
+    the arm command is free, so the guard holds the arm — it brakes within the step and after
+    it — and keeps the largest base fraction whose step, replayed on a fresh scene without
+    rules, touches nothing and whose braking after it (``SteppedScene.brake``) touches nothing;
+    the next larger fraction's step collides, as the unguarded step does. (The guard checks
+    the braking after the step too, ``Supervisor.arm_can_stop``; in a search over 300 random
+    states near the table, 12 where the guard held the arm and moved the base, the step-only
+    check of before had kept a fraction the arm could stop from in all 12.)"""
+    sc = load_scenario(scenario_text="{control: {arm_dynamics: accel_limited}}")
+    pose, (v, w) = (-0.9386, 0.3367, 2.2953), (-0.0705, 0.1956)
+    swing = np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.0])
+
+    def fresh(rules: Rules) -> SupervisedEnv:
+        env = SupervisedEnv(PreGraspEnv(sc, noise_scale=0.0), rules)
+        env.reset(options={"scene": Scene(0, pose, OBJECT, seed=1)})
+        env.scene.arm_velocity = swing.copy()  # moving from the step before
+        return env
+
+    def free(f: float, qdot) -> bool:
+        scene = fresh(Rules()).scene
+        return not scene.step(f * v, f * w, qdot).collided and scene.brake()[1] == []
+
+    assert not free(1.0, swing)
+    command, d = fresh(Rules(arm_guard=True)).supervisor.supervise(Command(v, w, swing, False))
+    assert d.arm_guard == 0.0 and np.array_equal(command.qdot, np.zeros(6))
+    fractions = sorted({0.0, 1.0, *EXEC.servo_fractions})
+    assert 0.0 < d.guard_base < 1.0 and (command.v, command.omega) == (
+        d.guard_base * v,
+        d.guard_base * w,
+    )
+    assert free(d.guard_base, np.zeros(6))
+    assert not free(fractions[fractions.index(d.guard_base) + 1], np.zeros(6))
+
+
 def test_the_veto_guard_keeps_the_largest_free_fraction_of_a_vetoed_drive_on():
     """Backed up to the table, facing away, turning in place at the full rate with a grasp
     decided where the check fails: without the guard the vetoed step swings the base into the
