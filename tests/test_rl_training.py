@@ -317,6 +317,29 @@ def test_layer3_without_shaping_on_another_runs_lower_layers(tmp_path):
     )
 
 
+def test_a_layer_trained_on_another_runs_lower_layer_equals_the_whole_run(tmp_path):
+    """``--layers 2 --lower-from A`` on the layer 1 that ``A`` trained gives the layer 2 that
+    one run of layers 1-2 does: every stage is seeded by (seed, layer) alone and the lower
+    layer acts the same from its policy.pt as in the run that trained it (how the budget
+    study trains a seed's layers 2-3 in another session than its layer 1)."""
+    scenario = Scenario()
+    cfg = _small_cfg(
+        steps_per_layer=[300, 300, 1], eval_every=150, eval_episodes=4, learning_starts=100
+    )
+    train_pipeline(tmp_path / "whole", scenario, cfg, layers=(1, 2), progress=False)
+    train_pipeline(tmp_path / "a", scenario, cfg, layers=(1,), progress=False)
+    train_pipeline(
+        tmp_path / "b", scenario, cfg, layers=(2,), progress=False, lower_from=tmp_path / "a"
+    )
+    whole, split = tmp_path / "whole" / "layer2", tmp_path / "b" / "layer2"
+    assert params_hash(load_layer_policy(split)) == params_hash(load_layer_policy(whole))
+
+    def curve(folder):  # the validations, without their wall-clock time
+        return [{k: v for k, v in row.items() if k != "wall_s"} for row in read_curve(folder)]
+
+    assert curve(split / "curve.csv") == curve(whole / "curve.csv")
+
+
 def test_sigterm_writes_a_checkpoint_and_resume_finishes(tmp_path, capsys):
     import os
     import signal
