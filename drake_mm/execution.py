@@ -302,16 +302,20 @@ class Supervisor:
         """The arm guard: (qdot scaled, fraction), the largest fraction of 1 and
         ``execution.servo_fractions`` whose step is collision free and the arm can stop from
         (:meth:`arm_can_stop`; an arm that stops at once: the step's path alone), 0 where
-        none; (qdot, 1.0) for an arm at rest and commanded to stay so."""
+        none; (qdot, 1.0) for a robot at rest and commanded to stay so. An arm at rest and
+        commanded to stay while the base moves is checked once, as carried by the base: 0
+        where that step collides (the arm is held either way; it is the base command that
+        :meth:`veto_command` must scale)."""
         sim = self.scene
         qdot = np.asarray(qdot, float)
-        if not np.any(qdot) and not np.any(sim.arm_velocity):
+        resting = not np.any(qdot) and not np.any(sim.arm_velocity)
+        if resting and not (v or omega):
             return qdot, 1.0
         objects = self.estimate_and_shifts()
         est = self.estimate
         if np.hypot(est[0], est[1]) > REACH + sim.v_max * sim.dt:
             objects = objects[:1]  # out of the arm's reach: only table, base and self matter
-        fractions = sorted({1.0, *self.config.servo_fractions}, reverse=True)
+        fractions = [1.0] if resting else sorted({1.0, *self.config.servo_fractions}, reverse=True)
         for fraction in fractions:
             if self.arm_can_stop(v, omega, fraction * qdot, objects):
                 return fraction * qdot, float(fraction)

@@ -16,8 +16,10 @@ arrival only if the IK set is non-empty for the fresh estimate *and* its +-k sig
 (else it re-plans), and ``final_servo`` replaces the arm command of the last step of each
 planned path by the supervisor's servo toward the fastest IK solution for the latest estimate
 at the pose that step reaches (the same fractions and collision check as ``ours``; the
-pre-grasp motion is then given up); ``arm_guard`` (an acceleration-limited arm) scales every
-arm command down until the arm could still brake to rest collision free. Rules a planner has
+pre-grasp motion is then given up); ``arm_guard`` scales every arm command down until its step
+is collision free and the arm could still brake to rest (an acceleration-limited arm), and
+where no fraction is — or the base would carry an arm at rest into something — scales the
+base command as for ``ours``. Rules a planner has
 no use for (eager and stall grasp, the
 base lookahead: the plan chooses its own base motion and grasp instant) are not applied.
 """
@@ -217,15 +219,24 @@ class Executor:
             if servo is not None:
                 waypoints.clear()  # the arm heads for the grasp itself
                 qdot, servoed = servo[0], True
-        return u, self.guarded(u, qdot, obs), servoed
+        u, qdot = self.guarded(u, qdot, obs)
+        return u, qdot, servoed
 
-    def guarded(self, u: np.ndarray, qdot: np.ndarray, obs: np.ndarray) -> np.ndarray:
-        """The arm command under ``arm_guard`` (the supervisor's, for the latest estimate
-        ``obs``), else ``qdot``."""
+    def guarded(
+        self, u: np.ndarray, qdot: np.ndarray, obs: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(u, qdot) under ``arm_guard`` (the supervisor's, for the latest estimate ``obs``),
+        else as given: the arm command scaled to the largest free fraction, and where none is
+        free — the arm held, or an arm at rest that the base would carry into something — the
+        base command scaled as ``ours``'s is (``Supervisor.veto_command``)."""
         if not self.rules.arm_guard:
-            return qdot
-        self.supervisor.observe(obs)
-        return self.supervisor.guard_command(u[0], u[1], qdot)[0]
+            return u, qdot
+        sup = self.supervisor
+        sup.observe(obs)
+        qdot, fraction = sup.guard_command(u[0], u[1], qdot)
+        if fraction == 0.0 and np.any(u):
+            u = np.array(sup.veto_command(u[0], u[1])[:2])
+        return u, qdot
 
     def grasp_here(self, obs: np.ndarray, estimate: np.ndarray) -> bool:
         """The arrival check: commit the grasp here (True) or re-plan. Without rules: the IK
@@ -281,7 +292,7 @@ class Executor:
                 qdot = self.arm_command(sim.q_arm, waypoints, *self._ramp(self.arrived_reach))
                 if not waypoints:
                     break
-                qdot = self.guarded(np.zeros(2), qdot, obs)
+                _, qdot = self.guarded(np.zeros(2), qdot, obs)
                 if not np.any(qdot) and not np.any(sim.arm_velocity):
                     break  # the guard stops the pre-grasp motion here: on to the grasp
                 r = sim.step(0.0, 0.0, qdot)

@@ -360,6 +360,49 @@ def test_an_arm_guard_that_holds_the_arm_guards_the_base_too():
     np.testing.assert_array_equal(env.scene.q_arm, q0)
 
 
+def test_the_arm_guard_stops_the_base_carrying_an_arm_at_rest_into_the_table():
+    """Backed up to the table, facing away, turning in place at the full rate with the arm at
+    rest and commanded to stay: the turn alone swings the arm into the table (replayed without
+    rules). The guard checks such a step too (before 2026-12-21 it let an arm at rest and
+    commanded to stay pass unchecked) and scales the base command as the veto guard does —
+    for ``ours`` and, the same supervisor, for a planner's step (``Executor.guarded``: MNMM's
+    last path step carrying its pre-grasp arm into the object was 11 of ``mnmm-servo``'s 12
+    failures on 300 scenes of the lever seed 777)."""
+    from types import SimpleNamespace
+
+    from drake_mm.station import make_station
+    from optimization.executor import Executor
+    from optimization.irm import load_or_build_irm
+    from optimization.planners import PlanningContext
+
+    pose, a_w = (-0.93, 0.0, np.pi), 1.0  # v = 0 (a_v = -1), omega = omega_max
+    plain = _env_at(pose)
+    _, _, _, _, info = plain.step(_a(plain, -1.0, a_w))
+    assert info["collided"]
+    env = _env_at(pose, arm_guard=True)
+    w_max = env.scenario.base.omega_max
+    fractions = sorted({0.0, 1.0, *EXEC.servo_fractions})
+    free = [f for f in fractions if not _path_collides(env, 0.0, f * w_max, np.zeros(6))]
+    assert 0.0 < max(free) < 1.0
+    _, _, _, _, info = env.step(_a(env, -1.0, a_w))
+    assert info["arm_guard"] == 0.0 and info["guard_base"] == max(free) and not info["collided"]
+
+    scenario = Scenario()
+    station = make_station(scenario)
+    ctx = PlanningContext.create(station, load_or_build_irm(scenario, progress=False))
+    noise = PoseNoiseModel.from_config(scenario.noise, 0.0)
+    ex = Executor(ctx, SteppedScene(station, noise), rules=Rules(arm_guard=True))
+    obs = ex.scene.reset(Scene(0, pose, OBJECT, seed=1))
+    u, qdot = ex.guarded(np.array([0.0, w_max]), np.zeros(6), obs)
+    assert not qdot.any()
+    check = SimpleNamespace(scene=ex.scene, station=station, supervisor=ex.supervisor)
+    planner_free = [f for f in fractions if not _path_collides(check, 0.0, f * w_max, np.zeros(6))]
+    np.testing.assert_array_equal(u, [0.0, max(planner_free) * w_max])
+    free_turn = np.array([0.0, -0.05])  # a slight turn the other way is free: left whole
+    assert not _path_collides(check, 0.0, free_turn[1], np.zeros(6))
+    np.testing.assert_array_equal(ex.guarded(free_turn, np.zeros(6), obs)[0], free_turn)
+
+
 def test_the_base_guard_of_a_held_arm_brakes_it_under_accel_limited():
     """Under ``accel_limited`` an arm swinging at 0.5 rad/s needs 2 s to stop (0.25 rad/s^2),
     longer than the 1.5 s step. Beside the table, turning, the shoulder swinging: no fraction of
