@@ -19,9 +19,8 @@ at the pose that step reaches (the same fractions and collision check as ``ours`
 pre-grasp motion is then given up); ``arm_guard`` scales every arm command down until its step
 is collision free and the arm could still brake to rest (an acceleration-limited arm), and
 where no fraction is — or the base would carry an arm at rest into something — scales the
-base command as for ``ours``. Rules a planner has
-no use for (eager and stall grasp, the
-base lookahead: the plan chooses its own base motion and grasp instant) are not applied.
+base command as for ``ours``. Rules a planner has no use for (eager and stall grasp, the base
+lookahead: the plan chooses its own base motion and grasp instant) are not applied.
 """
 
 import dataclasses as dc
