@@ -377,6 +377,56 @@ def bench_eval(quick: bool) -> list[tuple[str, float, str]]:
     ]
 
 
+def bench_guard(quick: bool) -> list[tuple[str, float, str]]:
+    """The cost of the arm guard's check of an arm at rest carried by a moving base (the
+    `-servo` planners' driving steps): ``mnmm-servo`` and ``pbp-servo`` evaluated on the same
+    scenes of the lever seed 777 (one process) with today's guard and with the reference guard
+    before that check (an arm at rest and commanded to stay passed unchecked, whatever the
+    base did: patched in this process only), twice each in turn, the faster run kept."""
+    from drake_mm.config import load_scenario
+    from drake_mm.evaluation import EvaluationConfig, evaluate
+    from drake_mm.execution import Supervisor
+
+    checked = Supervisor.guard_command
+
+    def unchecked(self, v, omega, qdot):
+        if not np.any(qdot) and not np.any(self.scene.arm_velocity):
+            return np.asarray(qdot, float), 1.0
+        return checked(self, v, omega, qdot)
+
+    n = 20 if quick else 100
+    methods = ["mnmm-servo", "pbp-servo"]
+    cfg = EvaluationConfig(methods=methods, episodes=n, seed=777, workers=1)
+    scenario = load_scenario(None, None, None)
+    wall = {"checked": np.inf, "reference": np.inf}
+    summary = {}
+    try:
+        for _ in range(2):
+            for label, fn in (("checked", checked), ("reference", unchecked)):
+                Supervisor.guard_command = fn
+                t0 = time.perf_counter()
+                summary[label] = evaluate(cfg, scenario, progress=False)
+                wall[label] = min(wall[label], time.perf_counter() - t0)
+    finally:
+        Supervisor.guard_command = checked
+    rows = [
+        (f"evaluate {n} scenes x {', '.join(methods)}, today's arm guard", wall["checked"], "s"),
+        ("same, the guard before the resting-arm check", wall["reference"], "s"),
+    ]
+    parts = []
+    for m in methods:
+        ok = {k: 100 * summary[k]["methods"][m]["success_rate"] for k in summary}
+        parts.append(f"{m} success {ok['checked']:.1f} % vs {ok['reference']:.1f} %")
+        rows += [(f"{m} success, today's guard", ok["checked"], "%")]
+        rows += [(f"{m} success, the guard before", ok["reference"], "%")]
+    print(
+        f"\narm guard, {n} scenes of seed 777 x {', '.join(methods)}: {wall['checked']:.1f} s "
+        f"with the resting-arm check against {wall['reference']:.1f} s without "
+        f"({wall['checked'] / wall['reference']:.2f}x the time); " + "; ".join(parts)
+    )
+    return rows
+
+
 def bench_bpnet(quick: bool) -> list[tuple[str, float, str]]:
     """BP-Net's stage of ``train`` on 2 cores (``--workers 2``) against one core: its data
     (episodes of the shipped layers 1-2) on two worker processes against one process, and one
@@ -434,6 +484,7 @@ BENCHMARKS = {
     "mnmm": bench_mnmm,
     "eval": bench_eval,
     "bpnet": bench_bpnet,
+    "guard": bench_guard,
 }
 
 
