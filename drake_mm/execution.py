@@ -217,13 +217,7 @@ class Supervisor:
         key = (sigmas, *est, *base)
         if self._shifts_cache is not None and self._shifts_cache[0] == key:
             return self._shifts_cache[1]
-        s_xy, s_yaw = self.scene.noise.sigmas(np.hypot(est[0], est[1]))
-        shifts = [np.zeros(3)]
-        for axis, s in ((0, s_xy), (1, s_xy), (2, s_yaw)):
-            if s > 0:
-                for sign in (-1.0, 1.0):
-                    shifts.append(sign * sigmas * s * np.eye(3)[axis])
-        poses = [compose(base, est + d) for d in shifts]
+        poses = [compose(base, est + d) for d in self.scene.noise.shifts(est, sigmas)]
         self._shifts_cache = (key, poses)
         return poses
 

@@ -29,6 +29,18 @@ class PoseNoiseModel:
         d = np.asarray(distance, dtype=float)
         return self.position_per_m * d, self.yaw_per_m * d
 
+    def shifts(self, pose_BO: np.ndarray, sigmas: float) -> list[np.ndarray]:
+        """Offsets of an object pose seen from the robot (x, y, yaw in the base frame): zero,
+        then +-``sigmas`` standard deviations at its distance along x, y and yaw, an axis
+        without noise (or ``sigmas`` 0) left out — up to 7 offsets of shape (3,). What the
+        grasp check and its ground-truth counterpart add to a pose to make a grasp robust."""
+        s_xy, s_yaw = self.sigmas(np.hypot(pose_BO[0], pose_BO[1]))
+        out = [np.zeros(3)]
+        for axis, s in ((0, s_xy), (1, s_xy), (2, s_yaw)):
+            if s > 0 and sigmas > 0:
+                out += [sign * sigmas * s * np.eye(3)[axis] for sign in (-1.0, 1.0)]
+        return out
+
     def observe(self, pose_BO: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """A noisy observation of the object pose (x, y, yaw) in the base frame, shape (3,).
 

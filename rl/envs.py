@@ -195,12 +195,10 @@ class PreGraspEnv(gym.Env):
         rel = relative(base, sim.object_pose)
         if np.hypot(rel[0], rel[1]) > REACH:
             return False
-        s_xy, s_yaw = sim.noise.sigmas(np.hypot(rel[0], rel[1]))
-        shifts = [np.zeros(3)]
-        for axis, s in ((0, s_xy), (1, s_xy), (2, s_yaw)):
-            if s > 0 and sigmas > 0:
-                shifts += [sign * sigmas * s * np.eye(3)[axis] for sign in (-1.0, 1.0)]
-        return all(self.solver.any_solution(base, compose(base, rel + d)) for d in shifts)
+        return all(
+            self.solver.any_solution(base, compose(base, rel + d))
+            for d in sim.noise.shifts(rel, sigmas)
+        )
 
     @property
     def estimate(self) -> np.ndarray:

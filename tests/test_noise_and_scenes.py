@@ -33,6 +33,18 @@ def test_zero_noise_is_ground_truth_and_draws_are_fresh():
         model.observe(np.array([np.nan, 0, 0]), rng)
 
 
+def test_shifts_are_k_sigma_along_each_axis_of_the_base_frame():
+    # 0.6 m, 0.8 m away: d = 1 m, so sigma_xy = 0.02 m and sigma_yaw = 0.03 rad; 2 sigma each.
+    shifts = PoseNoiseModel(0.02, 0.03).shifts(np.array([0.6, 0.8, 1.0]), 2.0)
+    expected = [(0, 0, 0), (-0.04, 0, 0), (0.04, 0, 0), (0, -0.04, 0), (0, 0.04, 0)]
+    expected += [(0, 0, -0.06), (0, 0, 0.06)]
+    np.testing.assert_allclose(shifts, expected, rtol=0, atol=1e-15)
+    # No noise on an axis, or no margin: that axis (every axis) is left out.
+    assert len(PoseNoiseModel(0.02, 0.0).shifts(np.array([1.0, 0, 0]), 2.0)) == 5
+    assert len(PoseNoiseModel(0.02, 0.03).shifts(np.array([1.0, 0, 0]), 0.0)) == 1
+    assert len(PoseNoiseModel(0.0, 0.0).shifts(np.array([1.0, 0, 0]), 2.0)) == 1
+
+
 def test_same_seed_same_scenes_and_prefix_stable():
     cfg = SamplerConfig()
     a, b = sample_scenes(cfg, 50, seed=7), sample_scenes(cfg, 50, seed=7)

@@ -84,11 +84,7 @@ class DriveSearch:
     def shifted(self, end: np.ndarray, obj: np.ndarray) -> list[np.ndarray]:
         """The object and its +-sigmas shifts along the base frame's axes at ``end``."""
         rel = relative(end, obj)
-        s_xy, s_yaw = self.noise.sigmas(np.hypot(rel[0], rel[1]))
-        shifts = [np.zeros(3)]
-        for axis, s in ((0, s_xy), (1, s_xy), (2, s_yaw)):
-            shifts += [sign * self.sigmas * s * np.eye(3)[axis] for sign in (-1.0, 1.0)]
-        return [compose(end, rel + d) for d in shifts]
+        return [compose(end, rel + d) for d in self.noise.shifts(rel, self.sigmas)]
 
     def path_free(self, scene, k: int, cmd) -> bool:
         n1, w1, v2, w2 = cmd
