@@ -38,7 +38,10 @@ def test_shifts_are_k_sigma_along_each_axis_of_the_base_frame():
     shifts = PoseNoiseModel(0.02, 0.03).shifts(np.array([0.6, 0.8, 1.0]), 2.0)
     expected = [(0, 0, 0), (-0.04, 0, 0), (0.04, 0, 0), (0, -0.04, 0), (0, 0.04, 0)]
     expected += [(0, 0, -0.06), (0, 0, 0.06)]
-    np.testing.assert_allclose(shifts, expected, rtol=0, atol=1e-15)
+    # Each offset is 2 * factor * hypot(0.6, 0.8): hypot is within ~1 ulp of 1 on any libm and
+    # the two products add ~2 ulp, so the error is below 1e-16 * 0.06 * 4 ≈ 3e-17; 1e-12 leaves
+    # room for a libm that is several ulp off and still fails on any wrong axis or sign.
+    np.testing.assert_allclose(shifts, expected, rtol=0, atol=1e-12)
     # No noise on an axis, or no margin: that axis (every axis) is left out.
     assert len(PoseNoiseModel(0.02, 0.0).shifts(np.array([1.0, 0, 0]), 2.0)) == 5
     assert len(PoseNoiseModel(0.02, 0.03).shifts(np.array([1.0, 0, 0]), 0.0)) == 1
