@@ -63,6 +63,8 @@ def train_config(args):
         cfg.alpha2_scale = args.alpha2_scale
     if getattr(args, "ent_coef_init", None) is not None:
         cfg.ent_coef_init = args.ent_coef_init
+    if getattr(args, "layer1_shaping", None) is not None:
+        cfg.layer1_shaping = args.layer1_shaping
     if getattr(args, "train_without", None) is not None:
         text = args.train_without.strip()
         cfg.train_without = [] if text == "none" else [r.strip() for r in text.split(",")]
@@ -528,6 +530,15 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="the layers of ours train with the table-collision penalty rewards.alpha2 times "
         "this (default 3; 1: the scenario's, the paper's -1e5, as it is)",
+    )
+    tr.add_argument(
+        "--layer1-shaping",
+        type=float,
+        default=None,
+        metavar="C",
+        help="layer 1's reward gains C x the potential-based shaping toward the nearest IRM "
+        "base pose robust by execution.sigmas (rl/reach.py; builds and caches the IRM on first "
+        "use; default 0: none)",
     )
     tr.add_argument(
         "--train-without",

@@ -25,6 +25,7 @@ from gymnasium import spaces
 from rl.envs import PreGraspEnv, arm_joint_indices, pose_from_obs
 from rl.errors import CheckpointError
 from rl.execution import SupervisedEnv
+from rl.reach import ReachShaping
 
 Policy = Callable[[np.ndarray], np.ndarray]
 #: What a layer acts in: the environment, bare or under execution rules.
@@ -190,23 +191,42 @@ class BaseLayerEnv(_Layer):
             with ``k`` sigmas), and eq. (2)'s |IK| term is paid there only, once: the approach
             is then worth more the sooner it reaches a pose the grasp can start from, instead
             of collecting |IK| per step wherever the IK set is large.
+        shaping: Layer 1's potential-based shaping toward the nearest robust base pose
+            (:class:`rl.reach.ReachShaping`), paid as the term ``reach``; None: none.
     """
 
-    terms = ("approach", "collision", "ik", "time")
+    terms: tuple[str, ...] = ("approach", "collision", "ik", "time")
 
-    def __init__(self, env: ActingEnv, reach_sigmas: float | None = None):
+    def __init__(
+        self,
+        env: ActingEnv,
+        reach_sigmas: float | None = None,
+        shaping: ReachShaping | None = None,
+    ):
         super().__init__(env)
         self.reach_sigmas = reach_sigmas
+        self.shaping = shaping
+        if shaping is not None:
+            self.terms = (*self.terms, "reach")
         self.observation_space = spaces.Box(env.obs_low[:4], env.obs_high[:4], dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
 
     def _layer_obs(self):
         return self._obs[:4].copy()
 
+    def reset(self, *, seed=None, options=None):
+        out = super().reset(seed=seed, options=options)
+        if self.shaping is not None:
+            self.shaping.reset(self.env.scene.base_pose, self.env.scene.object_pose)
+        return out
+
     def step(self, action):
         a = self._action(action, 2)
         full = np.r_[a, np.zeros(self.n_arm), -1.0]
         self._obs, _, terminated, truncated, info = self.env.step(full)
+        if self.shaping is not None:
+            scene = self.env.scene
+            info["terms"]["reach"] = self.shaping.step(scene.base_pose, scene.object_pose)
         if self.reach_sigmas is not None:
             reached = not terminated and self.env.robust_here(self.reach_sigmas)
             info["reached"] = reached

@@ -66,6 +66,8 @@ def make_layer_env(
     grasp_success: bool = False,
     arm_pregrasp: bool = False,
     veto_penalty: bool = False,
+    reach_shaping: float = 0.0,
+    gamma: float = 0.95,
 ):
     """The environment layer ``layer`` trains in (see :mod:`rl.layers`): the one factory of
     ``drake-mm train`` and of the registered environments.
@@ -89,6 +91,10 @@ def make_layer_env(
             (:class:`GraspLayerEnv`).
         arm_pregrasp: Layer 3's eqs. (6), (7) toward the pre-grasp configurations
             (:class:`ArmLayerEnv`'s ``pregrasp``).
+        reach_shaping: Layer 1's shaping weight C toward the nearest base pose robust by the
+            scenario's ``execution.sigmas`` (:mod:`rl.reach`; the IRM is built and cached on
+            first use); 0: none.
+        gamma: The learner's discount, for that shaping.
 
     Raises:
         ValueError: a layer without its lower layers, or an unknown layer.
@@ -99,7 +105,15 @@ def make_layer_env(
         pi_base, pi_grasp, bpnet = _lower_layers(Path(policy), layer, bpnet)
     env = make_env(scenario, noise_scale, arm_joints, execution)
     if layer == 1:
-        return BaseLayerEnv(env, reach_sigmas=reach_sigmas)
+        reach = None
+        if reach_shaping:
+            from rl.reach import ReachShaping, RobustTimeToGo
+
+            sc = env.scenario
+            to_go = RobustTimeToGo.for_scenario(sc, env.scene.noise, sc.execution.sigmas)
+            rw = sc.rewards
+            reach = ReachShaping(to_go, reach_shaping, gamma, rw.tau_time, sc.control.dt)
+        return BaseLayerEnv(env, reach_sigmas=reach_sigmas, shaping=reach)
     if pi_base is None or (layer == 3 and pi_grasp is None):
         raise ValueError(f"layer {layer} needs its frozen lower-layer policies (or policy=DIR)")
     if layer == 2:

@@ -152,7 +152,7 @@ def test_interrupted_write_leaves_no_valid_file(coarse, monkeypatch):
     def boom(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr("optimization.irm.os.replace", boom)
+    monkeypatch.setattr("drake_mm.irm.os.replace", boom)
     with pytest.raises(KeyboardInterrupt):
         save_irm(irm, path)
     assert not path.exists()

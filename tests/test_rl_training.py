@@ -595,6 +595,29 @@ def test_train_s_default_is_the_lever_set_and_the_paper_s_is_one_flag_each(tmp_p
     check_resume(tmp_path, dc.replace(small, alpha2_scale=1.0), None)
 
 
+def test_layer1_shaping_flag_reaches_layer_1_and_a_run_without_it_resumes_only_unshaped(tmp_path):
+    """``--layer1-shaping C`` sets the weight layer 1's environment is built with (default 0:
+    no ``reach`` term), a bad value names its flag, and a run recorded before the field
+    resumes only without shaping."""
+    from drake_mm.cli import build_parser
+    from rl.cli import train_config
+
+    parser = build_parser()
+    cfg = train_config(parser.parse_args(["train", "--layer1-shaping", "1.5"]))
+    assert cfg.layer1_shaping == 1.5
+    kwargs = cfg.layer_env_kwargs(Scenario())
+    assert (kwargs["reach_shaping"], kwargs["gamma"]) == (1.5, cfg.gamma)
+    assert train_config(parser.parse_args(["train"])).layer1_shaping == 0.0
+    with pytest.raises(ValueError, match=r"layer1_shaping \(--layer1-shaping\)"):
+        dc.replace(cfg, layer1_shaping=-1.0).validate()
+    small = _small_cfg(layer1_shaping=1.0)
+    recorded = {"config": dc.asdict(_small_cfg())}
+    del recorded["config"]["layer1_shaping"]
+    (tmp_path / "train.json").write_text(json.dumps(recorded))
+    with pytest.raises(CheckpointError, match=r"layer1_shaping = 1.0 but .* layer1_shaping = 0.0"):
+        check_resume(tmp_path, small, None)
+
+
 def test_ent_coef_init_is_the_starting_value_of_sb3_s_automatic_entropy_coefficient(tmp_path):
     """``--ent-coef-init X`` starts SB3's automatically tuned entropy coefficient at X (default
     1, SB3's own ``"auto"``), and it is still tuned from there; a run recorded before the field

@@ -162,7 +162,7 @@ IRM_CHILD = """
 import sys
 import time
 
-import optimization.irm as irm
+import drake_mm.irm as irm
 from drake_mm.config import IrmConfig, Scenario
 
 s = Scenario()

@@ -43,6 +43,10 @@ Beyond the paper (the shipped six-joint ``ours``; each a ``TrainConfig`` field):
   guard scales pi_arm's command wherever the estimate shows it colliding, so under it pi_arm
   would not learn to keep the arm clear. (The guard joined the list when it began to guard an
   arm that stops at once, which it had left alone: for such an arm, training is what it was.)
+* ``layer1_shaping = 0``: C > 0 adds potential-based shaping to layer 1's reward, C times
+  gamma Phi(s') - Phi(s) with Phi = -tau_time x (the time to the nearest IRM base pose robust
+  by ``execution.sigmas``) / dt (:mod:`rl.reach`): pi_base is told where the robust region is
+  instead of finding it by trial. Off by default until measured through all three layers.
 * ``layer3_pregrasp``: layer 3's eqs. (6), (7) measure the gap to the IK solutions' pre-grasp
   configurations (5 cm back along the approach axis) instead of to the solutions, for the
   collision-checked grasp motion (``grasp_motion.path: pregrasp``; :class:`rl.layers.ArmLayerEnv`).
@@ -95,6 +99,7 @@ RANGES: dict[str, tuple[Range, str]] = {
     "workers": (_int(1, 1024), "--workers"),
     "alpha2_scale": (Range(0.0, 1000.0), "--alpha2-scale"),
     "ent_coef_init": (Range(1e-6, 100.0), "--ent-coef-init"),
+    "layer1_shaping": (Range(0.0, 100.0), "--layer1-shaping"),
 }
 
 #: Fields added after runs were recorded, with the value those runs trained with: a
@@ -104,6 +109,7 @@ ADDED_FIELDS: dict[str, object] = {
     "layer2_veto_penalty": False,
     "ent_coef_init": 1.0,
     "train_without": [],
+    "layer1_shaping": 0.0,
 }
 
 #: The rules ``train --execution ours`` leaves out by default (:attr:`TrainConfig.train_without`):
@@ -149,6 +155,7 @@ class TrainConfig:
     layer2_learning_starts: int = 0
     alpha2_scale: float = 3.0
     ent_coef_init: float = 1.0
+    layer1_shaping: float = 0.0
     train_without: list[str] = dc.field(default_factory=lambda: list(TRAIN_WITHOUT))
     execution: str = ""  # "": the method's default (ours for the layered methods, none for hrl, cl)
     # Torch threads and BP-Net's data processes (``train --workers``). The data are the same
@@ -258,6 +265,8 @@ class TrainConfig:
             "grasp_success": self.layer2_grasp_success,
             "veto_penalty": self.layer2_veto_penalty,
             "arm_pregrasp": self.layer3_pregrasp,
+            "reach_shaping": self.layer1_shaping,
+            "gamma": self.gamma,
         }
 
     def sac_kwargs(self, *, learning_rate: float, learning_starts: int, seed: int, out) -> dict:
