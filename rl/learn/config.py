@@ -46,7 +46,9 @@ Beyond the paper (the shipped six-joint ``ours``; each a ``TrainConfig`` field):
 * ``layer1_shaping = 0``: C > 0 adds potential-based shaping to layer 1's reward, C times
   gamma Phi(s') - Phi(s) with Phi = -tau_time x (the time to the nearest IRM base pose robust
   by ``execution.sigmas``) / dt (:mod:`rl.reach`): pi_base is told where the robust region is
-  instead of finding it by trial. Off by default until measured through all three layers.
+  instead of finding it by trial. Off by default: on lever seed 777 it removed layer 1's few
+  collisions at 20k steps but arrived later, and changed nothing at 60k (the levers README's
+  "Lever 9").
 * ``layer3_pregrasp``: layer 3's eqs. (6), (7) measure the gap to the IK solutions' pre-grasp
   configurations (5 cm back along the approach axis) instead of to the solutions, for the
   collision-checked grasp motion (``grasp_motion.path: pregrasp``; :class:`rl.layers.ArmLayerEnv`).
