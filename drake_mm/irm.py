@@ -467,3 +467,19 @@ def _remove_stale_temporaries(path: Path) -> None:
             tmp.unlink(missing_ok=True)
         except PermissionError:
             pass  # a live process of another user: not ours to remove
+
+
+__all__ = [
+    "IRM_FORMAT",
+    "Irm",
+    "IrmCacheError",
+    "base_overlaps_table",
+    "build_irm",
+    "cache_dir",
+    "cache_path",
+    "grid_poses",
+    "irm_key",
+    "load_irm",
+    "load_or_build_irm",
+    "save_irm",
+]

@@ -11,8 +11,7 @@ import pytest
 from drake_mm.collision import CollisionChecker
 from drake_mm.config import IrmConfig, Scenario
 from drake_mm.ik_set import IkSetSolver, drake_program_ik_set
-from drake_mm.kinematics import Kinematics
-from optimization.irm import (
+from drake_mm.irm import (
     IrmCacheError,
     base_overlaps_table,
     build_irm,
@@ -23,6 +22,7 @@ from optimization.irm import (
     load_or_build_irm,
     save_irm,
 )
+from drake_mm.kinematics import Kinematics
 
 
 def test_grid_covers_the_annulus_at_the_configured_resolution():
@@ -326,3 +326,14 @@ def test_damaged_cache_metadata_is_an_irm_cache_error_and_rebuilt(coarse, edit, 
         rebuilt = load_or_build_irm(coarse, progress=False)
     np.testing.assert_array_equal(rebuilt.counts, irm.counts)
     assert load_irm(path, irm_key(coarse)).grasp_names == irm.grasp_names
+
+
+def test_the_planners_module_name_is_the_same_map():
+    """``optimization.irm`` (the name the planners, the examples and users import) gives the
+    very objects of ``drake_mm.irm``, every public one."""
+    import drake_mm.irm as foundation
+    import optimization.irm as planners
+
+    assert planners.__all__
+    for name in planners.__all__:
+        assert getattr(planners, name) is getattr(foundation, name), name
