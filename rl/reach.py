@@ -16,8 +16,9 @@ are a conservative inner part of the robust region: of 300 kept cells of the def
 pass the environment's ground-truth check, of 300 dropped ones 150 do
 (``tests/test_reach.py``); 78,630 of the 100,966 cells are kept at 2 sigma.
 One step that makes the most progress earns tau_time back, the time penalty it paid; a step
-that drives away pays up to twice. The potential reads the
-true object pose, as every reward does; the policy never sees it.
+that drives away pays up to twice. The potential reads the true object pose, as every reward
+does; the policy never sees it. Its cost is a nearest-cell search over the kept cells, 1.5 ms
+per step, paid only when C > 0.
 """
 
 import dataclasses as dc
