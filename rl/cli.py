@@ -65,6 +65,8 @@ def train_config(args):
         cfg.ent_coef_init = args.ent_coef_init
     if getattr(args, "layer1_shaping", None) is not None:
         cfg.layer1_shaping = args.layer1_shaping
+    if getattr(args, "layer1_hold", None) is not None:
+        cfg.layer1_hold = args.layer1_hold
     if getattr(args, "train_without", None) is not None:
         text = args.train_without.strip()
         cfg.train_without = [] if text == "none" else [r.strip() for r in text.split(",")]
@@ -539,6 +541,15 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         help="layer 1's reward gains C x the potential-based shaping toward the nearest IRM "
         "base pose robust by execution.sigmas (rl/reach.py; builds and caches the IRM on first "
         "use; default 0: none)",
+    )
+    tr.add_argument(
+        "--layer1-hold",
+        type=int,
+        default=None,
+        metavar="K",
+        help="layer 1's episode goes on K steps after the first robust base pose, a collision "
+        "in them paying alpha2, so that pi_base learns to keep clear of the table where "
+        "pi_grasp drives on (default 0: it ends at that pose)",
     )
     tr.add_argument(
         "--train-without",

@@ -193,6 +193,11 @@ class BaseLayerEnv(_Layer):
             of collecting |IK| per step wherever the IK set is large.
         shaping: Layer 1's potential-based shaping toward the nearest robust base pose
             (:class:`rl.reach.ReachShaping`), paid as the term ``reach``; None: none.
+        hold: With ``reach_sigmas``, the episode goes on this many steps after the first
+            robust pose (|IK| paid there, once, as without), ending early only at a collision
+            (eq. (2)'s alpha2; ``info["collided_after_reach"]``): pi_base also learns what to
+            do after that pose, where the composite drives on whenever pi_grasp waits. 0: the
+            episode ends at that pose, and pi_base never sees a step past it.
     """
 
     terms: tuple[str, ...] = ("approach", "collision", "ik", "time")
@@ -202,9 +207,16 @@ class BaseLayerEnv(_Layer):
         env: ActingEnv,
         reach_sigmas: float | None = None,
         shaping: ReachShaping | None = None,
+        hold: int = 0,
     ):
         super().__init__(env)
+        if int(hold) != hold or hold < 0:
+            raise ValueError(f"BaseLayerEnv hold must be a whole number of steps, got {hold!r}")
+        if hold and reach_sigmas is None:
+            raise ValueError("BaseLayerEnv hold needs reach_sigmas: it counts steps past the reach")
         self.reach_sigmas = reach_sigmas
+        self.hold = int(hold)
+        self._hold_left: int | None = None  # steps still to go after the reach; None: not yet
         self.shaping = shaping
         if shaping is not None:
             self.terms = (*self.terms, "reach")
@@ -216,6 +228,7 @@ class BaseLayerEnv(_Layer):
 
     def reset(self, *, seed=None, options=None):
         out = super().reset(seed=seed, options=options)
+        self._hold_left = None
         if self.shaping is not None:
             self.shaping.reset(self.env.scene.base_pose, self.env.scene.object_pose)
         return out
@@ -227,10 +240,19 @@ class BaseLayerEnv(_Layer):
         if self.shaping is not None:
             scene = self.env.scene
             info["terms"]["reach"] = self.shaping.step(scene.base_pose, scene.object_pose)
-        if self.reach_sigmas is not None:
+        if self.reach_sigmas is not None and self._hold_left is not None:  # past the reach
+            info["reached"] = False
+            info["terms"]["ik"] = 0.0
+            info["collided_after_reach"] = bool(info["collided"])
+            self._hold_left -= 1
+            if not terminated and self._hold_left == 0:
+                terminated, truncated = True, False
+        elif self.reach_sigmas is not None:
             reached = not terminated and self.env.robust_here(self.reach_sigmas)
             info["reached"] = reached
-            if reached:
+            if reached and self.hold:
+                self._hold_left = self.hold
+            elif reached:
                 terminated, truncated = True, False
             else:  # |IK| is paid where the approach ends only
                 info["terms"]["ik"] = 0.0

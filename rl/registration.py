@@ -67,6 +67,7 @@ def make_layer_env(
     arm_pregrasp: bool = False,
     veto_penalty: bool = False,
     reach_shaping: float = 0.0,
+    reach_hold: int = 0,
     gamma: float = 0.95,
 ):
     """The environment layer ``layer`` trains in (see :mod:`rl.layers`): the one factory of
@@ -94,6 +95,8 @@ def make_layer_env(
         reach_shaping: Layer 1's shaping weight C toward the nearest base pose robust by the
             scenario's ``execution.sigmas`` (:mod:`rl.reach`; the IRM is built and cached on
             first use); 0: none.
+        reach_hold: Layer 1 goes on this many steps after the first robust base pose
+            (:class:`BaseLayerEnv`'s ``hold``; needs ``reach_sigmas``); 0: it ends there.
         gamma: The learner's discount, for that shaping.
 
     Raises:
@@ -113,7 +116,7 @@ def make_layer_env(
             to_go = RobustTimeToGo.for_scenario(sc, env.scene.noise, sc.execution.sigmas)
             rw = sc.rewards
             reach = ReachShaping(to_go, reach_shaping, gamma, rw.tau_time, sc.control.dt)
-        return BaseLayerEnv(env, reach_sigmas=reach_sigmas, shaping=reach)
+        return BaseLayerEnv(env, reach_sigmas=reach_sigmas, shaping=reach, hold=reach_hold)
     if pi_base is None or (layer == 3 and pi_grasp is None):
         raise ValueError(f"layer {layer} needs its frozen lower-layer policies (or policy=DIR)")
     if layer == 2:

@@ -49,6 +49,11 @@ Beyond the paper (the shipped six-joint ``ours``; each a ``TrainConfig`` field):
   instead of finding it by trial. Off by default: on lever seed 777 it removed layer 1's few
   collisions at 20k steps but arrived later, and changed nothing at 60k (the levers README's
   "Lever 9").
+* ``layer1_hold = 0``: K > 0 lets layer 1's episode go on K steps after the first robust base
+  pose (``layer1_reach``'s end; its |IK| still paid there once), a collision in them paying
+  eq. (2)'s alpha2: pi_base learns what to do past that pose, where the composite policy
+  drives on whenever pi_grasp waits (:class:`rl.layers.BaseLayerEnv`'s ``hold``). Off by
+  default (the levers README's "Lever 10").
 * ``layer3_pregrasp``: layer 3's eqs. (6), (7) measure the gap to the IK solutions' pre-grasp
   configurations (5 cm back along the approach axis) instead of to the solutions, for the
   collision-checked grasp motion (``grasp_motion.path: pregrasp``; :class:`rl.layers.ArmLayerEnv`).
@@ -102,6 +107,7 @@ RANGES: dict[str, tuple[Range, str]] = {
     "alpha2_scale": (Range(0.0, 1000.0), "--alpha2-scale"),
     "ent_coef_init": (Range(1e-6, 100.0), "--ent-coef-init"),
     "layer1_shaping": (Range(0.0, 100.0), "--layer1-shaping"),
+    "layer1_hold": (_int(0, 100), "--layer1-hold"),
 }
 
 #: Fields added after runs were recorded, with the value those runs trained with: a
@@ -112,6 +118,7 @@ ADDED_FIELDS: dict[str, object] = {
     "ent_coef_init": 1.0,
     "train_without": [],
     "layer1_shaping": 0.0,
+    "layer1_hold": 0,
 }
 
 #: The rules ``train --execution ours`` leaves out by default (:attr:`TrainConfig.train_without`):
@@ -158,6 +165,7 @@ class TrainConfig:
     alpha2_scale: float = 3.0
     ent_coef_init: float = 1.0
     layer1_shaping: float = 0.0
+    layer1_hold: int = 0
     train_without: list[str] = dc.field(default_factory=lambda: list(TRAIN_WITHOUT))
     execution: str = ""  # "": the method's default (ours for the layered methods, none for hrl, cl)
     # Torch threads and BP-Net's data processes (``train --workers``). The data are the same
@@ -194,6 +202,11 @@ class TrainConfig:
             raise ValueError(
                 "train: steps_per_layer (--steps-per-layer) must be three positive integers, "
                 f"got {steps!r}"
+            )
+        if self.layer1_hold and not self.layer1_reach:
+            raise ValueError(
+                "train: layer1_hold (--layer1-hold) counts steps after layer 1's reach; "
+                "it needs layer1_reach (drop --no-layer1-reach)"
             )
         without = self.train_without
         if not isinstance(without, list | tuple) or any(r not in RULES for r in without):
@@ -268,6 +281,7 @@ class TrainConfig:
             "veto_penalty": self.layer2_veto_penalty,
             "arm_pregrasp": self.layer3_pregrasp,
             "reach_shaping": self.layer1_shaping,
+            "reach_hold": self.layer1_hold,
             "gamma": self.gamma,
         }
 

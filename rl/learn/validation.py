@@ -17,7 +17,8 @@ def evaluate_layer(layer_env, policy, scenes: list[Scene], layer: int) -> dict:
     """Success rate, mean return and mean grasp time of ``policy`` on fixed scenes
     (deterministic actions).
 
-    Success: layer 1 reaches a base pose with |IK| > 0 without collision; layers 2 and 3 grasp
+    Success: layer 1 reaches a base pose with |IK| > 0 without collision (nor one in the steps
+    it goes on after the reach, with ``BaseLayerEnv``'s hold); layers 2 and 3 grasp
     with |IK| > 0 for the true object pose.
     """
     returns, successes, manip, total = [], [], [], []
@@ -32,7 +33,9 @@ def evaluate_layer(layer_env, policy, scenes: list[Scene], layer: int) -> dict:
             reached |= info["ik_count"] > 0 and not info["collided"]
             if term or trunc:
                 break
-        ok = reached if layer == 1 else bool(info["success"])
+        # layer 1 with a hold (BaseLayerEnv): a collision after the reach fails the episode
+        ok = reached and not info.get("collided_after_reach") if layer == 1 else info["success"]
+        ok = bool(ok)
         successes.append(ok)
         returns.append(ret)
         if info["success"] and info["manip_time"] is not None:
