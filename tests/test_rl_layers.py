@@ -112,6 +112,74 @@ def test_layer1_without_reach_is_the_papers_eq2():
         assert info["terms"]["ik"] == sc.rewards.alpha3 * info["ik_count"]
 
 
+def _hold_episode(env, layer_env, scene, stop_after_reach: bool):
+    """Layer 1 with the shipped pi_base up to the reach, then pi_base's own commands or a
+    standstill (v = 0, omega = 0: the action (-1, 0)). Returns the steps from the reach on as
+    (info, reward, terminated, truncated), and the step at which the base first stood robust
+    by an independent check (None: never)."""
+    pi = frozen(_shipped(1))
+    obs, _ = layer_env.reset(options={"scene": scene})
+    sigmas = env.scenario.execution.sigmas
+    after, reached_at = [], None
+    for k in range(env.horizon):
+        standstill = stop_after_reach and reached_at is not None
+        action = np.array([-1.0, 0.0]) if standstill else pi(obs)
+        obs, r, term, trunc, info = layer_env.step(action)
+        if reached_at is None and not info["collided"] and _robust_by_hand(env, sigmas):
+            reached_at = k
+        if reached_at is not None:
+            after.append((info, r, term, trunc))
+        if term or trunc:
+            break
+    return after, reached_at
+
+
+@pytest.mark.parametrize("stop_after_reach", [False, True])
+def test_layer1_hold_goes_on_k_steps_past_the_reach_and_pays_a_collision_there(stop_after_reach):
+    """With ``hold = K`` the episode does not end at the first robust pose (found here by the
+    IK solver's own sets): it goes on up to K steps, |IK| paid at the reach only; a collision
+    in them ends it with eq. (2)'s alpha2 and fails layer 1's validation, a base that stands
+    still ends it after exactly K steps, each paying the time penalty alone. (The shipped
+    pi_base drives on at full speed past the reach and touches the table within 3 steps in 100
+    of 100 scenes of seed 777: the lever's point.)"""
+    from drake_mm.scenes import sample_scenes
+    from rl.learn.validation import evaluate_layer
+
+    sc = Scenario()
+    hold = 3
+    env = PreGraspEnv(sc)
+    layer = BaseLayerEnv(env, reach_sigmas=sc.execution.sigmas, hold=hold)
+    rw = sc.rewards
+    scenes = sample_scenes(sc.sampler, 3, 4242)
+    failed = []
+    for scene in scenes:
+        after, reached_at = _hold_episode(env, layer, scene, stop_after_reach)
+        assert reached_at is not None  # the shipped pi_base reaches a robust pose in each
+        (first, _, term, _), rest = after[0], after[1:]
+        assert first["reached"] and not term  # the reach does not end it
+        assert first["terms"]["ik"] == rw.alpha3 * first["ik_count"] > 0
+        assert 1 <= len(rest) <= hold
+        for i, (info, r, term, trunc) in enumerate(rest):
+            assert not info["reached"] and info["terms"]["ik"] == 0.0
+            assert info["collided_after_reach"] == info["collided"]
+            assert term == (info["collided"] or i == hold - 1) and not trunc
+            expected = rw.alpha2 if info["collided"] else 0.0
+            assert info["terms"]["collision"] == expected
+            assert r == pytest.approx(rw.scale * sum(info["terms"][t] for t in BaseLayerEnv.terms))
+        last = rest[-1][0]
+        if stop_after_reach:  # standing still past a robust pose: nothing to touch
+            assert len(rest) == hold and not last["collided"]
+        failed.append(last["collided"])
+    pi = frozen(_shipped(1))
+    ok = evaluate_layer(layer, pi, scenes, layer=1)["success"]
+    if not stop_after_reach:
+        assert ok == pytest.approx(1.0 - np.mean(failed))
+    with pytest.raises(ValueError, match="hold needs reach_sigmas"):
+        BaseLayerEnv(env, hold=2)
+    with pytest.raises(ValueError, match="whole number of steps"):
+        BaseLayerEnv(env, reach_sigmas=2.0, hold=-1)
+
+
 def test_layer2_robust_wait_charges_every_step_driven_on_from_a_robust_pose():
     from drake_mm.scenes import sample_scenes
     from rl.layers import GraspLayerEnv

@@ -618,6 +618,37 @@ def test_layer1_shaping_flag_reaches_layer_1_and_a_run_without_it_resumes_only_u
         check_resume(tmp_path, small, None)
 
 
+def test_layer1_hold_flag_reaches_layer_1_and_a_run_without_it_resumes_only_without(tmp_path):
+    """``--layer1-hold K`` sets the steps layer 1's environment goes on past the reach (default
+    0), a bad value names its flag, a hold without the reach is refused, and a run recorded
+    before the field resumes only without a hold."""
+    from drake_mm.cli import build_parser
+    from rl.cli import train_config
+    from rl.layers import BaseLayerEnv
+    from rl.registration import make_layer_env
+
+    parser = build_parser()
+    cfg = train_config(parser.parse_args(["train", "--layer1-hold", "3"]))
+    assert cfg.layer1_hold == 3
+    kwargs = cfg.layer_env_kwargs(Scenario())
+    assert kwargs["reach_hold"] == 3
+    env = make_layer_env(1, **kwargs)
+    assert isinstance(env, BaseLayerEnv) and env.hold == 3
+    assert env.reach_sigmas == Scenario().execution.sigmas
+    assert train_config(parser.parse_args(["train"])).layer1_hold == 0
+    with pytest.raises(ValueError, match=r"layer1_hold \(--layer1-hold\)"):
+        dc.replace(cfg, layer1_hold=-1).validate()
+    with pytest.raises(ValueError, match="needs layer1_reach"):
+        dc.replace(cfg, layer1_reach=False).validate()
+    small = _small_cfg(layer1_hold=2)
+    recorded = {"config": dc.asdict(_small_cfg())}
+    del recorded["config"]["layer1_hold"]
+    (tmp_path / "train.json").write_text(json.dumps(recorded))
+    with pytest.raises(CheckpointError, match=r"layer1_hold = 2 but .* layer1_hold = 0"):
+        check_resume(tmp_path, small, None)
+    check_resume(tmp_path, dc.replace(small, layer1_hold=0), None)
+
+
 def test_ent_coef_init_is_the_starting_value_of_sb3_s_automatic_entropy_coefficient(tmp_path):
     """``--ent-coef-init X`` starts SB3's automatically tuned entropy coefficient at X (default
     1, SB3's own ``"auto"``), and it is still tuned from there; a run recorded before the field
