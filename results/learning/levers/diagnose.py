@@ -33,29 +33,45 @@ from rl.policy_io import load_layer_policy
 from rl.registration import make_env, make_layer_env
 
 
-def base_reach(folder: Path, scenes, sc) -> dict:
+def base_reach(folder: Path, scenes, sc, hold: int = 0) -> dict:
+    """pi_base alone in layer 1's reach environment; with ``hold`` K > 0 the episode goes on
+    K steps past the reach (``BaseLayerEnv``'s hold), and a collision in them is counted
+    apart, with the step past the reach it came at (1 to K)."""
     pi = frozen(load_layer_policy(folder / "layer1"))
-    env = make_layer_env(1, scenario=sc, execution="none", reach_sigmas=sc.execution.sigmas)
-    times, collided, speeds = [], 0, []
+    env = make_layer_env(
+        1, scenario=sc, execution="none", reach_sigmas=sc.execution.sigmas, reach_hold=hold
+    )
+    times, collided, speeds, after = [], 0, [], []
     for scene in scenes:
         obs, _ = env.reset(options={"scene": scene})
+        past = None  # steps since the reach
         while True:
             action = pi(obs)
             speeds.append((float(np.clip(action[0], -1, 1)) + 1.0) / 2.0)  # v / v_max
             obs, _, term, trunc, info = env.step(action)
+            if info.get("reached"):
+                times.append(info["nav_time"])
+                past = 0
+            elif past is not None:
+                past += 1
             if term or trunc:
                 break
-        if info.get("reached"):
-            times.append(info["nav_time"])
+        if info["collided"] and past is not None:
+            after.append(past)
         elif info["collided"]:
             collided += 1
-    return {
+    out = {
         "reached": len(times) / len(scenes),
         "time_to_robust_pose": float(np.mean(times)) if times else None,
         "reached_scenes": len(times),
         "collided_scenes": collided,
         "mean_speed": float(np.mean(speeds)),  # v / v_max over every step
     }
+    if hold:
+        out["hold"] = hold
+        out["collided_after_reach"] = len(after)
+        out["collided_at_step_past_reach"] = {k: after.count(k) for k in sorted(set(after))}
+    return out
 
 
 def composite_and_arm(folder: Path, scenes, sc) -> tuple[dict, dict]:
