@@ -61,6 +61,8 @@ def train_config(args):
             setattr(cfg, lever, bool(value))
     if getattr(args, "alpha2_scale", None) is not None:
         cfg.alpha2_scale = args.alpha2_scale
+    if getattr(args, "alpha6_scale", None) is not None:
+        cfg.alpha6_scale = args.alpha6_scale
     if getattr(args, "ent_coef_init", None) is not None:
         cfg.ent_coef_init = args.ent_coef_init
     if getattr(args, "layer1_shaping", None) is not None:
@@ -532,6 +534,13 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="the layers of ours train with the table-collision penalty rewards.alpha2 times "
         "this (default 3; 1: the scenario's, the paper's -1e5, as it is)",
+    )
+    tr.add_argument(
+        "--alpha6-scale",
+        type=float,
+        default=None,
+        help="layer 3 trains with the arm-collision penalty rewards.alpha6 times this "
+        "(default 1: the scenario's, the paper's -5e4)",
     )
     tr.add_argument(
         "--layer1-shaping",

@@ -618,6 +618,37 @@ def test_layer1_shaping_flag_reaches_layer_1_and_a_run_without_it_resumes_only_u
         check_resume(tmp_path, small, None)
 
 
+def test_alpha6_scale_scales_only_the_arm_collision_penalty_layer_3_trains_with(tmp_path):
+    """``--alpha6-scale S`` trains with eq. (6)'s alpha6 times S (default 1), every other
+    reward and the caller's scenario untouched; a bad value names its flag; a run recorded
+    before the field resumes only at 1."""
+    from drake_mm.cli import build_parser
+    from rl.cli import train_config
+
+    parser = build_parser()
+    cfg = train_config(parser.parse_args(["train", "--alpha6-scale", "3"]))
+    assert cfg.alpha6_scale == 3.0
+    assert train_config(parser.parse_args(["train"])).alpha6_scale == 1.0
+    scenario = Scenario()
+    world = cfg.training_scenario(scenario)
+    assert world.rewards.alpha6 == 3.0 * scenario.rewards.alpha6 < 0
+    assert world.rewards.alpha2 == cfg.alpha2_scale * scenario.rewards.alpha2
+    others = dc.replace(
+        world.rewards, alpha2=scenario.rewards.alpha2, alpha6=scenario.rewards.alpha6
+    )
+    assert others == scenario.rewards
+    assert scenario.rewards.alpha6 == Scenario().rewards.alpha6  # the caller's copy untouched
+    with pytest.raises(ValueError, match=r"alpha6_scale \(--alpha6-scale\)"):
+        dc.replace(cfg, alpha6_scale=-1.0).validate()
+    small = _small_cfg(alpha6_scale=3.0)
+    recorded = {"config": dc.asdict(_small_cfg())}
+    del recorded["config"]["alpha6_scale"]
+    (tmp_path / "train.json").write_text(json.dumps(recorded))
+    with pytest.raises(CheckpointError, match=r"alpha6_scale = 3.0 but .* alpha6_scale = 1.0"):
+        check_resume(tmp_path, small, None)
+    check_resume(tmp_path, dc.replace(small, alpha6_scale=1.0), None)
+
+
 def test_layer1_hold_flag_reaches_layer_1_and_a_run_without_it_resumes_only_without(tmp_path):
     """``--layer1-hold K`` sets the steps layer 1's environment goes on past the reach (default
     0), a bad value names its flag, a hold without the reach is refused, and a run recorded

@@ -54,6 +54,12 @@ Beyond the paper (the shipped six-joint ``ours``; each a ``TrainConfig`` field):
   eq. (2)'s alpha2: pi_base learns what to do past that pose, where the composite policy
   drives on whenever pi_grasp waits (:class:`rl.layers.BaseLayerEnv`'s ``hold``). Off by
   default (the levers README's "Lever 10").
+* ``alpha6_scale = 1``: layer 3 trains with eq. (6)'s arm-collision penalty alpha6 this many
+  times the scenario's ``rewards.alpha6`` (as ``alpha2_scale`` for the table; the scenario keeps
+  the paper's number). With ``layer1_hold`` the base stops short of the table where pi_grasp
+  waits, and pi_arm's pre-active motion then touched the object; at 3 (with the hold) the
+  policy without rules reached 99.6-100 % on two training seeds x five fresh scene seeds
+  (the levers README's "Lever 10b"). Off until the five-seed check of the two together.
 * ``layer3_pregrasp``: layer 3's eqs. (6), (7) measure the gap to the IK solutions' pre-grasp
   configurations (5 cm back along the approach axis) instead of to the solutions, for the
   collision-checked grasp motion (``grasp_motion.path: pregrasp``; :class:`rl.layers.ArmLayerEnv`).
@@ -105,6 +111,7 @@ RANGES: dict[str, tuple[Range, str]] = {
     "layer2_learning_starts": (_int(0), ""),
     "workers": (_int(1, 1024), "--workers"),
     "alpha2_scale": (Range(0.0, 1000.0), "--alpha2-scale"),
+    "alpha6_scale": (Range(0.0, 1000.0), "--alpha6-scale"),
     "ent_coef_init": (Range(1e-6, 100.0), "--ent-coef-init"),
     "layer1_shaping": (Range(0.0, 100.0), "--layer1-shaping"),
     "layer1_hold": (_int(0, 100), "--layer1-hold"),
@@ -119,6 +126,7 @@ ADDED_FIELDS: dict[str, object] = {
     "train_without": [],
     "layer1_shaping": 0.0,
     "layer1_hold": 0,
+    "alpha6_scale": 1.0,
 }
 
 #: The rules ``train --execution ours`` leaves out by default (:attr:`TrainConfig.train_without`):
@@ -163,6 +171,7 @@ class TrainConfig:
     grasp_bias: float = -1.5
     layer2_learning_starts: int = 0
     alpha2_scale: float = 3.0
+    alpha6_scale: float = 1.0
     ent_coef_init: float = 1.0
     layer1_shaping: float = 0.0
     layer1_hold: int = 0
@@ -239,17 +248,18 @@ class TrainConfig:
 
     def training_scenario(self, scenario: Scenario) -> Scenario:
         """The scenario the layers of ``ours`` train in: ``scenario`` with ``rewards.alpha2``
-        times :attr:`alpha2_scale` and, under ``execution = "ours"``, without the rules of
-        :attr:`train_without` (a copy; ``scenario`` itself is what ``train.json`` records and
-        what the policy is evaluated in, where ``ours`` adds the left-out rules on top,
-        :func:`rl.execution.policy_rules`).
+        times :attr:`alpha2_scale`, ``rewards.alpha6`` times :attr:`alpha6_scale` and, under
+        ``execution = "ours"``, without the rules of :attr:`train_without` (a copy;
+        ``scenario`` itself is what ``train.json`` records and what the policy is evaluated
+        in, where ``ours`` adds the left-out rules on top, :func:`rl.execution.policy_rules`).
 
         Raises:
             ValueError: a rule left out that another rule of the scenario needs.
         """
-        if self.alpha2_scale != 1.0:
+        if self.alpha2_scale != 1.0 or self.alpha6_scale != 1.0:
+            rw = scenario.rewards
             rewards = dc.replace(
-                scenario.rewards, alpha2=scenario.rewards.alpha2 * self.alpha2_scale
+                rw, alpha2=rw.alpha2 * self.alpha2_scale, alpha6=rw.alpha6 * self.alpha6_scale
             )
             scenario = dc.replace(scenario, rewards=rewards)
         kept = [r for r in scenario.execution.rules if r not in self.train_without]
