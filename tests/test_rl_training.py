@@ -595,6 +595,18 @@ def test_train_s_default_is_the_lever_set_and_the_paper_s_is_one_flag_each(tmp_p
     check_resume(tmp_path, dc.replace(small, alpha2_scale=1.0), None)
 
 
+def _resumes_only_at_the_value_of_before(tmp_path, field: str, value, before) -> None:
+    """A run recorded before ``field`` existed (its ``train.json`` lacks it) resumes only at
+    ``before``, the value such runs trained with, not at ``value``."""
+    small = _small_cfg(**{field: value})
+    recorded = {"config": dc.asdict(_small_cfg())}
+    del recorded["config"][field]
+    (tmp_path / "train.json").write_text(json.dumps(recorded))
+    with pytest.raises(CheckpointError, match=rf"{field} = {value!r} but .* {field} = {before!r}"):
+        check_resume(tmp_path, small, None)
+    check_resume(tmp_path, dc.replace(small, **{field: before}), None)
+
+
 def test_layer1_shaping_flag_reaches_layer_1_and_a_run_without_it_resumes_only_unshaped(tmp_path):
     """``--layer1-shaping C`` sets the weight layer 1's environment is built with (default 0:
     no ``reach`` term), a bad value names its flag, and a run recorded before the field
@@ -610,12 +622,7 @@ def test_layer1_shaping_flag_reaches_layer_1_and_a_run_without_it_resumes_only_u
     assert train_config(parser.parse_args(["train"])).layer1_shaping == 0.0
     with pytest.raises(ValueError, match=r"layer1_shaping \(--layer1-shaping\)"):
         dc.replace(cfg, layer1_shaping=-1.0).validate()
-    small = _small_cfg(layer1_shaping=1.0)
-    recorded = {"config": dc.asdict(_small_cfg())}
-    del recorded["config"]["layer1_shaping"]
-    (tmp_path / "train.json").write_text(json.dumps(recorded))
-    with pytest.raises(CheckpointError, match=r"layer1_shaping = 1.0 but .* layer1_shaping = 0.0"):
-        check_resume(tmp_path, small, None)
+    _resumes_only_at_the_value_of_before(tmp_path, "layer1_shaping", 1.0, 0.0)
 
 
 def test_alpha6_scale_scales_only_the_arm_collision_penalty_layer_3_trains_with(tmp_path):
@@ -640,13 +647,7 @@ def test_alpha6_scale_scales_only_the_arm_collision_penalty_layer_3_trains_with(
     assert scenario.rewards.alpha6 == Scenario().rewards.alpha6  # the caller's copy untouched
     with pytest.raises(ValueError, match=r"alpha6_scale \(--alpha6-scale\)"):
         dc.replace(cfg, alpha6_scale=-1.0).validate()
-    small = _small_cfg(alpha6_scale=3.0)
-    recorded = {"config": dc.asdict(_small_cfg())}
-    del recorded["config"]["alpha6_scale"]
-    (tmp_path / "train.json").write_text(json.dumps(recorded))
-    with pytest.raises(CheckpointError, match=r"alpha6_scale = 3.0 but .* alpha6_scale = 1.0"):
-        check_resume(tmp_path, small, None)
-    check_resume(tmp_path, dc.replace(small, alpha6_scale=1.0), None)
+    _resumes_only_at_the_value_of_before(tmp_path, "alpha6_scale", 3.0, 1.0)
 
 
 def test_layer1_hold_flag_reaches_layer_1_and_a_run_without_it_resumes_only_without(tmp_path):
@@ -671,13 +672,7 @@ def test_layer1_hold_flag_reaches_layer_1_and_a_run_without_it_resumes_only_with
         dc.replace(cfg, layer1_hold=-1).validate()
     with pytest.raises(ValueError, match="needs layer1_reach"):
         dc.replace(cfg, layer1_reach=False).validate()
-    small = _small_cfg(layer1_hold=2)
-    recorded = {"config": dc.asdict(_small_cfg())}
-    del recorded["config"]["layer1_hold"]
-    (tmp_path / "train.json").write_text(json.dumps(recorded))
-    with pytest.raises(CheckpointError, match=r"layer1_hold = 2 but .* layer1_hold = 0"):
-        check_resume(tmp_path, small, None)
-    check_resume(tmp_path, dc.replace(small, layer1_hold=0), None)
+    _resumes_only_at_the_value_of_before(tmp_path, "layer1_hold", 2, 0)
 
 
 def test_ent_coef_init_is_the_starting_value_of_sb3_s_automatic_entropy_coefficient(tmp_path):
