@@ -33,9 +33,10 @@ def evaluate_layer(layer_env, policy, scenes: list[Scene], layer: int) -> dict:
             reached |= info["ik_count"] > 0 and not info["collided"]
             if term or trunc:
                 break
-        # layer 1 with a hold (BaseLayerEnv): a collision after the reach fails the episode
-        ok = reached and not info.get("collided_after_reach") if layer == 1 else info["success"]
-        ok = bool(ok)
+        if layer == 1:  # with BaseLayerEnv's hold, a collision past the reach fails it
+            ok = reached and not info.get("collided_after_reach", False)
+        else:
+            ok = bool(info["success"])
         successes.append(ok)
         returns.append(ret)
         if info["success"] and info["manip_time"] is not None:
