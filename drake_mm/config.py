@@ -342,6 +342,10 @@ class ExecutionConfig:
         sigmas: Margin of the grasp check, in noise standard deviations of the estimate.
         stall_distance: A base that moved less than this in one control step has stopped (m).
         servo_fractions: Fractions of the full one-step arm servo, tried largest first.
+        servo_sigmas: Margin of the servo's path check, in noise standard deviations of the
+            estimate, along x, y, yaw and the diagonals of x and y (the servo moves the arm
+            to the grasp, next to the object: a planar error past ``sigmas`` in any
+            direction is what made its contacts).
         lookahead_grid: Normalised (a_v, a_omega) grid sizes the base lookahead tries.
     """
 
@@ -349,6 +353,7 @@ class ExecutionConfig:
     sigmas: float = 2.0
     stall_distance: float = 0.01
     servo_fractions: list[float] = dc.field(default_factory=lambda: [1.0, 0.75, 0.5, 0.25])
+    servo_sigmas: float = 3.0
     lookahead_grid: list[int] = dc.field(default_factory=lambda: [3, 5])
 
 
@@ -517,6 +522,7 @@ RANGES: dict[str, Range] = {
     "grasp_motion.resolution": _positive(0.5),
     "execution.stall_distance": Range(0.0, 1.0),
     "execution.servo_fractions": _positive(1.0),
+    "execution.servo_sigmas": Range(0.0, 10.0),
     # Each grid size is a count of commands tried per step (their product, up to 441).
     "execution.lookahead_grid": Range(1, 21),
     # A plant step below 0.5 ms makes one simulated episode minutes long.

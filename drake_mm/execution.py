@@ -208,16 +208,19 @@ class Supervisor:
         self._ik_memo[key] = sols
         return sols
 
-    def estimate_and_shifts(self, sigmas: float | None = None) -> list[np.ndarray]:
+    def estimate_and_shifts(
+        self, sigmas: float | None = None, diagonals: bool = False
+    ) -> list[np.ndarray]:
         """The object estimate in W, then the estimate moved by +-``sigmas`` (default
         ``execution.sigmas``) noise standard deviations along x, y and yaw of the current base
-        frame (up to 7 poses)."""
+        frame (up to 7 poses; with ``diagonals`` also along the diagonals of x and y, up to
+        11: :meth:`~drake_mm.noise.PoseNoiseModel.shifts`)."""
         sigmas = self.config.sigmas if sigmas is None else sigmas
         est, base = self.estimate, self.scene.base_pose
-        key = (sigmas, *est, *base)
+        key = (sigmas, diagonals, *est, *base)
         if self._shifts_cache is not None and self._shifts_cache[0] == key:
             return self._shifts_cache[1]
-        poses = [compose(base, est + d) for d in self.scene.noise.shifts(est, sigmas)]
+        poses = [compose(base, est + d) for d in self.scene.noise.shifts(est, sigmas, diagonals)]
         self._shifts_cache = (key, poses)
         return poses
 
@@ -392,7 +395,9 @@ class Supervisor:
         pred = sim.rest_pose_after(v, omega)
         if not self.grasp_is_robust(base_pose=pred):
             return None
-        objects = self.estimate_and_shifts()
+        # The servo heads for the grasp itself, next to the object: its path is checked with
+        # the wider margin ``execution.servo_sigmas``, the diagonals included.
+        objects = self.estimate_and_shifts(self.config.servo_sigmas, diagonals=True)
         full = self.servo_velocity(self.ik_solutions(pred, objects[0]))
         for fraction in self.config.servo_fractions:
             qdot = fraction * full

@@ -174,12 +174,31 @@ def _servo_env(pose, noise, servo=True, lookahead=False):
     )
 
 
-def _path_collides(env, v, w, qdot) -> bool:
+def _servo_objects(env) -> list[np.ndarray]:
+    """The object poses (W) the servo's path must miss, computed here from the noise model's
+    numbers: the estimate, and the estimate moved by k = ``execution.servo_sigmas`` sigma_xy
+    along +-x, +-y and the four diagonals of the base frame (k sigma_xy / sqrt 2 on each axis),
+    and by +-k sigma_yaw in yaw."""
+    est, base, noise = env.supervisor.estimate, env.scene.base_pose, env.scenario.noise
+    d = np.hypot(est[0], est[1])
+    k = EXEC.servo_sigmas
+    s, s_yaw = noise.position_per_m * d, noise.yaw_per_m * d
+    offsets = [(0.0, 0.0, 0.0)]
+    if s > 0:
+        offsets += [(k * s, 0, 0), (-k * s, 0, 0), (0, k * s, 0), (0, -k * s, 0)]
+        r = k * s / np.sqrt(2.0)
+        offsets += [(a * r, b * r, 0) for a in (-1, 1) for b in (-1, 1)]
+    if s_yaw > 0:
+        offsets += [(0, 0, k * s_yaw), (0, 0, -k * s_yaw)]
+    return [compose(base, est + np.array(o, float)) for o in offsets]
+
+
+def _path_collides(env, v, w, qdot, objects=None) -> bool:
     """Whether the straight arm path under (v, w, qdot) from here collides, at the collision
-    substeps, with the object at the estimate or at any of its shifts (checked on a separate
-    solver of the same station)."""
+    substeps, with the object at the estimate or at any of its shifts (default: the grasp
+    check's; checked on a separate solver of the same station)."""
     sim, solver = env.scene, IkSetSolver(env.station)
-    objects = env.supervisor.estimate_and_shifts()
+    objects = env.supervisor.estimate_and_shifts() if objects is None else objects
     for k in range(1, sim.substeps + 1):
         t = sim.dt * k / sim.substeps
         pose = integrate_unicycle(sim.base_pose, v, w, t)
@@ -193,8 +212,9 @@ def _path_collides(env, v, w, qdot) -> bool:
 def test_final_servo_heads_for_the_grasp_on_the_predicted_last_step(noise):
     """Driving straight in with pi_arm still: on the step after which the robust check is
     predicted to pass, the arm moves toward the fastest IK solution for the estimate at the
-    predicted pose (the largest free fraction of the one-step servo), and on no other step;
-    the episode then grasps sooner after the base stops than without the servo."""
+    predicted pose (the largest fraction of the one-step servo whose path misses the estimate
+    and its ``servo_sigmas`` shifts, diagonals included), and on no other step; the episode
+    then grasps sooner after the base stops than without the servo."""
     env = _servo_env((-1.9, 0.0, 0.0), noise)
     st, sim, sup = env.station, env.scene, env.supervisor
     v = 0.5 * env.scenario.base.v_max  # a_v = 0
@@ -209,7 +229,12 @@ def test_final_servo_heads_for_the_grasp_on_the_predicted_last_step(noise):
             sols = sols.all_solutions()
             target = grasp_time(q0, sols, env.v_arm, env.a_arm, st.arm_lower, st.arm_upper).target
             full = np.clip((target - q0) / sim.dt, -env.v_arm, env.v_arm)
-            free = [f for f in EXEC.servo_fractions if not _path_collides(env, v, 0.0, f * full)]
+            objects = _servo_objects(env)
+            free = [
+                f
+                for f in EXEC.servo_fractions
+                if not _path_collides(env, v, 0.0, f * full, objects)
+            ]
             if free:
                 expected = (max(free), q0 + max(free) * full * sim.dt)
         _, _, term, trunc, info = env.step(_a(env, 0.0, 0.0, grasp=-1.0))

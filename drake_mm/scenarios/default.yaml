@@ -89,6 +89,7 @@ default:
     sigmas: 2.0                 # grasp check margin, noise standard deviations
     stall_distance: 0.01        # m in one control step: the base has stopped
     servo_fractions: [1.0, 0.75, 0.5, 0.25]
+    servo_sigmas: 3.0           # the servo's path margin, noise std devs (x, y, yaw, xy diagonals)
     lookahead_grid: [3, 5]      # (a_v, a_omega) values the base lookahead tries
   # The closed-loop simulation in Drake's Simulator (drake_mm/sim, drake-mm simulate).
   sim:
