@@ -8,10 +8,11 @@ For each training seed K it reads ``seedK-FRESH/summary.json`` (``ours`` and ``o
 the methods of ``seedK-FRESH-undo/`` and then ``seedK-FRESH-guard/summary.json`` in their place
 where they are there: ``ours`` evaluated again after the servo's undo, after the arm guard
 began to guard an arm that stops at once, then ``-stall`` after ``ours`` was deployed with
-``stall_grasp`` and ``-guardbase`` after the arm guard's fallback began to guard the base —
-rules ``ours-nocheck`` does not run under; a seed whose rows the guard left identical has no
-``-guard`` folder; ``--until undo|guard|stall|guardbase`` stops after that one, the table of
-before) and, where the training folder ``RUNS/seedK/train.json`` is there, the kept
+``stall_grasp``, ``-guardbase`` after the arm guard's fallback began to guard the base and
+``-servo`` after the servo's path got its own margin (``execution.servo_sigmas``) — rules
+``ours-nocheck`` does not run under; a seed whose rows the guard left identical has no
+``-guard`` folder; ``--until undo|guard|stall|guardbase|servo`` stops after that one, the
+table of before) and, where the training folder ``RUNS/seedK/train.json`` is there, the kept
 checkpoints' validation (layer-2 and layer-3 success, layer-3 grasp time: what
 ``results/policy`` is chosen by); MNMM's mean total time comes from
 ``planners-FRESH/summary.json`` (always this folder's; ``--evals DIR`` reads the
@@ -42,7 +43,7 @@ def _methods(folder: Path) -> dict | None:
     return json.loads(path.read_text())["methods"] if path.exists() else None
 
 
-SUFFIXES = ("undo", "guard", "stall", "guardbase")
+SUFFIXES = ("undo", "guard", "stall", "guardbase", "servo")
 
 
 def _newest(folder: Path, until: str = SUFFIXES[-1]) -> dict | None:
