@@ -69,6 +69,8 @@ def train_config(args):
         cfg.layer1_shaping = args.layer1_shaping
     if getattr(args, "layer1_hold", None) is not None:
         cfg.layer1_hold = args.layer1_hold
+    elif not cfg.layer1_reach:
+        cfg.layer1_hold = 0  # the hold goes on past the reach: without the reach, none
     if getattr(args, "train_without", None) is not None:
         text = args.train_without.strip()
         cfg.train_without = [] if text == "none" else [r.strip() for r in text.split(",")]
@@ -436,7 +438,9 @@ def cmd_export_policy(args) -> int:
 
 def add_budget_flags(p: argparse.ArgumentParser) -> None:
     """The budget and validation flags of ``train`` (``sweep`` passes them to its trials)."""
-    p.add_argument("--steps-per-layer", help="N for every layer, or N1,N2,N3")
+    p.add_argument(
+        "--steps-per-layer", help="N for every layer, or N1,N2,N3 (default 60000,20000,100000)"
+    )
     p.add_argument(
         "--checkpoint-every",
         type=int,
@@ -540,7 +544,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         type=float,
         default=None,
         help="layer 3 trains with the arm-collision penalty rewards.alpha6 times this "
-        "(default 1: the scenario's, the paper's -5e4)",
+        "(default 3; 1: the scenario's, the paper's -5e4, as it is)",
     )
     tr.add_argument(
         "--layer1-shaping",
@@ -558,7 +562,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         metavar="K",
         help="layer 1's episode goes on K steps after the first robust base pose, a collision "
         "in them paying alpha2, so that pi_base learns to keep clear of the table where "
-        "pi_grasp drives on (default 0: it ends at that pose)",
+        "pi_grasp drives on (default 3, none with --no-layer1-reach; 0: it ends at that pose)",
     )
     tr.add_argument(
         "--train-without",

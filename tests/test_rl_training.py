@@ -554,19 +554,21 @@ def test_train_s_default_is_the_lever_set_and_the_paper_s_is_one_flag_each(tmp_p
     parser = build_parser()
     cfg = train_config(parser.parse_args(["train", "--out", str(tmp_path)]))
     assert (cfg.layer1_reach, cfg.layer2_wait_robust, cfg.layer2_grasp_success) == (1, 1, 1)
-    assert cfg.steps_per_layer == [20_000, 20_000, 100_000] and cfg.alpha2_scale == 3.0
-    assert cfg.layer2_veto_penalty
+    assert cfg.steps_per_layer == [60_000, 20_000, 100_000] and cfg.alpha2_scale == 3.0
+    assert cfg.layer2_veto_penalty and (cfg.layer1_hold, cfg.alpha6_scale) == (3, 3.0)
     assert cfg.train_without == ["final_servo", "base_lookahead", "arm_guard"]
     paper_flags = "--no-layer1-reach --no-layer2-wait-robust --no-layer2-grasp-success"
-    paper_flags += " --no-layer2-veto-penalty --alpha2-scale 1 --train-without none"
+    paper_flags += " --no-layer2-veto-penalty --alpha2-scale 1 --alpha6-scale 1"
+    paper_flags += " --train-without none"
     paper = train_config(parser.parse_args(["train", *paper_flags.split()]))
     assert not (paper.layer1_reach or paper.layer2_wait_robust or paper.layer2_grasp_success)
+    assert paper.layer1_hold == 0 and paper.alpha6_scale == 1.0  # no reach: no hold past it
     assert not paper.layer2_veto_penalty and paper.train_without == []
     scenario = Scenario()
     assert paper.training_scenario(scenario) is scenario
-    # alpha2 is the only reward that changes, by the factor asked for, and the default leaves
-    # the servo and the lookahead out of the rules (the rules' settings unchanged).
-    world = dc.replace(cfg, alpha2_scale=2.5).training_scenario(scenario)
+    # alpha2 is the only reward that changes (alpha6 at 1), by the factor asked for, and the
+    # default leaves the servo and the lookahead out of the rules (their settings unchanged).
+    world = dc.replace(cfg, alpha2_scale=2.5, alpha6_scale=1.0).training_scenario(scenario)
     assert world.rewards.alpha2 == 2.5 * scenario.rewards.alpha2 < 0
     assert dc.replace(world.rewards, alpha2=scenario.rewards.alpha2) == scenario.rewards
     left_out = ("final_servo", "base_lookahead", "arm_guard")
@@ -626,19 +628,19 @@ def test_layer1_shaping_flag_reaches_layer_1_and_a_run_without_it_resumes_only_u
 
 
 def test_alpha6_scale_scales_only_the_arm_collision_penalty_layer_3_trains_with(tmp_path):
-    """``--alpha6-scale S`` trains with eq. (6)'s alpha6 times S (default 1), every other
+    """``--alpha6-scale S`` trains with eq. (6)'s alpha6 times S (default 3), every other
     reward and the caller's scenario untouched; a bad value names its flag; a run recorded
     before the field resumes only at 1."""
     from drake_mm.cli import build_parser
     from rl.cli import train_config
 
     parser = build_parser()
-    cfg = train_config(parser.parse_args(["train", "--alpha6-scale", "3"]))
-    assert cfg.alpha6_scale == 3.0
-    assert train_config(parser.parse_args(["train"])).alpha6_scale == 1.0
+    cfg = train_config(parser.parse_args(["train", "--alpha6-scale", "2"]))
+    assert cfg.alpha6_scale == 2.0
+    assert train_config(parser.parse_args(["train"])).alpha6_scale == 3.0
     scenario = Scenario()
     world = cfg.training_scenario(scenario)
-    assert world.rewards.alpha6 == 3.0 * scenario.rewards.alpha6 < 0
+    assert world.rewards.alpha6 == 2.0 * scenario.rewards.alpha6 < 0
     assert world.rewards.alpha2 == cfg.alpha2_scale * scenario.rewards.alpha2
     others = dc.replace(
         world.rewards, alpha2=scenario.rewards.alpha2, alpha6=scenario.rewards.alpha6
@@ -652,26 +654,31 @@ def test_alpha6_scale_scales_only_the_arm_collision_penalty_layer_3_trains_with(
 
 def test_layer1_hold_flag_reaches_layer_1_and_a_run_without_it_resumes_only_without(tmp_path):
     """``--layer1-hold K`` sets the steps layer 1's environment goes on past the reach (default
-    0), a bad value names its flag, a hold without the reach is refused, and a run recorded
-    before the field resumes only without a hold."""
+    3; none without the reach), a bad value names its flag, a hold asked for without the reach
+    is refused, and a run recorded before the field resumes only without a hold."""
     from drake_mm.cli import build_parser
     from rl.cli import train_config
     from rl.layers import BaseLayerEnv
     from rl.registration import make_layer_env
 
     parser = build_parser()
-    cfg = train_config(parser.parse_args(["train", "--layer1-hold", "3"]))
-    assert cfg.layer1_hold == 3
+    cfg = train_config(parser.parse_args(["train", "--layer1-hold", "5"]))
+    assert cfg.layer1_hold == 5
     kwargs = cfg.layer_env_kwargs(Scenario())
-    assert kwargs["reach_hold"] == 3
+    assert kwargs["reach_hold"] == 5
     env = make_layer_env(1, **kwargs)
-    assert isinstance(env, BaseLayerEnv) and env.hold == 3
+    assert isinstance(env, BaseLayerEnv) and env.hold == 5
     assert env.reach_sigmas == Scenario().execution.sigmas
-    assert train_config(parser.parse_args(["train"])).layer1_hold == 0
+    assert train_config(parser.parse_args(["train"])).layer1_hold == 3
     with pytest.raises(ValueError, match=r"layer1_hold \(--layer1-hold\)"):
         dc.replace(cfg, layer1_hold=-1).validate()
     with pytest.raises(ValueError, match="needs layer1_reach"):
         dc.replace(cfg, layer1_reach=False).validate()
+    # Without the reach the default hold is off; asked for, it is refused.
+    no_reach = ["train", "--no-layer1-reach"]
+    assert train_config(parser.parse_args(no_reach)).layer1_hold == 0
+    with pytest.raises(ValueError, match="needs layer1_reach"):
+        train_config(parser.parse_args([*no_reach, "--layer1-hold", "3"])).validate()
     _resumes_only_at_the_value_of_before(tmp_path, "layer1_hold", 2, 0)
 
 

@@ -11,8 +11,10 @@ Beyond the paper (the shipped six-joint ``ours``; each a ``TrainConfig`` field):
   validation scenes (seed :data:`EVAL_SEED`, never an evaluation seed) instead of the last one.
 * ``arm_learning_rate = 3e-4`` for layer 3 (layers 1-2 keep the paper's 1e-4).
 * ``shaping = False`` trains pi_arm without the BP-Net reward (Fig. 6 of the paper).
-* ``steps_per_layer = [20_000, 20_000, 100_000]``: layer 3 at 100k steps (the grasp motion
-  pi_arm leaves falls from 5.6 s at 10k steps to 2.9 s at 100k; ``results/learning/levers/``).
+* ``steps_per_layer = [60_000, 20_000, 100_000]``: layer 1 at 60k steps (3x the 20k
+  budget of the default before; the budget study's "layer 1 x 3", ``results/learning/budget/``)
+  and layer 3 at 100k (the grasp motion pi_arm leaves falls from 5.6 s at 10k steps to 2.9 s
+  at 100k; ``results/learning/levers/``).
 * ``alpha2_scale = 3``: the layers of ``ours`` train with eq. (2)'s (and (5)'s) table-collision
   penalty alpha2 three times the scenario's ``rewards.alpha2`` (the paper's -1e5 stays the
   scenario's number; 1 trains with it as it is). A 1 % collision risk is otherwise worth a
@@ -49,17 +51,19 @@ Beyond the paper (the shipped six-joint ``ours``; each a ``TrainConfig`` field):
   instead of finding it by trial. Off by default: on lever seed 777 it removed layer 1's few
   collisions at 20k steps but arrived later, and changed nothing at 60k (the levers README's
   "Lever 9").
-* ``layer1_hold = 0``: K > 0 lets layer 1's episode go on K steps after the first robust base
+* ``layer1_hold = 3``: K > 0 lets layer 1's episode go on K steps after the first robust base
   pose (``layer1_reach``'s end; its |IK| still paid there once), a collision in them paying
   eq. (2)'s alpha2: pi_base learns what to do past that pose, where the composite policy
-  drives on whenever pi_grasp waits (:class:`rl.layers.BaseLayerEnv`'s ``hold``). Off by
-  default (the levers README's "Lever 10").
-* ``alpha6_scale = 1``: layer 3 trains with eq. (6)'s arm-collision penalty alpha6 this many
+  drives on whenever pi_grasp waits (:class:`rl.layers.BaseLayerEnv`'s ``hold``; 0: layer 1
+  ends at the reach; the levers README's "Lever 10"). On by default since the five-seed check
+  of it with ``alpha6_scale`` below.
+* ``alpha6_scale = 3``: layer 3 trains with eq. (6)'s arm-collision penalty alpha6 this many
   times the scenario's ``rewards.alpha6`` (as ``alpha2_scale`` for the table; the scenario keeps
   the paper's number). With ``layer1_hold`` the base stops short of the table where pi_grasp
   waits, and pi_arm's pre-active motion then touched the object; at 3 (with the hold) the
   policy without rules reached 99.6-100 % on two training seeds x five fresh scene seeds
-  (the levers README's "Lever 10b"). Off until the five-seed check of the two together.
+  (the levers README's "Lever 10b"); the default since the five-seed check of the two
+  together (1: the paper's alpha6).
 * ``layer3_pregrasp``: layer 3's eqs. (6), (7) measure the gap to the IK solutions' pre-grasp
   configurations (5 cm back along the approach axis) instead of to the solutions, for the
   collision-checked grasp motion (``grasp_motion.path: pregrasp``; :class:`rl.layers.ArmLayerEnv`).
@@ -141,7 +145,7 @@ TRAIN_WITHOUT = ("final_servo", "base_lookahead", "arm_guard")
 class TrainConfig:
     """Budget and hyper-parameters of a training run (see the module docstring)."""
 
-    steps_per_layer: list[int] = dc.field(default_factory=lambda: [20_000, 20_000, 100_000])
+    steps_per_layer: list[int] = dc.field(default_factory=lambda: [60_000, 20_000, 100_000])
     seed: int = 0
     method: str = "ours"
     arm_joints: int = 6
@@ -171,10 +175,10 @@ class TrainConfig:
     grasp_bias: float = -1.5
     layer2_learning_starts: int = 0
     alpha2_scale: float = 3.0
-    alpha6_scale: float = 1.0
+    alpha6_scale: float = 3.0
     ent_coef_init: float = 1.0
     layer1_shaping: float = 0.0
-    layer1_hold: int = 0
+    layer1_hold: int = 3
     train_without: list[str] = dc.field(default_factory=lambda: list(TRAIN_WITHOUT))
     execution: str = ""  # "": the method's default (ours for the layered methods, none for hrl, cl)
     # Torch threads and BP-Net's data processes (``train --workers``). The data are the same
@@ -215,7 +219,7 @@ class TrainConfig:
         if self.layer1_hold and not self.layer1_reach:
             raise ValueError(
                 "train: layer1_hold (--layer1-hold) counts steps after layer 1's reach; "
-                "it needs layer1_reach (drop --no-layer1-reach)"
+                "it needs layer1_reach (drop --no-layer1-reach, or --layer1-hold)"
             )
         without = self.train_without
         if not isinstance(without, list | tuple) or any(r not in RULES for r in without):
