@@ -53,7 +53,8 @@ def test_ours_grasps_every_object_with_ground_truth():
     scenario = Scenario()
     policy = LayeredPolicy(DEFAULT_POLICY)
     rules = policy_rules(policy.folder, scenario)
-    # The first 50 scenes of the report's seed hold three of its standstills (scenes 5, 41, 42).
+    # The first 50 scenes of the report's seed held three standstills of the policy shipped
+    # until 2026-12-25 (scenes 5, 41, 42) and hold one of today's (43).
     scenes = sample_scenes(scenario.sampler, 50, 0)
     rows = {}
     for stall in (False, True):
@@ -62,9 +63,10 @@ def test_ours_grasps_every_object_with_ground_truth():
         rows[stall] = [run_policy_episode(env, policy, s) for s in scenes]
     assert all(r["success"] for r in rows[True]), [r["failure"] for r in rows[True]]
     stood = [i for i, r in enumerate(rows[False]) if not r["success"]]
-    # Measured with the shipped seed-61 policy: without the rule scenes 5, 41, 42 and 47 end at
-    # the horizon; with it each of them is a grasp the rule fired. It fires once more (scene
-    # 30: a step before pi_grasp would have, 2.25 s slower); every other episode is the same.
+    # Measured with the policy shipped on 2026-12-25 (seed 61): without the rule scene 43 ends
+    # at the horizon; with it that is a grasp the rule fired. It fires in three more (1, 19,
+    # 29: a base stopped where the check passes, each 1.5-4.1 s sooner than pi_grasp's own
+    # grasp there); every other episode is the same. (The policy before: 5, 41, 42, 47, and 30.)
     fired = {i for i, r in enumerate(rows[True]) if r["grasp_by"] == "rule"}
     assert set(stood) <= fired and len(fired) <= len(scenes) // 10
     keys = ("success", "steps", "total_time", "grasp_by", "final_x", "final_y", "final_theta")
