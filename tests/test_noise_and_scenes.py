@@ -60,6 +60,8 @@ def test_diagonal_shifts_complete_eight_points_of_the_k_sigma_circle():
     # Each offset is 3 * 0.02 * hypot(0.6, 0.8) / sqrt 2: a few roundings of a number near 0.04,
     # below 1e-17 on any libm within several ulp; 1e-12 fails on any wrong sign or radius.
     np.testing.assert_allclose(ring[7:], expected, rtol=0, atol=1e-12)
+    # The eight planar offsets lie on the 3 sigma circle: hypot of the offsets above adds ~1 ulp
+    # of 0.06 (~1e-17), so the same 1e-12 holds on any CPU and fails on a wrong radius.
     planar = np.hypot(*np.array(ring[1:5] + ring[7:])[:, :2].T)
     np.testing.assert_allclose(planar, 0.06, rtol=0, atol=1e-12)
     # Without planar noise there is no diagonal to add.
