@@ -78,6 +78,17 @@ class CollisionChecker:
         """Every penetrating pair at the current positions, classified."""
         return classify_contacts(self.station, self.query())
 
+    def clearance(self, group: str, others: tuple[str, ...], max_distance: float) -> float:
+        """Smallest signed distance (m) between a geometry of ``group`` (of
+        ``Station.geometry_group``) and one of ``others``, over unfiltered pairs, capped at
+        ``max_distance`` (pairs farther apart are not computed)."""
+        groups, best = self.station.geometry_group, max_distance
+        for pair in self.query().ComputeSignedDistancePairwiseClosestPoints(max_distance):
+            a, b = groups[pair.id_A], groups[pair.id_B]
+            if (a == group and b in others) or (b == group and a in others):
+                best = min(best, pair.distance)
+        return best
+
     def minimum_distance(self, max_distance: float = 1.0) -> float:
         """Smallest signed distance over all unfiltered pairs (m), capped at ``max_distance``."""
         pairs = self.query().ComputeSignedDistancePairwiseClosestPoints(max_distance)

@@ -341,10 +341,16 @@ class ExecutionConfig:
             ours``; names of :data:`RULES`, each with the rules it needs (:data:`RULE_NEEDS`).
         sigmas: Margin of the grasp check, in noise standard deviations of the estimate.
         stall_distance: A base that moved less than this in one control step has stopped (m).
-        servo_fractions: Fractions of the full one-step arm servo, tried largest first.
+        servo_fractions: Fractions of the full one-step arm servo toward the fastest IK
+            solution: the servo's candidate steps straight toward the grasp.
+        servo_standoffs: Distances (m) back along a grasp's approach axis of the servo's
+            other candidate targets: for every IK solution, the configuration with the TCP
+            that far back, orientation kept (empty: the straight candidates alone). Of all
+            candidates the servo takes the free one that leaves the least grasp time.
         servo_sigmas: Margin of the servo's path check, in noise standard deviations of the
-            estimate, along x, y, yaw and the diagonals of x and y (the servo moves the arm
-            to the grasp, next to the object: a planar error past ``sigmas`` in any
+            estimate: the path keeps a clearance from the object at the estimate that every
+            object pose within this many sigma in position and in yaw misses (the servo moves
+            the arm to the grasp, next to the object: a planar error past ``sigmas`` in any
             direction is what made its contacts).
         lookahead_grid: Normalised (a_v, a_omega) grid sizes the base lookahead tries.
     """
@@ -353,6 +359,9 @@ class ExecutionConfig:
     sigmas: float = 2.0
     stall_distance: float = 0.01
     servo_fractions: list[float] = dc.field(default_factory=lambda: [1.0, 0.75, 0.5, 0.25])
+    servo_standoffs: list[float] = dc.field(
+        default_factory=lambda: [0.04, 0.06, 0.08, 0.10, 0.12, 0.14]
+    )
     servo_sigmas: float = 3.0
     lookahead_grid: list[int] = dc.field(default_factory=lambda: [3, 5])
 
@@ -522,6 +531,7 @@ RANGES: dict[str, Range] = {
     "grasp_motion.resolution": _positive(0.5),
     "execution.stall_distance": Range(0.0, 1.0),
     "execution.servo_fractions": _positive(1.0),
+    "execution.servo_standoffs": _positive(0.5),
     "execution.servo_sigmas": Range(0.0, 10.0),
     # Each grid size is a count of commands tried per step (their product, up to 441).
     "execution.lookahead_grid": Range(1, 21),

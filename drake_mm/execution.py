@@ -25,12 +25,20 @@ through :class:`rl.execution.SupervisedEnv`, the planners through their executor
   grasp motion itself.
 * ``final_servo``: on the step after which the check is predicted to pass (the base pose the
   commanded (v, omega) reaches, with the current estimate), the arm command is replaced by a
-  servo toward the fastest IK solution for the estimate at that pose: the joint velocities
-  that reach it in one step (within the velocity limits), scaled by the largest of
-  ``execution.servo_fractions`` whose straight joint path, sampled at the collision substeps
-  along the base's path, is collision free with the object at the estimate and at each of its
-  +-k sigma shifts (0 where none is free). The arm was pre-positioned during the drive; on the
-  last step the robot knows where it will stop, so the arm can head for the grasp itself.
+  servo toward the grasp for the estimate at that pose. Its candidate steps: the joint
+  velocities that reach the fastest IK solution in one step (within the velocity limits),
+  scaled by each of ``execution.servo_fractions``, and those that head in one step for each IK
+  solution's *standoff* configurations, the TCP ``execution.servo_standoffs`` back along the
+  grasp's approach axis (:func:`~drake_mm.grasp_motion.standoff_configuration`). It takes, of
+  the candidates whose straight joint path, sampled at the collision substeps along the base's
+  path, is collision free with the object at the estimate and at each of its
+  ``execution.servo_sigmas`` shifts, the one that leaves the least grasp time for the
+  estimate — and none (the method's arm command) where every free one leaves more than the
+  arm held. The arm was pre-positioned during the drive; on the last step the robot knows
+  where it will stop, so the arm can head for the grasp itself. (The fractions alone, the
+  servo until 2026-12-25, stopped short of the grasp on almost every last step: the grasp
+  configuration itself lies within the margin of the estimate's shifts, the fingers about
+  the object, so the straight path's end collides; a standoff in front of the grasp is free.)
   The servo is undone where its prediction fails: a later step that neither grasps nor
   servos (the new estimate did not confirm the grasp) moves the arm straight back toward
   where the method left it (within the velocity limits), the base command scaled by the
@@ -68,13 +76,24 @@ from typing import NamedTuple
 import numpy as np
 
 from drake_mm.config import PLANNER_RULES, RULES, ExecutionConfig, check_rules
-from drake_mm.ik_set import IkSetSolver
+from drake_mm.grasp_motion import backoff_transform, standoff_configuration
+from drake_mm.ik_set import IkSet, IkSetSolver
 from drake_mm.se2 import compose
 from drake_mm.station import Station
 from drake_mm.stepped import SteppedScene
-from drake_mm.timing import braking_cap, grasp_time
+from drake_mm.timing import ELBOW, braking_cap, grasp_time, nearest_equivalent
 
 REACH = 1.45  # base-centre distance to the object beyond which |IK| = 0 (IRM radius_max)
+_NO_SOLUTIONS = np.zeros((0, 6))
+_NO_SOLUTIONS.setflags(write=False)
+
+
+class Servo(NamedTuple):
+    """The last-step servo's step (:meth:`Supervisor.servo_command`)."""
+
+    qdot: np.ndarray  # joint velocities (6,)
+    fraction: float  # of the full step toward its target
+    standoff: float  # m back along the approach of its target; 0: the grasp configuration
 
 
 class Command(NamedTuple):
@@ -128,6 +147,7 @@ class Decision:
     grasp_on_stall: bool = False
     grasp_eager: bool = False
     arm_servo: float = 0.0  # the servo fraction used; 0: the method's own arm command
+    servo_standoff: float = 0.0  # m back along the approach the servo headed for; 0: the grasp
     base_lookahead: bool = False
     servo_undo: bool = False  # final_servo's undo: the arm heads back to the method's
     undo_held: bool = False  # ... held instead, no path back being free
@@ -172,8 +192,9 @@ class Supervisor:
         self._stalled = False
         self._handed_arm: np.ndarray | None = None  # the method's arm, taken by the servo
         self._shifts_cache: tuple | None = None
-        self._ik_memo: dict[tuple, np.ndarray] = {}
+        self._ik_memo: dict[tuple, tuple[IkSet | None, np.ndarray]] = {}
         self._nonempty_memo: dict[tuple, bool] = {}
+        self._X_F_Fback = [backoff_transform(station, d) for d in self.config.servo_standoffs]
 
     # -- state ------------------------------------------------------------------------------
     def reset(self, estimate_B: np.ndarray) -> None:
@@ -192,35 +213,37 @@ class Supervisor:
 
     # -- the queries the rules are made of ---------------------------------------------------
     def ik_solutions(self, base_pose, object_pose) -> np.ndarray:
-        """IK solutions (K, 6) at a base pose for an object pose (both planar, in W); the
-        answers of one step are remembered (the rules ask for the same sets repeatedly)."""
+        """IK solutions (K, 6, read-only) at a base pose for an object pose (both planar, in
+        W); the answers of one step are remembered (the rules ask for the same sets
+        repeatedly)."""
+        return self._ik(base_pose, object_pose)[1]
+
+    def _ik(self, base_pose, object_pose) -> tuple[IkSet | None, np.ndarray]:
+        """(the IK set, None out of the arm's reach; its solutions stacked), remembered."""
         base = np.asarray(base_pose, float)
         obj = np.asarray(object_pose, float)
         key = (*base, *obj)
         hit = self._ik_memo.get(key)
         if hit is not None:
             return hit
-        if np.hypot(*(base[:2] - obj[:2])) > REACH:
-            sols = np.zeros((0, 6))
-        else:
-            sols = self.solver.compute(base, obj, reasons=False).all_solutions()
-        sols.setflags(write=False)
-        self._ik_memo[key] = sols
-        return sols
+        ik, sols = None, _NO_SOLUTIONS
+        if np.hypot(*(base[:2] - obj[:2])) <= REACH:
+            ik = self.solver.compute(base, obj, reasons=False)
+            sols = ik.all_solutions()
+            sols.setflags(write=False)
+        self._ik_memo[key] = (ik, sols)
+        return ik, sols
 
-    def estimate_and_shifts(
-        self, sigmas: float | None = None, diagonals: bool = False
-    ) -> list[np.ndarray]:
+    def estimate_and_shifts(self, sigmas: float | None = None) -> list[np.ndarray]:
         """The object estimate in W, then the estimate moved by +-``sigmas`` (default
         ``execution.sigmas``) noise standard deviations along x, y and yaw of the current base
-        frame (up to 7 poses; with ``diagonals`` also along the diagonals of x and y, up to
-        11: :meth:`~drake_mm.noise.PoseNoiseModel.shifts`)."""
+        frame (up to 7 poses: :meth:`~drake_mm.noise.PoseNoiseModel.shifts`)."""
         sigmas = self.config.sigmas if sigmas is None else sigmas
         est, base = self.estimate, self.scene.base_pose
-        key = (sigmas, diagonals, *est, *base)
+        key = (sigmas, *est, *base)
         if self._shifts_cache is not None and self._shifts_cache[0] == key:
             return self._shifts_cache[1]
-        poses = [compose(base, est + d) for d in self.scene.noise.shifts(est, sigmas, diagonals)]
+        poses = [compose(base, est + d) for d in self.scene.noise.shifts(est, sigmas)]
         self._shifts_cache = (key, poses)
         return poses
 
@@ -238,9 +261,8 @@ class Supervisor:
         base = np.asarray(base_pose, float)
         obj = np.asarray(object_pose, float)
         key = (*base, *obj)
-        sols = self._ik_memo.get(key)
-        if sols is not None:
-            return len(sols) > 0
+        if key in self._ik_memo:
+            return len(self.ik_solutions(base, obj)) > 0
         hit = self._nonempty_memo.get(key)
         if hit is None:
             hit = bool(np.hypot(*(base[:2] - obj[:2])) <= REACH) and self.solver.any_solution(
@@ -318,6 +340,29 @@ class Supervisor:
                 return fraction * qdot, float(fraction)
         return np.zeros(6), 0.0
 
+    def servo_margin(self) -> float:
+        """The clearance (m) the servo's path keeps from the object at the estimate:
+        k sigma_xy + k sigma_yaw rho (k = ``execution.servo_sigmas``, sigma at the estimate's
+        distance, rho = ``Station.object_radius``). A point of the object moves by at most
+        |dp| + rho |dyaw| when the object is moved by dp and turned by dyaw, so every object
+        pose within k sigma_xy of the estimate in position *and* k sigma_yaw in yaw misses a
+        path that keeps this clearance."""
+        s_xy, s_yaw = self.scene.noise.sigmas(np.hypot(self.estimate[0], self.estimate[1]))
+        k = self.config.servo_sigmas
+        return k * s_xy + k * s_yaw * self.station.object_radius
+
+    def servo_path_free(self, v: float, omega: float, qdot: np.ndarray) -> bool:
+        """Whether the step under (v, omega, qdot) from here, at its collision substeps, is
+        collision free with the object at the estimate and keeps :meth:`servo_margin` from
+        it (the servo heads for the grasp, next to the object)."""
+        estimate, margin = self.estimate_and_shifts()[0], self.servo_margin()
+        for _, pose, q in self.scene.substep_states(v, omega, qdot):
+            if self.solver.in_collision(pose, estimate, q):
+                return False
+            if margin > 0 and self.solver.robot_clearance(pose, estimate, q, margin) < margin:
+                return False
+        return True
+
     def servo_left(self, end_pose, objects) -> float:
         """Grasp time (s) the full one-step servo toward ``end_pose`` would leave (path
         collisions ignored), for the estimate (``objects[0]``) and the current arm."""
@@ -388,21 +433,47 @@ class Supervisor:
             return None
         return float(v_c[best[1]]), float(w_c[best[1]])
 
-    def servo_command(self, v: float, omega: float) -> tuple[np.ndarray, float] | None:
-        """The last-step arm servo: (qdot (6,), fraction), or None if the check is not
-        predicted to pass after this step, or no fraction's path is free."""
-        sim = self.scene
+    def servo_candidates(self, ik: IkSet, sols: np.ndarray) -> list[Servo]:
+        """The servo's candidate steps toward the grasp of ``ik`` (the IK set for the estimate
+        where the base will stop): the fractions of the full step toward the fastest solution,
+        largest first, then for every solution the one-step heading for each of its standoff
+        configurations (nearest 2 pi-equivalents, the elbow not across +-pi). ``sols``:
+        ``ik``'s solutions, stacked."""
+        st, q = self.station, self.scene.q_arm
+        full = self.servo_velocity(sols)
+        out = [Servo(f * full, float(f), 0.0) for f in sorted(self.config.servo_fractions)[::-1]]
+        for g, grasp in enumerate(ik.grasps):
+            for q_g in grasp.solutions:
+                for d, X_F_Fback in zip(self.config.servo_standoffs, self._X_F_Fback):
+                    q_s = standoff_configuration(st, ik, g, q_g, X_F_Fback)
+                    if q_s is None:
+                        continue
+                    target = nearest_equivalent(q, q_s[None], st.arm_lower, st.arm_upper)[0]
+                    target[ELBOW] = q_s[ELBOW]
+                    out.append(Servo(self.velocity_toward(target), 1.0, float(d)))
+        return out
+
+    def servo_command(self, v: float, omega: float) -> Servo | None:
+        """The last-step arm servo, or None if the check is not predicted to pass after this
+        step, or no candidate that leaves less grasp time than the arm held has a free path."""
+        sim, st = self.scene, self.station
         pred = sim.rest_pose_after(v, omega)
         if not self.grasp_is_robust(base_pose=pred):
             return None
-        # The servo heads for the grasp itself, next to the object: its path is checked with
-        # the wider margin ``execution.servo_sigmas``, the diagonals included.
-        objects = self.estimate_and_shifts(self.config.servo_sigmas, diagonals=True)
-        full = self.servo_velocity(self.ik_solutions(pred, objects[0]))
-        for fraction in self.config.servo_fractions:
-            qdot = fraction * full
-            if not self.path_collides(v, omega, qdot, objects):
-                return qdot, float(fraction)
+        ik, sols = self._ik(pred, self.estimate_and_shifts()[0])
+
+        def left(qdot: np.ndarray) -> float:  # grasp time for the estimate after the step
+            q_end = sim.arm_after_step(qdot)[0]
+            return grasp_time(q_end, sols, self.v_arm, self.a_arm, st.arm_lower, st.arm_upper).time
+
+        held = left(np.zeros(6))
+        candidates = self.servo_candidates(ik, sols)
+        times = [left(c.qdot) for c in candidates]
+        for k in sorted(range(len(candidates)), key=lambda k: times[k]):  # stable: ties keep
+            if times[k] > held:  # the larger fraction, the fractions before the standoffs
+                break
+            if self.servo_path_free(v, omega, candidates[k].qdot):
+                return candidates[k]
         return None
 
     def supervise(self, command: Command) -> tuple[Command, Decision]:
@@ -440,7 +511,7 @@ class Supervisor:
             if servo is not None:
                 if handed is None:
                     self._handed_arm = self.scene.q_arm.copy()
-                qdot, d.arm_servo = servo
+                qdot, d.arm_servo, d.servo_standoff = servo
             elif handed is not None:
                 # The servo's prediction failed: the arm heads back to the method's.
                 v, omega, qdot, d.undo_guard, d.undo_held = self.undo_command(v, omega, handed)

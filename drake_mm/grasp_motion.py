@@ -56,6 +56,33 @@ BRANCH_GAP = 0.6
 Candidate = tuple[np.ndarray, np.ndarray, float, float]
 
 
+def backoff_transform(station: Station, distance: float) -> np.ndarray:
+    """X_F_Fback (4x4): the flange frame of a grasp moved so that the TCP stands ``distance``
+    (m) back along the grasp's approach axis (z of the TCP frame), its orientation kept:
+    flange of the grasp @ X_FT @ (TCP moved back) @ X_TF."""
+    X_FT = station.X_FT.GetAsMatrix4()
+    back = np.eye(4)
+    back[2, 3] = -float(distance)
+    return X_FT @ back @ np.linalg.inv(X_FT)
+
+
+def standoff_configuration(
+    station: Station, ik_set: IkSet, grasp: int, q_grasp: np.ndarray, X_F_Fback: np.ndarray
+) -> np.ndarray | None:
+    """The arm configuration of one grasp solution ``q_grasp`` (of ``ik_set.grasps[grasp]``)
+    backed off by ``X_F_Fback`` (:func:`backoff_transform`): the analytic IK branch of the
+    backed-off flange pose nearest to the solution, wrapped to (-pi, pi]; None when no branch
+    lies within :data:`BRANCH_GAP` of it or within the joint limits."""
+    X_WF = ik_set.grasps[grasp].X_WF @ X_F_Fback
+    q, valid = analytic_ik(np.linalg.inv(ik_set.X_WA) @ X_WF)
+    best, gap = None, BRANCH_GAP
+    for qb in q[valid]:
+        d = float(np.abs(wrap_to_pi(qb - q_grasp)).max())
+        if d < gap and np.all((qb >= station.arm_lower) & (qb <= station.arm_upper)):
+            best, gap = qb, d
+    return best
+
+
 @dc.dataclass(frozen=True)
 class GraspMotion:
     """A planned grasp motion.
@@ -115,14 +142,8 @@ class GraspMotionPlanner:
         self.resolution = cfg.resolution if resolution is None else float(resolution)
         arm = station.scenario.arm
         self.v_max, self.a_max = arm.velocity_limits(), arm.acceleration_limits()
-        X_FT = station.X_FT.GetAsMatrix4()
-        # Flange of a pre-grasp = flange of the grasp @ X_FT @ (TCP moved back by d) @ X_TF,
-        # for d = offset, offset / 2, offset / 4 (the shorter, the less the arm backs off).
-        self._X_F_Fpre = []
-        for d in PREGRASP_FRACTIONS:
-            back = np.eye(4)
-            back[2, 3] = -self.offset * d
-            self._X_F_Fpre.append(X_FT @ back @ np.linalg.inv(X_FT))
+        # d = offset, offset / 2, offset / 4 (the shorter, the less the arm backs off).
+        self._X_F_Fpre = [backoff_transform(station, self.offset * d) for d in PREGRASP_FRACTIONS]
 
     # -- pieces ---------------------------------------------------------------------------------
     def pregrasp_configuration(self, ik_set: IkSet, grasp: int, q_grasp: np.ndarray, k: int = 0):
@@ -130,15 +151,7 @@ class GraspMotionPlanner:
         ``PREGRASP_FRACTIONS[k]`` x ``offset`` (the analytic branch nearest to the solution,
         wrapped to (-pi, pi]); None when no branch lies within :data:`BRANCH_GAP` or the
         joint limits."""
-        st = self.station
-        X_WF = ik_set.grasps[grasp].X_WF @ self._X_F_Fpre[k]
-        q, valid = analytic_ik(np.linalg.inv(ik_set.X_WA) @ X_WF)
-        best, gap = None, BRANCH_GAP
-        for qb in q[valid]:
-            d = float(np.abs(wrap_to_pi(qb - q_grasp)).max())
-            if d < gap and np.all((qb >= st.arm_lower) & (qb <= st.arm_upper)):
-                best, gap = qb, d
-        return best
+        return standoff_configuration(self.station, ik_set, grasp, q_grasp, self._X_F_Fpre[k])
 
     def first_collision(self, base_pose, object_pose, q0: np.ndarray, q1: np.ndarray) -> str:
         """ "" when the straight joint segment q0 -> q1 is collision free (both ends included),

@@ -222,6 +222,14 @@ class IkSetSolver:
         self.checker.set_arm(np.asarray(q_arm, dtype=float))
         return self.checker.in_collision()
 
+    def robot_clearance(self, base_pose, object_pose, q_arm, max_distance: float) -> float:
+        """Smallest signed distance (m) between the object at ``object_pose`` and the robot
+        (arm, gripper, base) at a base pose and arm configuration, capped at
+        ``max_distance``."""
+        self._set_scene(base_pose, object_pose)
+        self.checker.set_arm(np.asarray(q_arm, dtype=float))
+        return self.checker.clearance("object", ("arm", "base"), max_distance)
+
     def count(self, base_pose, object_pose=(0.0, 0.0, 0.0)) -> int:
         """|IK| of a base pose (no reasons kept)."""
         return self.compute(base_pose, object_pose, reasons=False).count

@@ -29,27 +29,16 @@ class PoseNoiseModel:
         d = np.asarray(distance, dtype=float)
         return self.position_per_m * d, self.yaw_per_m * d
 
-    def shifts(
-        self, pose_BO: np.ndarray, sigmas: float, diagonals: bool = False
-    ) -> list[np.ndarray]:
+    def shifts(self, pose_BO: np.ndarray, sigmas: float) -> list[np.ndarray]:
         """Offsets of an object pose seen from the robot (x, y, yaw in the base frame): zero,
         then +-``sigmas`` standard deviations at its distance along x, y and yaw, an axis
         without noise (or ``sigmas`` 0) left out — up to 7 offsets of shape (3,). What the
-        grasp check and its ground-truth counterpart add to a pose to make a grasp robust.
-
-        ``diagonals`` adds the four planar offsets ``sigmas`` sigma_xy along the diagonals of
-        x and y (each axis +-``sigmas`` sigma_xy / sqrt 2): with the axes, eight points of the
-        circle of radius ``sigmas`` sigma_xy — the planar error is isotropic, and a position
-        error beyond the axes' reach in the direction between them is as likely as one along
-        an axis (up to 11 offsets)."""
+        grasp check and its ground-truth counterpart add to a pose to make a grasp robust."""
         s_xy, s_yaw = self.sigmas(np.hypot(pose_BO[0], pose_BO[1]))
         out = [np.zeros(3)]
         for axis, s in ((0, s_xy), (1, s_xy), (2, s_yaw)):
             if s > 0 and sigmas > 0:
                 out += [sign * sigmas * s * np.eye(3)[axis] for sign in (-1.0, 1.0)]
-        if diagonals and s_xy > 0 and sigmas > 0:
-            r = sigmas * s_xy / np.sqrt(2.0)
-            out += [np.array([a * r, b * r, 0.0]) for a in (-1.0, 1.0) for b in (-1.0, 1.0)]
         return out
 
     def observe(self, pose_BO: np.ndarray, rng: np.random.Generator) -> np.ndarray:

@@ -13,6 +13,7 @@ import dataclasses as dc
 
 import numpy as np
 from pydrake.geometry import (
+    Box,
     CollisionFilterDeclaration,
     GeometryId,
     GeometrySet,
@@ -108,6 +109,9 @@ class Station:
         arm_lower, arm_upper: Arm joint limits (rad), shape (6,).
         geometry_group: Collision-geometry id -> one of "base", "arm", "table", "object".
         geometry_body: Collision-geometry id -> "model::body" name.
+        object_radius: The largest horizontal distance (m) of a point of the object's
+            collision geometry from its yaw axis (the object frame's z): how far a point of
+            the object moves, at most, per radian the object turns.
     """
 
     scenario: Scenario
@@ -129,6 +133,7 @@ class Station:
     arm_upper: np.ndarray
     geometry_group: dict[GeometryId, str]
     geometry_body: dict[GeometryId, str]
+    object_radius: float
     visualizer: MeshcatVisualizer | None = None
     meshcat_prefix: str = "visualizer"
 
@@ -143,6 +148,16 @@ class Station:
         q[self.arm_q] = q_arm
         q[self.object_q] = object_pose
         return q
+
+
+def _horizontal_radius(inspector, gid: GeometryId) -> float:
+    """The largest horizontal distance (m) of a point of a box collision geometry from the z
+    axis of its body's frame (a box's farthest points are corners)."""
+    shape, X_BG = inspector.GetShape(gid), inspector.GetPoseInFrame(gid)
+    if not isinstance(shape, Box):
+        raise ValueError(f"the object's collision geometry must be boxes, got a {shape}")
+    corners = np.array(np.meshgrid(*[[-h, h] for h in shape.size() / 2])).reshape(3, -1)
+    return float(np.hypot(*(X_BG.multiply(corners)[:2])).max())
 
 
 def _instance(plant: MultibodyPlant, name: str) -> ModelInstanceIndex:
@@ -270,6 +285,9 @@ def make_station(
     base_body = plant.GetBodyByName("base_link", _instance(plant, "mobile_base"))
     base_shape = inspector.GetShape(plant.GetCollisionGeometriesForBody(base_body)[0])
 
+    object_ids = plant.GetCollisionGeometriesForBody(obj)
+    object_radius = max(_horizontal_radius(inspector, gid) for gid in object_ids)
+
     context = plant.CreateDefaultContext()
     arm_joints = [plant.GetJointByName(j, _instance(plant, "ur5e")) for j in ARM_JOINTS]
     base_joint = plant.GetJointByName("base_planar", _instance(plant, "mobile_base"))
@@ -300,6 +318,7 @@ def make_station(
         arm_upper=np.array([j.position_upper_limits()[0] for j in arm_joints]),
         geometry_group=geometry_group,
         geometry_body=geometry_body,
+        object_radius=object_radius,
         visualizer=visualizer,
         meshcat_prefix=prefix,
     )

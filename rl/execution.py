@@ -68,8 +68,9 @@ class SupervisedEnv(gym.Wrapper):
     Each ``step`` decodes the action, lets the supervisor change the command (veto or fire a
     grasp, replace the base or arm command) and carries out the result; ``info`` gains the
     keys of :class:`~drake_mm.execution.Decision` (``grasp_vetoed``, ``veto_guard``,
-    ``grasp_on_stall``, ``grasp_eager``, ``arm_servo``, ``base_lookahead``, ``servo_undo``,
-    ``undo_held``, ``undo_guard``, ``arm_guard``, ``guard_base``) and ``grasp_by_rule``.
+    ``grasp_on_stall``, ``grasp_eager``, ``arm_servo``, ``servo_standoff``, ``base_lookahead``,
+    ``servo_undo``, ``undo_held``, ``undo_guard``, ``arm_guard``, ``guard_base``) and
+    ``grasp_by_rule``.
     Attributes of the environment read through (``wrapped.scene`` is the environment's
     scene).
 

@@ -27,10 +27,11 @@ def _a(env, v=0.0, w=0.0, arm=None, grasp=-1.0):
     return np.r_[v, w, a, grasp]
 
 
-def _env_at(base_pose, noise=0.0, n=6, **rules) -> SupervisedEnv:
-    """A supervised env with the robot at ``base_pose`` and the object at OBJECT."""
-    env = SupervisedEnv(PreGraspEnv(noise_scale=noise, arm_joints=n), Rules(**rules))
-    env.reset(options={"scene": Scene(0, tuple(base_pose), OBJECT, seed=1)})
+def _env_at(base_pose, noise=0.0, n=6, scenario=None, obj=OBJECT, **rules) -> SupervisedEnv:
+    """A supervised env with the robot at ``base_pose`` and the object at ``obj``."""
+    env = PreGraspEnv(scenario=scenario, noise_scale=noise, arm_joints=n)
+    env = SupervisedEnv(env, Rules(**rules))
+    env.reset(options={"scene": Scene(0, tuple(base_pose), tuple(obj), seed=1)})
     return env
 
 
@@ -163,10 +164,12 @@ def test_eager_grasp_takes_the_first_pose_where_the_check_passes():
         assert info["manip_time"] >= 0 and info["grasp_by_rule"]
 
 
-def _servo_env(pose, noise, servo=True, lookahead=False):
+def _servo_env(pose, noise, servo=True, lookahead=False, scenario=None, obj=OBJECT):
     return _env_at(
         pose,
         noise=noise,
+        scenario=scenario,
+        obj=obj,
         grasp_check=True,
         eager_grasp=True,
         final_servo=servo,
@@ -174,23 +177,78 @@ def _servo_env(pose, noise, servo=True, lookahead=False):
     )
 
 
-def _servo_objects(env) -> list[np.ndarray]:
-    """The object poses (W) the servo's path must miss, computed here from the noise model's
-    numbers: the estimate, and the estimate moved by k = ``execution.servo_sigmas`` sigma_xy
-    along +-x, +-y and the four diagonals of the base frame (k sigma_xy / sqrt 2 on each axis),
-    and by +-k sigma_yaw in yaw."""
-    est, base, noise = env.supervisor.estimate, env.scene.base_pose, env.scenario.noise
-    d = np.hypot(est[0], est[1])
-    k = EXEC.servo_sigmas
-    s, s_yaw = noise.position_per_m * d, noise.yaw_per_m * d
-    offsets = [(0.0, 0.0, 0.0)]
-    if s > 0:
-        offsets += [(k * s, 0, 0), (-k * s, 0, 0), (0, k * s, 0), (0, -k * s, 0)]
-        r = k * s / np.sqrt(2.0)
-        offsets += [(a * r, b * r, 0) for a in (-1, 1) for b in (-1, 1)]
-    if s_yaw > 0:
-        offsets += [(0, 0, k * s_yaw), (0, 0, -k * s_yaw)]
-    return [compose(base, est + np.array(o, float)) for o in offsets]
+#: The object's collision box is 5 x 5 cm about its yaw axis (models/object.urdf): a point
+#: of it lies at most 2.5 sqrt 2 cm from that axis.
+OBJECT_RADIUS = 0.025 * np.sqrt(2.0)
+
+
+def _servo_margin(env, estimate_B) -> float:
+    """The clearance the servo's path must keep from the object at the estimate (base frame),
+    computed here from the noise model's numbers: k sigma_xy + k sigma_yaw * OBJECT_RADIUS at
+    the estimate's distance (k = ``execution.servo_sigmas``)."""
+    noise, d, k = env.scenario.noise, np.hypot(*estimate_B[:2]), EXEC.servo_sigmas
+    return k * noise.position_per_m * d + k * noise.yaw_per_m * d * OBJECT_RADIUS
+
+
+def _robot_object_distance(env, base_pose, object_pose, q_arm, cap) -> float:
+    """The smallest signed distance between the object and the robot, straight from Drake's
+    SceneGraph on a context of its own, the pairs told apart by model instance (capped)."""
+    st = env.station
+    plant, ctx = st.plant, st.diagram.CreateDefaultContext()
+    plant_ctx = plant.GetMyMutableContextFromRoot(ctx)
+    plant.SetPositions(plant_ctx, st.full_q(base_pose, q_arm, object_pose))
+    query = plant.get_geometry_query_input_port().Eval(plant_ctx)
+    inspector = query.inspector()
+
+    def model(gid):
+        return plant.GetModelInstanceName(
+            plant.GetBodyFromFrameId(inspector.GetFrameId(gid)).model_instance()
+        )
+
+    best = cap
+    for pair in query.ComputeSignedDistancePairwiseClosestPoints(cap):
+        names = {model(pair.id_A), model(pair.id_B)}
+        if "object" in names and names & {"ur5e", "gripper", "mobile_base"}:
+            best = min(best, pair.distance)
+    return best
+
+
+def _substeps(env, base_pose, q_arm, v, w, qdot):
+    """(base pose, arm) at each collision substep of the step under (v, w, qdot) from
+    ``base_pose`` and ``q_arm``: the exact unicycle, the arm linear, clipped to its limits."""
+    sim, st = env.scene, env.station
+    for k in range(1, sim.substeps + 1):
+        t = sim.dt * k / sim.substeps
+        q = np.clip(q_arm + qdot * t, st.arm_lower, st.arm_upper)
+        yield integrate_unicycle(base_pose, v, w, t), q
+
+
+def _servo_path_free(env, state, v, w, qdot) -> bool:
+    """Whether the servo may take the step under (v, w, qdot) from ``state`` (base pose, arm,
+    estimate in the base frame): at every collision substep no collision with the object at
+    the estimate, and the robot at least :func:`_servo_margin` from it."""
+    base, q_arm, estimate_B = state
+    solver, margin = IkSetSolver(env.station), _servo_margin(env, estimate_B)
+    estimate = compose(base, estimate_B)
+    for pose, q in _substeps(env, base, q_arm, v, w, qdot):
+        if solver.in_collision(pose, estimate, q):
+            return False
+        if margin > 0 and _robot_object_distance(env, pose, estimate, q, margin) < margin:
+            return False
+    return True
+
+
+def _moved_objects(env, state, n, rng) -> list[np.ndarray]:
+    """``n`` object poses (W) drawn within k sigma_xy of the estimate of ``state`` in position
+    and k sigma_yaw in yaw (k = ``execution.servo_sigmas``), a third on the rim of both."""
+    base, _, est = state
+    noise, d, k = env.scenario.noise, np.hypot(*est[:2]), EXEC.servo_sigmas
+    r = k * noise.position_per_m * d * np.sqrt(rng.uniform(size=n))
+    r[: n // 3] = k * noise.position_per_m * d
+    phi = rng.uniform(0, 2 * np.pi, n)
+    yaw = k * noise.yaw_per_m * d * rng.choice([-1.0, 1.0], n)
+    yaw[n // 3 :] *= rng.uniform(size=n - n // 3)
+    return [compose(base, est + o) for o in np.c_[r * np.cos(phi), r * np.sin(phi), yaw]]
 
 
 def _path_collides(env, v, w, qdot, objects=None) -> bool:
@@ -208,46 +266,95 @@ def _path_collides(env, v, w, qdot, objects=None) -> bool:
     return False
 
 
-@pytest.mark.parametrize("noise", [0.0, 1.0])
-def test_final_servo_heads_for_the_grasp_on_the_predicted_last_step(noise):
+def _tcp_in_grasp_frames(st, base_pose, q_arm, object_pose) -> list:
+    """X_GT (Drake FK) of the TCP in every grasp frame of the object at ``object_pose``."""
+    plant = st.plant
+    ctx = plant.CreateDefaultContext()
+    plant.SetPositions(ctx, st.full_q(base_pose, q_arm, object_pose))
+    tcp = st.frames["tcp"]
+    return [plant.CalcRelativeTransform(ctx, st.frames[f"grasp_{n}"], tcp) for n in st.grasp_names]
+
+
+#: An arm fast enough (8 rad/s) to reach any servo target in one step, the object turned so
+#: that the servo heads for a standoff: where the standoff is reached, Drake FK checks it.
+FAST_ARM = "{arm: {velocity_max: 8.0}}"
+
+
+@pytest.mark.parametrize(
+    "noise, arm, obj", [(0.0, "", OBJECT), (1.0, "", OBJECT), (1.0, FAST_ARM, (0.0, 0.0, 0.0))]
+)
+def test_final_servo_heads_for_the_grasp_on_the_predicted_last_step(noise, arm, obj):
     """Driving straight in with pi_arm still: on the step after which the robust check is
-    predicted to pass, the arm moves toward the fastest IK solution for the estimate at the
-    predicted pose (the largest fraction of the one-step servo whose path misses the estimate
-    and its ``servo_sigmas`` shifts, diagonals included), and on no other step; the episode
-    then grasps sooner after the base stops than without the servo."""
-    env = _servo_env((-1.9, 0.0, 0.0), noise)
+    predicted to pass, and on no other step, the arm servos toward the grasp for the estimate
+    at the predicted pose. Against an independent reference: its path misses the estimate and
+    its ``servo_sigmas`` shifts (diagonals included); it leaves no more grasp time for the
+    estimate than the arm held, nor than any free fraction of the straight step toward the
+    fastest IK solution (the servo before its standoffs, recomputed here); where it heads for
+    a standoff and gets there, Drake FK puts the TCP that far back along a grasp's approach
+    axis, in the grasp's orientation. The episode then grasps sooner after the base stops
+    than without the servo."""
+    scenario = load_scenario(scenario_text=arm) if arm else None
+    env = _servo_env((-1.9, 0.0, 0.0), noise, scenario=scenario, obj=obj)
     st, sim, sup = env.station, env.scene, env.supervisor
     v = 0.5 * env.scenario.base.v_max  # a_v = 0
-    servoed = 0
+    servoed = standoffs = 0
+
+    def left(q, sols):
+        return grasp_time(q, sols, env.v_arm, env.a_arm, st.arm_lower, st.arm_upper).time
+
     for _ in range(env.horizon):
         q0 = sim.q_arm.copy()
         pred = integrate_unicycle(sim.base_pose, v, 0.0, sim.dt)
         predicted = not sup.grasp_is_robust() and sup.grasp_is_robust(base_pose=pred)
-        expected = None
         if predicted:
-            sols = IkSetSolver(st).compute(pred, sup.estimate_and_shifts()[0], reasons=False)
-            sols = sols.all_solutions()
+            state = (sim.base_pose.copy(), q0, sup.estimate.copy())
+            estimate = compose(sim.base_pose, sup.estimate)
+            sols = IkSetSolver(st).compute(pred, estimate, reasons=False).all_solutions()
             target = grasp_time(q0, sols, env.v_arm, env.a_arm, st.arm_lower, st.arm_upper).target
             full = np.clip((target - q0) / sim.dt, -env.v_arm, env.v_arm)
-            objects = _servo_objects(env)
             free = [
-                f
-                for f in EXEC.servo_fractions
-                if not _path_collides(env, v, 0.0, f * full, objects)
+                f for f in EXEC.servo_fractions if _servo_path_free(env, state, v, 0.0, f * full)
             ]
-            if free:
-                expected = (max(free), q0 + max(free) * full * sim.dt)
+            best_fraction = min((left(q0 + f * full * sim.dt, sols) for f in free), default=None)
         _, _, term, trunc, info = env.step(_a(env, 0.0, 0.0, grasp=-1.0))
         if term or trunc:
             break
-        if expected is None:
+        if not predicted or info["arm_servo"] == 0.0:
             assert info["arm_servo"] == 0.0 and np.array_equal(sim.q_arm, q0)
-        else:
-            servoed += 1
-            assert info["arm_servo"] == expected[0]
-            np.testing.assert_allclose(sim.q_arm, expected[1], atol=1e-12)
+            # No servo on a predicted step: no free fraction leaves less than the arm held.
+            assert not predicted or best_fraction is None or best_fraction >= left(q0, sols)
+            continue
+        servoed += 1
+        qdot = (sim.q_arm - q0) / sim.dt
+        assert _servo_path_free(env, state, v, 0.0, qdot)
+        # What the margin is for: no object pose within its sigmas touches the path.
+        solver = IkSetSolver(st)
+        for obj_pose in _moved_objects(env, state, 30, np.random.default_rng(servoed)):
+            for pose, q in _substeps(env, state[0], q0, v, 0.0, qdot):
+                assert not solver.in_collision(pose, obj_pose, q), (obj_pose, pose)
+        # grasp_time is a min over piecewise-smooth times of joint gaps; the arm lands on
+        # q0 + qdot dt to a few ulps (~1e-15 rad), which moves a time by ~1e-13 s at the
+        # accelerating start (t ~ sqrt(gap)): 1e-9 s is far above that, far below any step.
+        assert left(sim.q_arm, sols) <= left(q0, sols) + 1e-9
+        if best_fraction is not None:
+            assert left(sim.q_arm, sols) <= best_fraction + 1e-9
+        d = info["servo_standoff"]
+        assert d == 0.0 or d in EXEC.servo_standoffs
+        if d > 0 and np.all(np.abs(qdot) < env.v_arm - 1e-9):  # not clipped: reached
+            standoffs += 1
+            X_GT = _tcp_in_grasp_frames(st, pred, sim.q_arm, estimate)
+            # Analytic IK and Drake FK of the same kinematics agree to ~1e-12 m / rad over
+            # ~1 m of arm (tests/test_kinematics.py); 1e-8 leaves four orders of magnitude.
+            assert any(
+                np.allclose(X.translation(), [0.0, 0.0, -d], atol=1e-8)
+                and X.rotation().ToAngleAxis().angle() < 1e-8
+                for X in X_GT
+            ), [X.translation() for X in X_GT]
     assert servoed >= 1 and info["grasp_eager"] and info["success"], info
-    plain_info = _finish(_servo_env((-1.9, 0.0, 0.0), noise, servo=False), _a(env, 0.0, 0.0))
+    if arm:
+        assert standoffs >= 1, "the fast arm must reach a standoff"
+    plain = _servo_env((-1.9, 0.0, 0.0), noise, servo=False, scenario=scenario, obj=obj)
+    plain_info = _finish(plain, _a(env, 0.0, 0.0))
     assert plain_info["nav_time"] == info["nav_time"]  # the same drive, the arm apart
     assert info["manip_time"] < plain_info["manip_time"]
 

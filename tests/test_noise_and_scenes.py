@@ -48,26 +48,6 @@ def test_shifts_are_k_sigma_along_each_axis_of_the_base_frame():
     assert len(PoseNoiseModel(0.0, 0.0).shifts(np.array([1.0, 0, 0]), 2.0)) == 1
 
 
-def test_diagonal_shifts_complete_eight_points_of_the_k_sigma_circle():
-    # d = 1 m: sigma_xy = 0.02 m; 3 sigma: the circle of radius 0.06 m.
-    model = PoseNoiseModel(0.02, 0.03)
-    pose = np.array([0.6, 0.8, 1.0])
-    plain, ring = model.shifts(pose, 3.0), model.shifts(pose, 3.0, diagonals=True)
-    assert len(ring) == 11
-    np.testing.assert_array_equal(ring[:7], plain)  # the axes first, as without
-    r = 0.06 / np.sqrt(2.0)
-    expected = [(-r, -r, 0), (-r, r, 0), (r, -r, 0), (r, r, 0)]
-    # Each offset is 3 * 0.02 * hypot(0.6, 0.8) / sqrt 2: a few roundings of a number near 0.04,
-    # below 1e-17 on any libm within several ulp; 1e-12 fails on any wrong sign or radius.
-    np.testing.assert_allclose(ring[7:], expected, rtol=0, atol=1e-12)
-    # The eight planar offsets lie on the 3 sigma circle: hypot of the offsets above adds ~1 ulp
-    # of 0.06 (~1e-17), so the same 1e-12 holds on any CPU and fails on a wrong radius.
-    planar = np.hypot(*np.array(ring[1:5] + ring[7:])[:, :2].T)
-    np.testing.assert_allclose(planar, 0.06, rtol=0, atol=1e-12)
-    # Without planar noise there is no diagonal to add.
-    assert len(PoseNoiseModel(0.0, 0.03).shifts(pose, 3.0, diagonals=True)) == 3
-
-
 def test_same_seed_same_scenes_and_prefix_stable():
     cfg = SamplerConfig()
     a, b = sample_scenes(cfg, 50, seed=7), sample_scenes(cfg, 50, seed=7)

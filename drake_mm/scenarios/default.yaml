@@ -89,7 +89,8 @@ default:
     sigmas: 2.0                 # grasp check margin, noise standard deviations
     stall_distance: 0.01        # m in one control step: the base has stopped
     servo_fractions: [1.0, 0.75, 0.5, 0.25]
-    servo_sigmas: 3.0           # the servo's path margin, noise std devs (x, y, yaw, xy diagonals)
+    servo_standoffs: [0.04, 0.06, 0.08, 0.10, 0.12, 0.14]  # m back along the approach
+    servo_sigmas: 3.0           # the servo path's margin: every pose within 3 sigma misses it
     lookahead_grid: [3, 5]      # (a_v, a_omega) values the base lookahead tries
   # The closed-loop simulation in Drake's Simulator (drake_mm/sim, drake-mm simulate).
   sim:
