@@ -461,6 +461,8 @@ class Supervisor:
         if not self.grasp_is_robust(base_pose=pred):
             return None
         ik, sols = self._ik(pred, self.estimate_and_shifts()[0])
+        if ik is None or not len(sols):  # not after a passing check; for the type checker
+            return None
 
         def left(qdot: np.ndarray) -> float:  # grasp time for the estimate after the step
             q_end = sim.arm_after_step(qdot)[0]
