@@ -63,6 +63,8 @@ def train_config(args):
         cfg.alpha2_scale = args.alpha2_scale
     if getattr(args, "alpha6_scale", None) is not None:
         cfg.alpha6_scale = args.alpha6_scale
+    if getattr(args, "layer2_veto_scale", None) is not None:
+        cfg.layer2_veto_scale = args.layer2_veto_scale
     if getattr(args, "ent_coef_init", None) is not None:
         cfg.ent_coef_init = args.ent_coef_init
     if getattr(args, "layer1_shaping", None) is not None:
@@ -545,6 +547,13 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="layer 3 trains with the arm-collision penalty rewards.alpha6 times this "
         "(default 3; 1: the scenario's, the paper's -5e4, as it is)",
+    )
+    tr.add_argument(
+        "--layer2-veto-scale",
+        type=float,
+        default=None,
+        help="under --execution ours with the veto penalty, layer 2 pays this times alpha4 "
+        "for a grasp decision the check vetoes (default 1: what a failed grasp costs)",
     )
     tr.add_argument(
         "--layer1-shaping",

@@ -276,11 +276,11 @@ class GraspLayerEnv(_Layer):
             for one that fails, instead of alpha4 |IK| (which pays pi_grasp for driving on
             while the IK set grows).
         veto_penalty: Under the execution rules, a grasp decision that the grasp check vetoes
-            pays -alpha4, what a failed grasp costs with ``grasp_success`` (the term
-            ``vetoed``; the episode goes on, as the robot does). Without it an attempt the
-            check refuses is free, and pi_grasp learns to try at every step near the table,
-            leaving the decision to the check: the same policy executed without the rules
-            then grasps early.
+            pays -``veto_penalty`` alpha4 (1, True: what a failed grasp costs with
+            ``grasp_success``; the term ``vetoed``; the episode goes on, as the robot does).
+            Without it (0, False) an attempt the check refuses is free, and pi_grasp learns
+            to try at every step near the table, leaving the decision to the check: the same
+            policy executed without the rules then grasps early.
     """
 
     terms: tuple[str, ...] = ("grasp_ik", "no_grasp")
@@ -292,14 +292,14 @@ class GraspLayerEnv(_Layer):
         wait_penalty: bool = False,
         wait_sigmas: float | None = None,
         grasp_success: bool = False,
-        veto_penalty: bool = False,
+        veto_penalty: float = 0.0,
     ):
         super().__init__(env)
         if wait_penalty:
             self.terms = (*self.terms, "wait")
         if veto_penalty:
             self.terms = (*self.terms, "vetoed")
-        self.veto_penalty = veto_penalty
+        self.veto_penalty = float(veto_penalty)
         self.wait_sigmas = wait_sigmas
         self.grasp_success = grasp_success
         self.pi_base = pi_base
@@ -326,7 +326,8 @@ class GraspLayerEnv(_Layer):
             alpha4 = self.env.rw.alpha4
             info["terms"]["grasp_ik"] = alpha4 if info["success"] else -alpha4
         if self.veto_penalty:  # grasp_vetoed: the execution rules' decision (absent: none)
-            info["terms"]["vetoed"] = -self.env.rw.alpha4 if info.get("grasp_vetoed") else 0.0
+            vetoed = info.get("grasp_vetoed")
+            info["terms"]["vetoed"] = -self.veto_penalty * self.env.rw.alpha4 if vetoed else 0.0
         return self._layer_obs(), self._reward(info), terminated, truncated, info
 
 

@@ -65,7 +65,7 @@ def make_layer_env(
     wait_sigmas: float | None = None,
     grasp_success: bool = False,
     arm_pregrasp: bool = False,
-    veto_penalty: bool = False,
+    veto_penalty: float = 0.0,
     reach_shaping: float = 0.0,
     reach_hold: int = 0,
     gamma: float = 0.95,
@@ -88,8 +88,8 @@ def make_layer_env(
             (:class:`GraspLayerEnv`); None: the environment's wait term.
         grasp_success: Layer 2's grasp term +-alpha4 for success / failure instead of
             alpha4 |IK| (:class:`GraspLayerEnv`).
-        veto_penalty: Layer 2 pays -alpha4 for a grasp decision the execution rules veto
-            (:class:`GraspLayerEnv`).
+        veto_penalty: Layer 2 pays -``veto_penalty`` alpha4 for a grasp decision the
+            execution rules veto (:class:`GraspLayerEnv`; True: 1).
         arm_pregrasp: Layer 3's eqs. (6), (7) toward the pre-grasp configurations
             (:class:`ArmLayerEnv`'s ``pregrasp``).
         reach_shaping: Layer 1's shaping weight C toward the nearest base pose robust by the

@@ -277,9 +277,13 @@ def test_layer3_pregrasp_targets_stand_back_along_the_approach_and_pay_eq6_there
     assert 0.0 < paid[False] < sc.rewards.alpha5
 
 
-def test_layer2_veto_penalty_charges_alpha4_for_each_vetoed_grasp_and_the_episode_goes_on():
+@pytest.mark.parametrize("penalty, charged", [(True, 1.0), (0.25, 0.25)])
+def test_layer2_veto_penalty_charges_alpha4_for_each_vetoed_grasp_and_the_episode_goes_on(
+    penalty, charged
+):
     """Under the execution rules, pi_grasp's grasp where the check refuses it is vetoed (the
-    robot drives on): with ``veto_penalty`` layer 2 pays -alpha4 for it. At the start pose
+    robot drives on): with ``veto_penalty`` layer 2 pays -alpha4 for it (times a scale,
+    ``train --layer2-veto-scale``, where one is given). At the start pose
     (2.5-3 m from the object, beyond the UR5e's reach) no IK set exists for any estimate, so
     the first grasp is vetoed whatever the check computes; without the rules it is carried out
     and the episode ends."""
@@ -290,7 +294,10 @@ def test_layer2_veto_penalty_charges_alpha4_for_each_vetoed_grasp_and_the_episod
     sc = Scenario()
     alpha4, scale = sc.rewards.alpha4, sc.rewards.scale
     layer = GraspLayerEnv(
-        make_env(sc, execution="ours"), frozen(_shipped(1)), grasp_success=True, veto_penalty=True
+        make_env(sc, execution="ours"),
+        frozen(_shipped(1)),
+        grasp_success=True,
+        veto_penalty=penalty,
     )
     assert "vetoed" in layer.terms
     vetoes = 0
@@ -299,7 +306,8 @@ def test_layer2_veto_penalty_charges_alpha4_for_each_vetoed_grasp_and_the_episod
         for step in range(sc.control.horizon):
             _, reward, term, trunc, info = layer.step(np.array([1.0]))  # grasp at every step
             assert info["grasp_vetoed"] or step > 0  # out of reach at the start
-            assert info["terms"]["vetoed"] == (-alpha4 if info["grasp_vetoed"] else 0.0)
+            # -charged * alpha4: a scale of 1 or 1/4 times 1e5 is exact in binary.
+            assert info["terms"]["vetoed"] == (-charged * alpha4 if info["grasp_vetoed"] else 0.0)
             assert not (info["grasp_vetoed"] and term)  # a vetoed grasp drives on
             assert reward == pytest.approx(scale * sum(info["terms"][t] for t in layer.terms))
             vetoes += info["grasp_vetoed"]

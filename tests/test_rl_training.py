@@ -556,6 +556,9 @@ def test_train_s_default_is_the_lever_set_and_the_paper_s_is_one_flag_each(tmp_p
     assert (cfg.layer1_reach, cfg.layer2_wait_robust, cfg.layer2_grasp_success) == (1, 1, 1)
     assert cfg.steps_per_layer == [60_000, 20_000, 100_000] and cfg.alpha2_scale == 3.0
     assert cfg.layer2_veto_penalty and (cfg.layer1_hold, cfg.alpha6_scale) == (3, 3.0)
+    assert cfg.layer_env_kwargs(Scenario())["veto_penalty"] == cfg.layer2_veto_scale == 1.0
+    scaled = train_config(parser.parse_args(["train", "--layer2-veto-scale", "0.5"]))
+    assert scaled.layer_env_kwargs(Scenario())["veto_penalty"] == 0.5
     assert cfg.train_without == ["final_servo", "base_lookahead", "arm_guard"]
     paper_flags = "--no-layer1-reach --no-layer2-wait-robust --no-layer2-grasp-success"
     paper_flags += " --no-layer2-veto-penalty --alpha2-scale 1 --alpha6-scale 1"
@@ -564,6 +567,7 @@ def test_train_s_default_is_the_lever_set_and_the_paper_s_is_one_flag_each(tmp_p
     assert not (paper.layer1_reach or paper.layer2_wait_robust or paper.layer2_grasp_success)
     assert paper.layer1_hold == 0 and paper.alpha6_scale == 1.0  # no reach: no hold past it
     assert not paper.layer2_veto_penalty and paper.train_without == []
+    assert paper.layer_env_kwargs(Scenario())["veto_penalty"] == 0.0
     scenario = Scenario()
     assert paper.training_scenario(scenario) is scenario
     # alpha2 is the only reward that changes (alpha6 at 1), by the factor asked for, and the

@@ -35,7 +35,8 @@ Beyond the paper (the shipped six-joint ``ours``; each a ``TrainConfig`` field):
   where the grasp is robust itself rather than trying at every step and leaving it to the
   check (no effect under ``"none"``, where nothing is vetoed). On by default since lever 7
   (below); alone (with the lookahead in training) it made the hybrid slower and less reliable
-  (the levers README's "Lever 6").
+  (the levers README's "Lever 6"). ``layer2_veto_scale`` (``train --layer2-veto-scale``,
+  default 1) scales that penalty: -scale alpha4.
 * ``train_without = ["final_servo", "base_lookahead", "arm_guard"]``: under ``execution =
   "ours"`` the layers train without these rules of the scenario (``ours`` adds them at
   execution, on top of the policy): the lookahead replaces pi_base's command and the servo
@@ -119,6 +120,7 @@ RANGES: dict[str, tuple[Range, str]] = {
     "ent_coef_init": (Range(1e-6, 100.0), "--ent-coef-init"),
     "layer1_shaping": (Range(0.0, 100.0), "--layer1-shaping"),
     "layer1_hold": (_int(0, 100), "--layer1-hold"),
+    "layer2_veto_scale": (Range(0.0, 100.0), "--layer2-veto-scale"),
 }
 
 #: Fields added after runs were recorded, with the value those runs trained with: a
@@ -131,6 +133,7 @@ ADDED_FIELDS: dict[str, object] = {
     "layer1_shaping": 0.0,
     "layer1_hold": 0,
     "alpha6_scale": 1.0,
+    "layer2_veto_scale": 1.0,
 }
 
 #: The rules ``train --execution ours`` leaves out by default (:attr:`TrainConfig.train_without`):
@@ -155,6 +158,7 @@ class TrainConfig:
     layer2_wait_robust: bool = True
     layer2_grasp_success: bool = True
     layer2_veto_penalty: bool = True
+    layer2_veto_scale: float = 1.0
     layer3_pregrasp: bool = False
     select_best: bool = True
     learning_rate: float = 1e-4
@@ -292,7 +296,7 @@ class TrainConfig:
             "reach_sigmas": sigmas if self.layer1_reach else None,
             "wait_sigmas": sigmas if self.layer2_wait_robust else None,
             "grasp_success": self.layer2_grasp_success,
-            "veto_penalty": self.layer2_veto_penalty,
+            "veto_penalty": self.layer2_veto_scale if self.layer2_veto_penalty else 0.0,
             "arm_pregrasp": self.layer3_pregrasp,
             "reach_shaping": self.layer1_shaping,
             "reach_hold": self.layer1_hold,
