@@ -298,7 +298,7 @@ def test_selected_model_is_the_best_validated_checkpoint(tmp_path, execution):
 def test_layer3_without_shaping_on_another_runs_lower_layers(tmp_path):
     import shutil
 
-    from rl.policy import DEFAULT_POLICY_3J, LayeredPolicy
+    from rl.policy import DEFAULT_POLICY, DEFAULT_POLICY_3J, LayeredPolicy
 
     src = tmp_path / "src"
     for k in (1, 2):
@@ -315,6 +315,18 @@ def test_layer3_without_shaping_on_another_runs_lower_layers(tmp_path):
     assert params_hash(load_layer_policy(out / "layer1")) == params_hash(
         load_layer_policy(src / "layer1")
     )
+    # Another source's layer 2 must not replace the one ``out`` now holds (it would destroy a
+    # trained layer): refused before anything is written, the layer as it was.
+    other = tmp_path / "other"
+    shutil.copytree(src, other)
+    for f in ("policy.pt", "policy.json"):  # the six-joint policy's pi_grasp: same spaces
+        shutil.copy(DEFAULT_POLICY / "layer2" / f, other / "layer2" / f)
+    held = (out / "layer2" / "policy.pt").read_bytes()
+    with pytest.raises(ValueError, match=r"layer2 holds a layer 2 of its own"):
+        train_pipeline(out, Scenario(), cfg, layers=(3,), progress=False, lower_from=other)
+    assert (out / "layer2" / "policy.pt").read_bytes() == held
+    # The same source again is no replacement.
+    train_pipeline(out, Scenario(), cfg, layers=(3,), progress=False, lower_from=src)
 
 
 def test_a_layer_trained_on_another_runs_lower_layer_equals_the_whole_run(tmp_path):

@@ -236,6 +236,25 @@ def _check_lower_from(src: Path, needed: list[int]) -> None:
             )
 
 
+def _check_not_replacing(out: Path, k: int, policy, src: Path) -> None:
+    """Raises ValueError where ``out`` already holds a layer ``k`` policy other than
+    ``policy`` (``--lower-from src``'s): copying src's in would destroy a trained layer."""
+    folder = out / f"layer{k}"
+    if not (folder / "policy.json").is_file():
+        return
+    try:
+        held = load_layer_policy(folder)
+    except CheckpointError:
+        return  # unreadable: nothing a copy could lose that a retraining would not
+    held = held.policy if hasattr(held, "policy") else held
+    if params_hash(held) != params_hash(policy):
+        raise ValueError(
+            f"train: {folder} holds a layer {k} of its own, not the one of --lower-from {src}; "
+            f"training on --lower-from's would replace it. Give another --out, or train on "
+            f"{out}'s own layers (without --lower-from)"
+        )
+
+
 def _load_lower_from(src: Path, k: int):
     """Layer ``k`` of another run (``--lower-from``), for acting only: its policy.pt +
     policy.json; the run's SB3 zips go through pickle and are refused with how to convert
@@ -297,6 +316,7 @@ def train_pipeline(
         lower[k] = _load_lower_from(src, k)
         check_policy_spaces(lower[k], f"layer{k}", cfg.arm_joints, src / f"layer{k}")
         pol = lower[k].policy if hasattr(lower[k], "policy") else lower[k]
+        _check_not_replacing(out, k, pol, src)
         save_policy(pol, out / f"layer{k}" / "policy")  # ``out``: a complete policy folder
     records: dict = {}
     write_manifest(out, command, cfg, src, records, scenario)  # train.json describes what runs
