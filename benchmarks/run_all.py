@@ -427,6 +427,50 @@ def bench_guard(quick: bool) -> list[tuple[str, float, str]]:
     return rows
 
 
+def bench_servo(quick: bool) -> list[tuple[str, float, str]]:
+    """The cost of the last-step servo's standoff candidates (``execution.servo_standoffs``):
+    ``ours`` (the shipped policy) and ``mnmm-servo`` evaluated on the same scenes of the lever
+    seed 777 (one process) with today's servo and with the standoffs off (the fractions
+    alone, the same clearance check), twice each in turn, the faster run kept."""
+    from drake_mm.config import load_scenario
+    from drake_mm.evaluation import EvaluationConfig, evaluate
+
+    n = 20 if quick else 100
+    methods = ["ours", "mnmm-servo"]
+    cfg = EvaluationConfig(methods=methods, episodes=n, seed=777, workers=1)
+    scenarios = {
+        "standoffs": load_scenario(None, None, None),
+        "fractions": load_scenario(None, None, "{execution: {servo_standoffs: []}}"),
+    }
+    wall = dict.fromkeys(scenarios, np.inf)
+    summary = {}
+    for _ in range(2):
+        for label, scenario in scenarios.items():
+            t0 = time.perf_counter()
+            summary[label] = evaluate(cfg, scenario, progress=False)
+            wall[label] = min(wall[label], time.perf_counter() - t0)
+    rows = [
+        (
+            f"evaluate {n} scenes x {', '.join(methods)}, the servo with standoffs",
+            wall["standoffs"],
+            "s",
+        ),
+        ("same, the servo's fractions alone", wall["fractions"], "s"),
+    ]
+    parts = []
+    for m in methods:
+        t = {k: summary[k]["methods"][m]["total_time"]["mean"] for k in summary}
+        parts.append(f"{m} {t['standoffs']:.2f} s vs {t['fractions']:.2f} s")
+        rows += [(f"{m} mean total time, with standoffs", t["standoffs"], "s (mean)")]
+        rows += [(f"{m} mean total time, fractions alone", t["fractions"], "s (mean)")]
+    print(
+        f"\nservo, {n} scenes of seed 777 x {', '.join(methods)}: {wall['standoffs']:.1f} s with "
+        f"the standoffs against {wall['fractions']:.1f} s without "
+        f"({wall['standoffs'] / wall['fractions']:.2f}x the time); " + "; ".join(parts)
+    )
+    return rows
+
+
 def bench_bpnet(quick: bool) -> list[tuple[str, float, str]]:
     """BP-Net's stage of ``train`` on 2 cores (``--workers 2``) against one core: its data
     (episodes of the shipped layers 1-2) on two worker processes against one process, and one
@@ -485,6 +529,7 @@ BENCHMARKS = {
     "eval": bench_eval,
     "bpnet": bench_bpnet,
     "guard": bench_guard,
+    "servo": bench_servo,
 }
 
 
