@@ -11,6 +11,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import argparse  # noqa: E402
+import functools  # noqa: E402
 import platform  # noqa: E402
 import time  # noqa: E402
 
@@ -377,6 +378,18 @@ def bench_eval(quick: bool) -> list[tuple[str, float, str]]:
     ]
 
 
+def _interleaved(runs: dict, repeats: int = 2) -> tuple[dict, dict]:
+    """Each of ``runs`` (label -> a call) ``repeats`` times in turn: (the fastest wall time
+    per label, the last result per label)."""
+    wall, out = dict.fromkeys(runs, np.inf), {}
+    for _ in range(repeats):
+        for label, run in runs.items():
+            t0 = time.perf_counter()
+            out[label] = run()
+            wall[label] = min(wall[label], time.perf_counter() - t0)
+    return wall, out
+
+
 def bench_guard(quick: bool) -> list[tuple[str, float, str]]:
     """The cost of the arm guard's check of an arm at rest carried by a moving base (the
     `-servo` planners' driving steps): ``mnmm-servo`` and ``pbp-servo`` evaluated on the same
@@ -398,15 +411,18 @@ def bench_guard(quick: bool) -> list[tuple[str, float, str]]:
     methods = ["mnmm-servo", "pbp-servo"]
     cfg = EvaluationConfig(methods=methods, episodes=n, seed=777, workers=1)
     scenario = load_scenario(None, None, None)
-    wall = {"checked": np.inf, "reference": np.inf}
-    summary = {}
+
+    def run_with(fn):
+        def run():
+            Supervisor.guard_command = fn
+            return evaluate(cfg, scenario, progress=False)
+
+        return run
+
     try:
-        for _ in range(2):
-            for label, fn in (("checked", checked), ("reference", unchecked)):
-                Supervisor.guard_command = fn
-                t0 = time.perf_counter()
-                summary[label] = evaluate(cfg, scenario, progress=False)
-                wall[label] = min(wall[label], time.perf_counter() - t0)
+        wall, summary = _interleaved(
+            {"checked": run_with(checked), "reference": run_with(unchecked)}
+        )
     finally:
         Supervisor.guard_command = checked
     rows = [
@@ -442,13 +458,9 @@ def bench_servo(quick: bool) -> list[tuple[str, float, str]]:
         "standoffs": load_scenario(None, None, None),
         "fractions": load_scenario(None, None, "{execution: {servo_standoffs: []}}"),
     }
-    wall = dict.fromkeys(scenarios, np.inf)
-    summary = {}
-    for _ in range(2):
-        for label, scenario in scenarios.items():
-            t0 = time.perf_counter()
-            summary[label] = evaluate(cfg, scenario, progress=False)
-            wall[label] = min(wall[label], time.perf_counter() - t0)
+    wall, summary = _interleaved(
+        {k: functools.partial(evaluate, cfg, sc, progress=False) for k, sc in scenarios.items()}
+    )
     rows = [
         (
             f"evaluate {n} scenes x {', '.join(methods)}, the servo with standoffs",
