@@ -390,6 +390,18 @@ def _interleaved(runs: dict, repeats: int = 2) -> tuple[dict, dict]:
     return wall, out
 
 
+def _per_method(summary: dict, methods, names: dict, metric, unit: str) -> tuple[list, list]:
+    """The table rows and the printed comparison of one figure per method across the runs
+    of :func:`_interleaved` (``names``: run label -> row name; ``metric``: a method's summary
+    entry -> the figure)."""
+    rows, parts = [], []
+    for m in methods:
+        v = {label: metric(summary[label]["methods"][m]) for label in names}
+        parts.append(f"{m} " + " vs ".join(f"{x:.2f}" for x in v.values()) + f" {unit}")
+        rows += [(f"{m} {name}", v[label], unit) for label, name in names.items()]
+    return rows, parts
+
+
 def bench_guard(quick: bool) -> list[tuple[str, float, str]]:
     """The cost of the arm guard's check of an arm at rest carried by a moving base (the
     `-servo` planners' driving steps): ``mnmm-servo`` and ``pbp-servo`` evaluated on the same
@@ -429,12 +441,14 @@ def bench_guard(quick: bool) -> list[tuple[str, float, str]]:
         (f"evaluate {n} scenes x {', '.join(methods)}, today's arm guard", wall["checked"], "s"),
         ("same, the guard before the resting-arm check", wall["reference"], "s"),
     ]
-    parts = []
-    for m in methods:
-        ok = {k: 100 * summary[k]["methods"][m]["success_rate"] for k in summary}
-        parts.append(f"{m} success {ok['checked']:.1f} % vs {ok['reference']:.1f} %")
-        rows += [(f"{m} success, today's guard", ok["checked"], "%")]
-        rows += [(f"{m} success, the guard before", ok["reference"], "%")]
+    more, parts = _per_method(
+        summary,
+        methods,
+        {"checked": "success, today's guard", "reference": "success, the guard before"},
+        lambda row: 100 * row["success_rate"],
+        "%",
+    )
+    rows += more
     print(
         f"\narm guard, {n} scenes of seed 777 x {', '.join(methods)}: {wall['checked']:.1f} s "
         f"with the resting-arm check against {wall['reference']:.1f} s without "
@@ -469,12 +483,17 @@ def bench_servo(quick: bool) -> list[tuple[str, float, str]]:
         ),
         ("same, the servo's fractions alone", wall["fractions"], "s"),
     ]
-    parts = []
-    for m in methods:
-        t = {k: summary[k]["methods"][m]["total_time"]["mean"] for k in summary}
-        parts.append(f"{m} {t['standoffs']:.2f} s vs {t['fractions']:.2f} s")
-        rows += [(f"{m} mean total time, with standoffs", t["standoffs"], "s (mean)")]
-        rows += [(f"{m} mean total time, fractions alone", t["fractions"], "s (mean)")]
+    more, parts = _per_method(
+        summary,
+        methods,
+        {
+            "standoffs": "mean total time, with standoffs",
+            "fractions": "mean total time, fractions alone",
+        },
+        lambda row: row["total_time"]["mean"],
+        "s (mean)",
+    )
+    rows += more
     print(
         f"\nservo, {n} scenes of seed 777 x {', '.join(methods)}: {wall['standoffs']:.1f} s with "
         f"the standoffs against {wall['fractions']:.1f} s without "

@@ -327,6 +327,11 @@ def test_layer3_without_shaping_on_another_runs_lower_layers(tmp_path):
     assert (out / "layer2" / "policy.pt").read_bytes() == held
     # The same source again is no replacement.
     train_pipeline(out, Scenario(), cfg, layers=(3,), progress=False, lower_from=src)
+    # Nor is a layer that cannot be read overwritten: it is named, and left as it is.
+    (out / "layer2" / "policy.json").write_text("{not json")
+    with pytest.raises(ValueError, match=r"layer2 holds a layer 2 that cannot be read"):
+        train_pipeline(out, Scenario(), cfg, layers=(3,), progress=False, lower_from=src)
+    assert (out / "layer2" / "policy.json").read_text() == "{not json"
 
 
 def test_a_layer_trained_on_another_runs_lower_layer_equals_the_whole_run(tmp_path):

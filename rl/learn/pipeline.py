@@ -244,8 +244,11 @@ def _check_not_replacing(out: Path, k: int, policy, src: Path) -> None:
         return
     try:
         held = load_layer_policy(folder)
-    except CheckpointError:
-        return  # unreadable: nothing a copy could lose that a retraining would not
+    except CheckpointError as e:
+        raise ValueError(
+            f"train: {folder} holds a layer {k} that cannot be read ({e}); training on "
+            f"--lower-from {src}'s would replace it. Give another --out, or move it away"
+        ) from None
     held = held.policy if hasattr(held, "policy") else held
     if params_hash(held) != params_hash(policy):
         raise ValueError(
