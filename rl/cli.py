@@ -69,6 +69,8 @@ def train_config(args):
         cfg.ent_coef_init = args.ent_coef_init
     if getattr(args, "layer1_shaping", None) is not None:
         cfg.layer1_shaping = args.layer1_shaping
+    if getattr(args, "layer1_headroom", None) is not None:
+        cfg.layer1_headroom = args.layer1_headroom
     if getattr(args, "layer1_hold", None) is not None:
         cfg.layer1_hold = args.layer1_hold
     elif not cfg.layer1_reach:
@@ -572,6 +574,15 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         help="layer 1's episode goes on K steps after the first robust base pose, a collision "
         "in them paying alpha2, so that pi_base learns to keep clear of the table where "
         "pi_grasp drives on (default 3, none with --no-layer1-reach; 0: it ends at that pose)",
+    )
+    tr.add_argument(
+        "--layer1-headroom",
+        type=float,
+        default=None,
+        metavar="H",
+        help="layer 1's action space is [-(1+H), 1+H] per component, clipped to the "
+        "environment's [-1, 1], so that SAC reaches the speed and turn limits with its mean "
+        "short of the squashing's bound (0 to 1; default 0: none)",
     )
     tr.add_argument(
         "--train-without",

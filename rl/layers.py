@@ -16,6 +16,7 @@ policy is checked against the spaces of the environment it acts in (:func:`layer
 :func:`check_policy_spaces`).
 """
 
+import math
 from collections.abc import Callable
 
 import gymnasium as gym
@@ -69,6 +70,35 @@ def frozen(model) -> Policy:
     return act
 
 
+#: The largest action headroom of layer 1 (:class:`BaseLayerEnv`): its action space is at most
+#: [-2, 2], half of which the environment's clip maps to the limits.
+MAX_HEADROOM = 1.0
+
+
+def base_action_space(headroom: float = 0.0) -> spaces.Box:
+    """Layer 1's action space: (v, omega) normalised, [-(1 + headroom), 1 + headroom]^2."""
+    bound = np.float32(1.0 + headroom)
+    return spaces.Box(-bound, bound, shape=(2,), dtype=np.float32)
+
+
+def clip_base_action(a) -> np.ndarray:
+    """pi_base's action as the environment takes it: clipped to [-1, 1] (a policy trained with
+    :class:`BaseLayerEnv`'s headroom may command past it; what the layers above observe)."""
+    return np.clip(np.asarray(a, dtype=float), -1.0, 1.0)
+
+
+def policy_headroom(policy) -> float:
+    """The headroom a layer-1 policy was trained with, read off its action space: the common
+    bound b of a symmetric [-b, b]^2 less 1; or the space's bound less 1 when it is not of
+    that form (then :func:`check_policy_spaces` names the mismatch)."""
+    high = np.asarray(getattr(policy.action_space, "high", [1.0]), np.float32).ravel()
+    low = np.asarray(getattr(policy.action_space, "low", [-1.0]), np.float32).ravel()
+    b = float(high[0]) if high.size else 1.0
+    if not (np.all(high == high[0]) and np.all(low == -high[0]) and 1.0 <= b <= 1 + MAX_HEADROOM):
+        return 0.0
+    return b - 1.0
+
+
 #: ``PreGraspEnv``'s observation bounds before the arm joints: p_x, p_y (m), cos, sin of the
 #: object's yaw in B; each arm joint is within +-2 pi (rad). ``tests/test_policy_io.py`` keeps
 #: them equal to the environment's own.
@@ -79,7 +109,9 @@ _OBS_OBJ_BOUND = (10.0, 10.0, 1.0, 1.0)
 PREGRASP_TARGET = 1
 
 
-def layer_spaces(layer: str, arm_joints: int) -> tuple[spaces.Box, spaces.Box]:
+def layer_spaces(
+    layer: str, arm_joints: int, headroom: float = 0.0
+) -> tuple[spaces.Box, spaces.Box]:
     """The (observation, action) spaces of the environment that a policy folder's policy
     acts in, without building it.
 
@@ -89,6 +121,7 @@ def layer_spaces(layer: str, arm_joints: int) -> tuple[spaces.Box, spaces.Box]:
             ``hrl`` or ``stage1`` / ``stage2`` / ``stage3`` (CL; :class:`rl.hrl_cl.StageEnv`,
             the full observation).
         arm_joints: Pre-actively moved arm joints n (3 or 6).
+        headroom: Layer 1's action headroom (:func:`base_action_space`; other layers: none).
 
     Returns:
         Box spaces (float32): the observation (4 for layer 1, 6 for layer 2, 7 + n for
@@ -112,6 +145,8 @@ def layer_spaces(layer: str, arm_joints: int) -> tuple[spaces.Box, spaces.Box]:
         raise ValueError(f"unknown policy layer {layer!r}; known: {', '.join(actions)}")
     obs_hi = obs_hi.astype(np.float32)
     observation = spaces.Box(-obs_hi, obs_hi, dtype=np.float32)
+    if layer == "layer1":
+        return observation, base_action_space(headroom)
     return observation, spaces.Box(-1.0, 1.0, shape=(actions[layer],), dtype=np.float32)
 
 
@@ -127,7 +162,8 @@ def check_policy_spaces(policy, layer: str, arm_joints: int, where) -> None:
     Raises:
         CheckpointError: naming the folder, the space and the first mismatch.
     """
-    expected = dict(zip(("observation", "action"), layer_spaces(layer, arm_joints)))
+    headroom = policy_headroom(policy) if layer == "layer1" else 0.0
+    expected = dict(zip(("observation", "action"), layer_spaces(layer, arm_joints, headroom)))
     for kind, want in expected.items():
         got = getattr(policy, f"{kind}_space")
         shape = tuple(getattr(got, "shape", None) or ())
@@ -144,6 +180,9 @@ def check_policy_spaces(policy, layer: str, arm_joints: int, where) -> None:
                     why = f"has {bound}[{i}] = {v[i]:g}, the {layer} environment's has {w[i]:g}"
             if not why:
                 continue
+        if layer == "layer1" and kind == "action":
+            h_max = f"{MAX_HEADROOM:g}"
+            why += f" (a layer-1 policy's may be +-(1 + h) for one headroom h of 0 to {h_max})"
         raise CheckpointError(
             f"policy {where} does not fit the {layer} environment ({arm_joints} arm joints): "
             f"its {kind} space {why}"
@@ -198,6 +237,11 @@ class BaseLayerEnv(_Layer):
             (eq. (2)'s alpha2; ``info["collided_after_reach"]``): pi_base also learns what to
             do after that pose, where the composite drives on whenever pi_grasp waits. 0: the
             episode ends at that pose, and pi_base never sees a step past it.
+        headroom: The layer's action space is [-(1 + h), 1 + h]^2 and its action is clipped
+            to the environment's [-1, 1] (:func:`clip_base_action`): a squashed-Gaussian
+            policy (SAC) then commands the speed and turn limits with its mean short of the
+            squashing's bound, where its entropy term does not pull it back. 0: the
+            environment's [-1, 1] as it is.
     """
 
     terms: tuple[str, ...] = ("approach", "collision", "ik", "time")
@@ -208,8 +252,13 @@ class BaseLayerEnv(_Layer):
         reach_sigmas: float | None = None,
         shaping: ReachShaping | None = None,
         hold: int = 0,
+        headroom: float = 0.0,
     ):
         super().__init__(env)
+        if not (math.isfinite(headroom) and 0.0 <= headroom <= MAX_HEADROOM):
+            raise ValueError(
+                f"BaseLayerEnv headroom must be a number from 0 to {MAX_HEADROOM}, got {headroom!r}"
+            )
         if int(hold) != hold or hold < 0:
             raise ValueError(f"BaseLayerEnv hold must be a whole number of steps, got {hold!r}")
         if hold and reach_sigmas is None:
@@ -220,8 +269,9 @@ class BaseLayerEnv(_Layer):
         self.shaping = shaping
         if shaping is not None:
             self.terms = (*self.terms, "reach")
+        self.headroom = float(headroom)
         self.observation_space = spaces.Box(env.obs_low[:4], env.obs_high[:4], dtype=np.float32)
-        self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        self.action_space = base_action_space(self.headroom)
 
     def _layer_obs(self):
         return self._obs[:4].copy()
@@ -234,7 +284,7 @@ class BaseLayerEnv(_Layer):
         return out
 
     def step(self, action):
-        a = self._action(action, 2)
+        a = clip_base_action(self._action(action, 2))
         full = np.r_[a, np.zeros(self.n_arm), -1.0]
         self._obs, _, terminated, truncated, info = self.env.step(full)
         if self.shaping is not None:
@@ -311,7 +361,7 @@ class GraspLayerEnv(_Layer):
         self._a_base = np.zeros(2)
 
     def _layer_obs(self):
-        self._a_base = np.clip(self.pi_base(self._obs[:4]), -1.0, 1.0)
+        self._a_base = clip_base_action(self.pi_base(self._obs[:4]))
         return np.r_[self._obs[:4], self._a_base].astype(np.float32)
 
     def step(self, action):
@@ -370,7 +420,7 @@ class ArmLayerEnv(_Layer):
 
     def _layer_obs(self):
         s_obj = self._obs[:4]
-        self._a_base = np.clip(self.pi_base(s_obj), -1.0, 1.0)
+        self._a_base = clip_base_action(self.pi_base(s_obj))
         self._a_grasp = float(np.clip(self.pi_grasp(np.r_[s_obj, self._a_base]), -1, 1)[0])
         return np.r_[self._obs, self._a_base, self._a_grasp].astype(np.float32)
 
@@ -410,11 +460,15 @@ class ArmLayerEnv(_Layer):
 
 
 __all__ = [
+    "MAX_HEADROOM",
     "ArmLayerEnv",
     "BaseLayerEnv",
     "GraspLayerEnv",
+    "base_action_space",
     "check_policy_spaces",
+    "clip_base_action",
     "frozen",
     "layer_spaces",
+    "policy_headroom",
     "pose_from_obs",
 ]

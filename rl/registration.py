@@ -68,6 +68,7 @@ def make_layer_env(
     veto_penalty: float = 0.0,
     reach_shaping: float = 0.0,
     reach_hold: int = 0,
+    base_headroom: float = 0.0,
     gamma: float = 0.95,
 ):
     """The environment layer ``layer`` trains in (see :mod:`rl.layers`): the one factory of
@@ -97,6 +98,7 @@ def make_layer_env(
             first use); 0: none.
         reach_hold: Layer 1 goes on this many steps after the first robust base pose
             (:class:`BaseLayerEnv`'s ``hold``; needs ``reach_sigmas``); 0: it ends there.
+        base_headroom: Layer 1's action headroom (:class:`BaseLayerEnv`'s ``headroom``).
         gamma: The learner's discount, for that shaping.
 
     Raises:
@@ -116,7 +118,9 @@ def make_layer_env(
             to_go = RobustTimeToGo.for_scenario(sc, env.scene.noise, sc.execution.sigmas)
             rw = sc.rewards
             reach = ReachShaping(to_go, reach_shaping, gamma, rw.tau_time, sc.control.dt)
-        return BaseLayerEnv(env, reach_sigmas=reach_sigmas, shaping=reach, hold=reach_hold)
+        return BaseLayerEnv(
+            env, reach_sigmas=reach_sigmas, shaping=reach, hold=reach_hold, headroom=base_headroom
+        )
     if pi_base is None or (layer == 3 and pi_grasp is None):
         raise ValueError(f"layer {layer} needs its frozen lower-layer policies (or policy=DIR)")
     if layer == 2:

@@ -321,3 +321,63 @@ def test_lower_from_a_layer_whose_spaces_do_not_fit_is_refused_before_training(t
             lower_from=tmp_path / "src",
         )
     assert not (tmp_path / "run" / "layer2").exists()
+
+
+def _headroom_layer1(folder, headroom: float, high=None):
+    """The shipped layer 1 with its action space widened to +-(1 + headroom) (a policy that
+    ``train --layer1-headroom`` would write: the same network, its tanh scaled further)."""
+    from gymnasium import spaces
+
+    policy = load_layer_policy(folder / "layer1")
+    bound = np.float32(1.0 + headroom)
+    hi = np.full(2, bound, np.float32) if high is None else np.asarray(high, np.float32)
+    policy.action_space = spaces.Box(-hi, hi, dtype=np.float32)
+    save_policy(policy, folder / "layer1" / "policy")
+    return policy
+
+
+def test_a_layer1_with_headroom_loads_and_its_action_is_clipped_before_it_is_fed_on(tmp_path):
+    """A layer-1 policy whose action space is +-(1 + h) (``train --layer1-headroom``) fits its
+    layer; the composite feeds pi_grasp and pi_arm, and decodes, the action clipped to
+    [-1, 1]: by hand, clip((1 + h) tanh(mu)) from the shipped layer's own deterministic
+    action tanh(mu)."""
+    from rl.layers import frozen, layer_spaces, policy_headroom
+
+    h = 0.15
+    _copy_policy_folder(DEFAULT_POLICY_3J, tmp_path)
+    shipped = frozen(load_layer_policy(DEFAULT_POLICY_3J / "layer1"))
+    wide = _headroom_layer1(tmp_path, h)
+    assert policy_headroom(wide) == pytest.approx(h, abs=1e-6)  # float32 of 1.15, less 1
+    assert layer_spaces("layer1", 3, policy_headroom(wide))[1] == wide.action_space
+    composite, reference = LayeredPolicy(tmp_path), LayeredPolicy(DEFAULT_POLICY_3J)
+    rng = np.random.default_rng(3)
+    clipped = 0
+    for _ in range(20):
+        obs = np.r_[rng.uniform(-2, 2, 2), np.cos(t := rng.uniform(-3, 3)), np.sin(t), np.zeros(3)]
+        a_ship = shipped(obs[:4])
+        by_hand = np.clip((1.0 + h) * a_ship, -1.0, 1.0)  # unscale of [-b, b] is b * tanh
+        act = composite.act(obs)
+        # float32 tanh times float32 1.15: a few ulps of 1 apart at most
+        np.testing.assert_allclose(act[:2], by_hand, atol=1e-6)
+        clipped += int(np.any(np.abs((1.0 + h) * a_ship) > 1.0))
+        if np.array_equal(by_hand, a_ship):  # nothing clipped or scaled differs: same act
+            np.testing.assert_array_equal(act, reference.act(obs))
+    assert clipped  # some of the 20 observations command past the limits
+
+
+@pytest.mark.parametrize(
+    "high, why",
+    [
+        ([1.15, 1.0], r"action space has low\[0\] = -1.15, the layer1 environment's has -1 "),
+        ([2.5, 2.5], r"action space has low\[0\] = -2.5, the layer1 environment's has -1 "),
+    ],
+)
+def test_a_layer1_with_uneven_or_too_wide_action_bounds_is_refused(tmp_path, high, why):
+    """Headroom is one number for both components and at most MAX_HEADROOM: any other widened
+    space (another scaling of the network's output) is refused with the mismatch named."""
+    _copy_policy_folder(DEFAULT_POLICY_3J, tmp_path)
+    _headroom_layer1(tmp_path, 0.0, high=high)
+    with pytest.raises(CheckpointError, match=rf"{tmp_path / 'layer1'} does not fit.*{why}"):
+        LayeredPolicy(tmp_path)
+    with pytest.raises(CheckpointError, match=r"\+-\(1 \+ h\) for one headroom h of 0 to 1\)"):
+        LayeredPolicy(tmp_path)

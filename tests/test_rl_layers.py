@@ -321,3 +321,43 @@ def test_layer2_veto_penalty_charges_alpha4_for_each_vetoed_grasp_and_the_episod
     assert term and info["grasped"] and info["terms"]["vetoed"] == 0.0  # nothing vetoes
     plain = GraspLayerEnv(make_env(sc, execution="ours"), frozen(_shipped(1)))
     assert "vetoed" not in plain.terms
+
+
+def test_layer1_headroom_widens_the_action_space_and_the_environment_takes_it_clipped():
+    """With ``headroom = h`` layer 1 acts in [-(1 + h), 1 + h]^2 and the environment takes the
+    action clipped to [-1, 1]: on the same scenes and noise seeds, any action of the wide space
+    gives exactly the observation, reward and ends that its clipped value gives the plain layer
+    (independent reference: the plain layer, which clips nothing in [-1, 1]). The wide layer
+    passes gymnasium's env checker; a headroom outside [0, MAX_HEADROOM] is refused."""
+    from gymnasium.utils.env_checker import check_env
+
+    from drake_mm.scenes import sample_scenes
+    from rl.layers import MAX_HEADROOM
+
+    sc, h = Scenario(), 0.15
+    wide = BaseLayerEnv(PreGraspEnv(sc), reach_sigmas=sc.execution.sigmas, headroom=h)
+    plain = BaseLayerEnv(PreGraspEnv(sc), reach_sigmas=sc.execution.sigmas)
+    assert np.all(wide.action_space.high == np.float32(1 + h))
+    assert np.all(wide.action_space.low == -np.float32(1 + h))
+    rng = np.random.default_rng(11)
+    past = 0
+    for i, scene in enumerate(sample_scenes(sc.sampler, 2, 4242)):
+        obs_w, _ = wide.reset(seed=i, options={"scene": scene})
+        obs_p, _ = plain.reset(seed=i, options={"scene": scene})
+        np.testing.assert_array_equal(obs_w, obs_p)
+        for _ in range(8):
+            a = rng.uniform(-(1 + h), 1 + h, 2)
+            a[0] = max(a[0], 0.3)  # drive toward the table
+            past += int(np.any(np.abs(a) > 1))
+            out_w = wide.step(a)
+            out_p = plain.step(np.clip(a, -1, 1))
+            np.testing.assert_array_equal(out_w[0], out_p[0])
+            assert out_w[1:4] == out_p[1:4]
+            if out_w[2] or out_w[3]:
+                break
+    assert past  # some actions were past the environment's limits
+    with pytest.warns(UserWarning, match="symmetric and normalized space"):  # SB3 rescales it
+        check_env(BaseLayerEnv(PreGraspEnv(sc), headroom=h), skip_render_check=True)
+    for bad in (-0.1, MAX_HEADROOM + 0.5, float("nan")):
+        with pytest.raises(ValueError, match="headroom must be a number from 0 to 1"):
+            BaseLayerEnv(PreGraspEnv(sc), headroom=bad)

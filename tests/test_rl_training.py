@@ -732,3 +732,33 @@ def test_ent_coef_init_is_the_starting_value_of_sb3_s_automatic_entropy_coeffici
         # exp(log(x)) in float32: a few ulp of x
         assert float(model.log_ent_coef.detach().exp()) == pytest.approx(value, rel=1e-6)
     assert float(start(default).log_ent_coef.detach()) == float(sb3.log_ent_coef.detach())
+
+
+def test_layer1_headroom_flag_widens_layer_1_s_action_space_and_its_policy_loads(tmp_path):
+    """``--layer1-headroom H`` builds layer 1 with the action space +-(1 + H) (default 0: the
+    environment's [-1, 1]); a short layer-1 run writes a policy of that space, which the
+    composite's loader accepts for layer 1; a bad value names its flag; a run recorded before
+    the field resumes only without headroom."""
+    from drake_mm.cli import build_parser
+    from rl.cli import train_config
+    from rl.layers import BaseLayerEnv, check_policy_spaces, policy_headroom
+    from rl.registration import make_layer_env
+
+    parser = build_parser()
+    cfg = train_config(parser.parse_args(["train", "--layer1-headroom", "0.2"]))
+    assert cfg.layer1_headroom == 0.2
+    env = make_layer_env(1, **cfg.layer_env_kwargs(Scenario()))
+    assert isinstance(env, BaseLayerEnv) and np.all(env.action_space.high == np.float32(1.2))
+    assert train_config(parser.parse_args(["train"])).layer1_headroom == 0.0
+    with pytest.raises(ValueError, match=r"layer1_headroom \(--layer1-headroom\)"):
+        dc.replace(cfg, layer1_headroom=1.5).validate()
+    run = tmp_path / "run"
+    small = _small_cfg(steps_per_layer=[400, 1, 1], eval_every=400, layer1_headroom=0.2)
+    train_pipeline(run, Scenario(), small, layers=(1,), progress=False)
+    policy = load_layer_policy(run / "layer1")
+    assert np.all(policy.action_space.high == np.float32(1.2))
+    assert policy_headroom(policy) == pytest.approx(0.2, abs=1e-6)
+    check_policy_spaces(policy, "layer1", 6, run / "layer1")  # fits its layer
+    with pytest.raises(CheckpointError, match="does not fit the layer2 environment"):
+        check_policy_spaces(policy, "layer2", 6, run / "layer1")
+    _resumes_only_at_the_value_of_before(tmp_path, "layer1_headroom", 0.2, 0.0)
