@@ -4,7 +4,9 @@
         [--scenes 500] [--out FILE.json]
 
 Scenes of ``--seed`` (default 777, the levers' measuring seed). The composite policy runs under
-the scenario's execution rules, as the ``ours`` method does; for each episode that ends in a
+the rules ``ours`` executes it with (:func:`rl.execution.policy_rules`: for a policy trained
+under rules, those of training plus the ones left out of it; until 2026-12-25 this script ran
+the scenario's full rule set, grasp-firing rules included, whatever the policy); for each episode that ends in a
 collision the script records the categories and what the rules did on the colliding step
 (:class:`drake_mm.execution.Decision`: the servo fraction, the base lookahead, the guard) and,
 for an arm collision with the object, the arm's distance to the object at the *estimate* at
@@ -22,10 +24,10 @@ from pathlib import Path
 import numpy as np
 import scene_args  # this folder's command line
 
-from drake_mm.execution import Rules
 from rl.envs import PreGraspEnv
-from rl.execution import SupervisedEnv
+from rl.execution import policy_rules, supervised
 from rl.policy import LayeredPolicy
+from rl.registration import make_env
 
 
 def arm_distance(env: PreGraspEnv, object_pose) -> float:
@@ -41,8 +43,9 @@ def main() -> int:
     ap = scene_args.parser(__doc__, seed=777, scenes=500)
     args = ap.parse_args()
     sc, scenes = scene_args.scenario_and_scenes(args)
-    policy = LayeredPolicy(Path(args.policy))
-    env = SupervisedEnv(PreGraspEnv(sc), Rules.of(sc.execution.rules))
+    folder = Path(args.policy)
+    policy = LayeredPolicy(folder)
+    env = supervised(make_env(sc), policy_rules(folder, sc))
     base: PreGraspEnv = env.env  # type: ignore[assignment]
     rows = []
     for i, scene in enumerate(scenes):
