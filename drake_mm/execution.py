@@ -43,7 +43,9 @@ through :class:`rl.execution.SupervisedEnv`, the planners through their executor
   servos (the new estimate did not confirm the grasp) moves the arm straight back toward
   where the method left it (within the velocity limits), the base command scaled by the
   largest of 1 and ``execution.servo_fractions`` (then 0) whose path with the arm moving back
-  is free for the estimate and its shifts — the arm held and the base guarded as a veto's
+  is free for the estimate and its shifts and keeps the servo's clearance from the estimate
+  (since 2026-12-25: the way back starts next to the object, where a path between the shifts
+  touched it in 1 of 500 scenes of seed 777) — the arm held and the base guarded as a veto's
   where none is —, and the method's arm commands are carried out again once the arm is back:
   the method never commanded the arm from a servoed pose (a policy trained without the servo
   drove it into the object from there).
@@ -393,13 +395,18 @@ class Supervisor:
         """The servo's undo: (v, omega, qdot, fraction, held), the arm heading back to
         ``handed`` (:meth:`velocity_toward`) and the base command scaled by the largest
         fraction of 1, ``execution.servo_fractions`` and 0 whose path is collision free for
-        the estimate and its shifts; where none is, the arm held (``held``) and the base as
-        :meth:`veto_command`."""
+        the estimate and its shifts and keeps the servo's clearance (:meth:`servo_path_free`);
+        where none is, the arm held (``held``) and the base as :meth:`veto_command`."""
         back = self.velocity_toward(handed)
         objects = self.estimate_and_shifts()
         for fraction in (*sorted({1.0, *self.config.servo_fractions}, reverse=True), 0.0):
-            if not self.path_collides(fraction * v, fraction * omega, back, objects):
-                return fraction * v, fraction * omega, back, float(fraction), False
+            f_v, f_omega = fraction * v, fraction * omega
+            # The way back starts where the servo left the arm, next to the object: it keeps
+            # the servo's own clearance (a path between the sampled shifts touched the object).
+            if not self.path_collides(f_v, f_omega, back, objects) and self.servo_path_free(
+                f_v, f_omega, back
+            ):
+                return f_v, f_omega, back, float(fraction), False
         v, omega, fraction = self.veto_command(v, omega)
         return v, omega, np.zeros(6), fraction, True
 

@@ -359,13 +359,16 @@ def test_final_servo_heads_for_the_grasp_on_the_predicted_last_step(noise, arm, 
     assert info["manip_time"] < plain_info["manip_time"]
 
 
-def test_a_servo_whose_prediction_fails_is_undone():
+@pytest.mark.parametrize("noise", [0.0, 1.0])
+def test_a_servo_whose_prediction_fails_is_undone(noise):
     """After the servo has moved the arm, a step that neither grasps nor servos (pi_grasp says
     no and the base turns away, so the check is not predicted to pass) does not carry out
     pi_arm's command: the arm heads straight back to where pi_arm left it (within the velocity
     limits), the base turning by the largest fraction whose path an independent check finds
-    free; once the arm is back, pi_arm's commands are carried out again."""
-    env = _env_at((-1.9, 0.0, 0.0), grasp_check=True, final_servo=True)
+    free — of the estimate and its shifts, and, with noise, keeping the servo's clearance from
+    the estimate (the way back starts next to the object); once the arm is back, pi_arm's
+    commands are carried out again."""
+    env = _env_at((-1.9, 0.0, 0.0), noise=noise, grasp_check=True, final_servo=True)
     sim, v_arm = env.scene, env.v_arm
     arm = np.full(6, 0.2)
     q0 = sim.q_arm.copy()
@@ -385,7 +388,13 @@ def test_a_servo_whose_prediction_fails_is_undone():
     back = np.clip((handed - q) / sim.dt, -v_arm, v_arm)
     assert np.any(np.abs(handed - q) > 0)
     fractions = sorted({0.0, 1.0, *EXEC.servo_fractions})
-    free = [f for f in fractions if not _path_collides(env, 0.0, f * w_max, back)]
+    state = (start, q, env.supervisor.estimate.copy())
+    free = [
+        f
+        for f in fractions
+        if not _path_collides(env, 0.0, f * w_max, back)
+        and _servo_path_free(env, state, 0.0, f * w_max, back)
+    ]
     assert free, "the way back must be free for the scene to test the undo"
     _, _, term, _, info = env.step(_a(env, -1.0, 1.0, arm=arm))
     assert info["servo_undo"] and not info["undo_held"] and info["arm_servo"] == 0.0
