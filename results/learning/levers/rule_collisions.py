@@ -6,8 +6,8 @@
 Scenes of ``--seed`` (default 777, the levers' measuring seed). The composite policy runs under
 the rules ``ours`` executes it with (:func:`rl.execution.policy_rules`: for a policy trained
 under rules, those of training plus the ones left out of it; until 2026-12-25 this script ran
-the scenario's full rule set, grasp-firing rules included, whatever the policy); for each episode that ends in a
-collision the script records the categories and what the rules did on the colliding step
+the scenario's full rule set, grasp-firing rules included, whatever the policy); for each
+episode that ends in a collision the script records the categories and what the rules did on the colliding step
 (:class:`drake_mm.execution.Decision`: the servo fraction, the base lookahead, the guard) and,
 for an arm collision with the object, the arm's distance to the object at the *estimate* at
 the end of that step: the rules check the path against the estimate and its shifts, so a
