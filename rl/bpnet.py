@@ -27,6 +27,7 @@ from torch import nn
 from drake_mm.se2 import compose, wrap_angle
 from rl.envs import obs_from_pose, pose_from_obs
 from rl.errors import CheckpointError
+from rl.layers import clip_base_action
 
 HIDDEN = (128, 512, 4096, 512, 128)
 #: Fewest pairs :meth:`BpNet.fit` trains on (a held-out tenth, at least one pair, and the rest).
@@ -296,7 +297,7 @@ def _episode(env, pi_base, pi_grasp, seed: int) -> tuple[list[np.ndarray], np.nd
     traj = []
     while True:
         s_obj = obs[:4]
-        a_base = np.clip(pi_base(s_obj), -1, 1)
+        a_base = clip_base_action(pi_base(s_obj))
         a_grasp = float(np.clip(pi_grasp(np.r_[s_obj, a_base]), -1, 1)[0])
         traj.append(s_obj.astype(float))
         arm_still = np.zeros(len(env.arm_joints))

@@ -10,7 +10,7 @@ from drake_mm.scenes import Scene
 from rl.envs import PreGraspEnv
 from rl.errors import CheckpointError
 from rl.execution import SupervisedEnv
-from rl.layers import check_policy_spaces, frozen
+from rl.layers import check_policy_spaces, clip_base_action, frozen
 from rl.policy_io import load_layer_policy
 
 RESULTS = Path(__file__).resolve().parent.parent / "results"
@@ -53,7 +53,7 @@ class LayeredPolicy:
         """Full action (3 + n,) for the full observation (4 + n,), n = ``arm_joints``."""
         obs = np.asarray(obs, dtype=np.float32)
         s_obj = obs[:4]
-        a_base = np.clip(self.pi_base(s_obj), -1, 1)
+        a_base = clip_base_action(self.pi_base(s_obj))
         a_grasp = np.clip(self.pi_grasp(np.r_[s_obj, a_base]), -1, 1)
         a_arm = np.clip(self.pi_arm(np.r_[obs, a_base, a_grasp]), -1, 1)
         return np.r_[a_base, a_arm, a_grasp]
