@@ -14,8 +14,9 @@ through :class:`rl.execution.SupervisedEnv`, the planners through their executor
   otherwise the step drives on with the same base command and the arm held still (vetoed).
 * ``veto_guard``: a vetoed step's base command, with the arm held, is scaled by the largest of
   1 and ``execution.servo_fractions`` whose base path, sampled at the collision substeps, is
-  collision free with the object at the estimate and at each of its +-k sigma shifts and keeps
-  the servo's clearance from the estimate (``final_servo`` below; since 2026-12-25) (0, the
+  collision free with the object at the estimate and at each of its +-k sigma shifts and, where
+  the servo has moved the arm, keeps the servo's clearance from the estimate (``final_servo``
+  below; since 2026-12-25) (0, the
   base stopping for the step, where none is): the drive-on of a veto comes where the method
   meant to stop, often with the arm already servoed toward the grasp, and it must not carry
   that arm into the table or the object (between the shifts, the servoed arm touched the
@@ -379,7 +380,8 @@ class Supervisor:
     def veto_command(self, v: float, omega: float) -> tuple[float, float, float]:
         """The veto guard: (v, omega) of a step with the arm held scaled by the largest
         fraction of 1 and ``execution.servo_fractions`` whose path with the arm held is
-        collision free for the estimate and its shifts and keeps the servo's clearance
+        collision free for the estimate and its shifts and, where the servo moved the arm
+        (not yet back where the method left it), keeps the servo's clearance
         (:meth:`servo_path_free`), and that fraction; (0, 0, 0) where none is. Under
         ``accel_limited`` a held arm that is moving brakes, within the step and after it:
         the path is the step's and then the robot's coming to rest
@@ -387,12 +389,14 @@ class Supervisor:
         dynamics) that is the step's path alone."""
         objects = self.estimate_and_shifts()
         held = np.zeros(6)
+        # An arm the servo left next to the object keeps the servo's clearance on the way (a
+        # path between the sampled shifts touched the object); a method's own arm does not
+        # need it (a pre-grasp arm driven on at the shifts' margin touched nothing).
+        servoed = self._handed_arm is not None
         for fraction in sorted({1.0, *self.config.servo_fractions}, reverse=True):
             f_v, f_omega = fraction * v, fraction * omega
-            # The held arm is often where the servo left it, next to the object: its path
-            # keeps the servo's clearance (a path between the sampled shifts touched it).
-            if self.arm_can_stop(f_v, f_omega, held, objects) and self.servo_path_free(
-                f_v, f_omega, held
+            if self.arm_can_stop(f_v, f_omega, held, objects) and (
+                not servoed or self.servo_path_free(f_v, f_omega, held)
             ):
                 return f_v, f_omega, float(fraction)
         return 0.0, 0.0, 0.0

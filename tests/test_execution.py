@@ -585,9 +585,10 @@ def test_the_veto_guard_keeps_the_largest_free_fraction_of_a_vetoed_drive_on(noi
     """Backed up to the table, facing away, turning in place at the full rate with a grasp
     decided where the check fails: without the guard the vetoed step swings the base into the
     table; with it the step turns by the largest fraction of 1 and ``servo_fractions`` whose
-    path (the arm held) an independent check finds free — of the estimate and its shifts and,
-    with noise, keeping the servo's clearance from the estimate — the next larger one is not —
-    and touches nothing. A free drive-on is left whole."""
+    path (the arm held) an independent check finds free — of the estimate and its shifts; the
+    arm is the method's own, not servoed, so no clearance is asked of it, with noise or
+    without — the next larger one is not — and touches nothing. A free drive-on is left
+    whole."""
     pose, a_w = (-0.93, 0.0, np.pi), 1.0  # v = 0 (a_v = -1), omega = omega_max
     plain = _env_at(pose, noise=noise, grasp_check=True)
     _, _, _, _, info = plain.step(_a(plain, -1.0, a_w, grasp=1.0))
@@ -595,14 +596,7 @@ def test_the_veto_guard_keeps_the_largest_free_fraction_of_a_vetoed_drive_on(noi
     env = _env_at(pose, noise=noise, grasp_check=True, veto_guard=True)
     w_max = env.scenario.base.omega_max
     fractions = sorted({0.0, 1.0, *EXEC.servo_fractions})
-    held = np.zeros(6)
-    state = (env.scene.base_pose.copy(), env.scene.q_arm.copy(), env.supervisor.estimate.copy())
-    free = [
-        f
-        for f in fractions
-        if not _path_collides(env, 0.0, f * w_max, held)
-        and _servo_path_free(env, state, 0.0, f * w_max, held)
-    ]
+    free = [f for f in fractions if not _path_collides(env, 0.0, f * w_max, np.zeros(6))]
     q0 = env.scene.q_arm.copy()
     _, _, term, _, info = env.step(_a(env, -1.0, a_w, grasp=1.0))
     assert info["grasp_vetoed"] and not info["collided"] and not term
