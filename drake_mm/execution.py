@@ -390,8 +390,8 @@ class Supervisor:
         objects = self.estimate_and_shifts()
         held = np.zeros(6)
         # An arm the servo left next to the object keeps the servo's clearance on the way (a
-        # path between the sampled shifts touched the object); a method's own arm does not
-        # need it (a pre-grasp arm driven on at the shifts' margin touched nothing).
+        # path between the sampled shifts touched the object); asked of a method's own arm
+        # too, it slowed mnmm-servo's pre-grasp drive-ons by 0.41 s on seed 777 for no success.
         servoed = self._handed_arm is not None
         for fraction in sorted({1.0, *self.config.servo_fractions}, reverse=True):
             f_v, f_omega = fraction * v, fraction * omega
