@@ -582,7 +582,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         metavar="H",
         help="layer 1's action space is [-(1+H), 1+H] per component, clipped to the "
         "environment's [-1, 1], so that SAC reaches the speed and turn limits with its mean "
-        "short of the squashing's bound (0 to 1; default 0: none)",
+        "short of the squashing's bound (0 to 1; default 0.15; 0: none, the paper's)",
     )
     tr.add_argument(
         "--train-without",

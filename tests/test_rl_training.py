@@ -735,7 +735,7 @@ def test_ent_coef_init_is_the_starting_value_of_sb3_s_automatic_entropy_coeffici
 
 
 def test_layer1_headroom_flag_widens_layer_1_s_action_space_and_its_policy_loads(tmp_path):
-    """``--layer1-headroom H`` builds layer 1 with the action space +-(1 + H) (default 0: the
+    """``--layer1-headroom H`` builds layer 1 with the action space +-(1 + H) (default 0.15; 0: the
     environment's [-1, 1]); a short layer-1 run writes a policy of that space, which the
     composite's loader accepts for layer 1; a bad value names its flag; a run recorded before
     the field resumes only without headroom."""
@@ -749,7 +749,7 @@ def test_layer1_headroom_flag_widens_layer_1_s_action_space_and_its_policy_loads
     assert cfg.layer1_headroom == 0.2
     env = make_layer_env(1, **cfg.layer_env_kwargs(Scenario()))
     assert isinstance(env, BaseLayerEnv) and np.all(env.action_space.high == np.float32(1.2))
-    assert train_config(parser.parse_args(["train"])).layer1_headroom == 0.0
+    assert train_config(parser.parse_args(["train"])).layer1_headroom == 0.15
     with pytest.raises(ValueError, match=r"layer1_headroom \(--layer1-headroom\)"):
         dc.replace(cfg, layer1_headroom=1.5).validate()
     run = tmp_path / "run"

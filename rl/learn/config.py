@@ -65,11 +65,11 @@ Beyond the paper (the shipped six-joint ``ours``; each a ``TrainConfig`` field):
   policy without rules reached 99.6-100 % on two training seeds x five fresh scene seeds
   (the levers README's "Lever 10b"); the default since the five-seed check of the two
   together (1: the paper's alpha6).
-* ``layer1_headroom = 0``: h > 0 widens layer 1's action space to [-(1 + h), 1 + h]^2, the
+* ``layer1_headroom = 0.15``: h > 0 widens layer 1's action space to [-(1 + h), 1 + h]^2, the
   environment clipping it to [-1, 1] (:class:`rl.layers.BaseLayerEnv`'s ``headroom``): SAC's
   squashed Gaussian keeps its mean short of the bound of its space (its entropy term pulls it
   back), so without headroom pi_base drives at about 0.97 of v_max where it means full speed
-  (the levers README's "Lever 11").
+  (the levers README's "Lever 11"). The default since its five-seed check (0: the paper's).
 * ``layer3_pregrasp``: layer 3's eqs. (6), (7) measure the gap to the IK solutions' pre-grasp
   configurations (5 cm back along the approach axis) instead of to the solutions, for the
   collision-checked grasp motion (``grasp_motion.path: pregrasp``; :class:`rl.layers.ArmLayerEnv`).
@@ -190,7 +190,7 @@ class TrainConfig:
     ent_coef_init: float = 1.0
     layer1_shaping: float = 0.0
     layer1_hold: int = 3
-    layer1_headroom: float = 0.0
+    layer1_headroom: float = 0.15
     train_without: list[str] = dc.field(default_factory=lambda: list(TRAIN_WITHOUT))
     execution: str = ""  # "": the method's default (ours for the layered methods, none for hrl, cl)
     # Torch threads and BP-Net's data processes (``train --workers``). The data are the same
