@@ -673,31 +673,40 @@ def test_base_lookahead_keeps_the_methods_command_when_it_is_best():
 
 
 def test_the_rules_read_no_true_object_pose():
-    """One episode of the shipped ``ours`` (every rule on), then its observation stream replayed
-    to a second supervisor whose scene holds the object 8 cm and 0.3 rad away from where it
-    truly was: every command and decision is the same."""
+    """One episode of the shipped ``ours`` (every rule on) in which a rule changes a command,
+    then its observation stream replayed to a second supervisor whose scene holds the object
+    8 cm and 0.3 rad away from where it truly was: every command and decision is the same."""
     from rl.policy import LayeredPolicy
 
     scenario = Scenario()
     policy = LayeredPolicy()
     env = SupervisedEnv(PreGraspEnv(scenario), Rules.of(scenario.execution.rules))
-    scene = sample_scenes(scenario.sampler, 8, seed=11)[3]
-    obs, _ = env.reset(options={"scene": scene})
-    records = []
-    prev = env.scene.base_pose.copy()
-    while True:
-        state = (env.scene.base_pose.copy(), env.scene.q_arm.copy(), env.estimate, prev.copy())
-        command = env.decode(policy.act(obs))
-        out = env.supervisor.supervise(command)
-        records.append((state, command, out))
+
+    def episode(scene):
+        obs, _ = env.reset(options={"scene": scene})
+        records = []
         prev = env.scene.base_pose.copy()
-        # Carry the supervised command out as SupervisedEnv.step does.
-        obs, _, term, trunc, _ = env.execute(out[0])
-        if not out[0].grasp:
-            env.supervisor.observe(env.estimate, moved=env.scene.base_pose - prev)
-        if term or trunc:
+        while True:
+            state = (env.scene.base_pose.copy(), env.scene.q_arm.copy(), env.estimate, prev.copy())
+            command = env.decode(policy.act(obs))
+            out = env.supervisor.supervise(command)
+            records.append((state, command, out))
+            prev = env.scene.base_pose.copy()
+            # Carry the supervised command out as SupervisedEnv.step does.
+            obs, _, term, trunc, _ = env.execute(out[0])
+            if not out[0].grasp:
+                env.supervisor.observe(env.estimate, moved=env.scene.base_pose - prev)
+            if term or trunc:
+                return records
+
+    # The first scene (of a fixed seed) where the lookahead, the servo or the eager grasp acts:
+    # an episode where no rule changes anything would replay trivially.
+    for scene in sample_scenes(scenario.sampler, 8, seed=11):
+        records = episode(scene)
+        if any(o[1].base_lookahead or o[1].arm_servo or o[1].grasp_eager for *_, o in records):
             break
-    assert any(o[1].base_lookahead or o[1].arm_servo or o[1].grasp_eager for *_, o in records)
+    else:
+        pytest.fail("no rule acted in 8 episodes of the shipped policy")
 
     replay = SupervisedEnv(PreGraspEnv(scenario), Rules.of(scenario.execution.rules))
     moved_object = tuple(np.asarray(scene.object_pose) + np.array([0.08, -0.08, 0.3]))
